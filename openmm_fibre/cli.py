@@ -1,0 +1,128 @@
+"""How a person drives it: ``openmm-fibre run | plot | species``.
+
+User errors (a bad scenario, particle file, parameter or time step) print one line
+``openmm-fibre: error: ...`` and exit with code 2; a run that blows up prints its message and
+exits with code 3, keeping every frame written before. Anything else is a bug and shows its
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_USAGE = 2
+EXIT_BLOWUP = 3
+
+
+def _fail(msg, code=EXIT_USAGE):
+    print(f"openmm-fibre: error: {msg}", file=sys.stderr)
+    return code
+
+
+def _cmd_run(args):
+    from .runner import RunError, SimulationBlowUp, run_scenario
+    from .scenario import load_scenario
+
+    try:
+        scenario = load_scenario(args.config)
+        res = run_scenario(scenario, args.output, engine=args.engine, platform=args.platform, resume=args.resume,
+                           overwrite=args.overwrite, progress=not args.quiet)
+    except SimulationBlowUp as e:
+        return _fail(f"{e}; frames written so far are kept in {args.output}", EXIT_BLOWUP)
+    except (ValueError, RunError, OSError) as e:
+        return _fail(str(e))
+    print(f"wrote {res.frames} frames to strain {res.strain:.6g} in {res.output} "
+          f"({res.engine}/{res.platform}, {res.steps_per_second:.3g} steps/s)")
+    return 0
+
+
+def _cmd_plot(args):
+    from .plots import plot_run
+
+    p = Path(args.folder) / "observables.h5"
+    if not p.is_file():
+        return _fail(f"{args.folder}: no observables.h5 (is this a run folder?)")
+    try:
+        for path in plot_run(args.folder):
+            print(f"wrote {path}")
+    except (OSError, KeyError, ValueError) as e:
+        return _fail(f"{p}: cannot plot: {e}")
+    return 0
+
+
+def _parse_builder_options(name, tokens):
+    """``--key value`` pairs (values parsed as TOML scalars) -> builder keyword arguments."""
+    import tomllib
+
+    from .scenario import ScenarioError, builder_kwargs
+
+    raw = {}
+    it = iter(tokens)
+    for tok in it:
+        if not tok.startswith("--"):
+            raise ScenarioError(f"species {name}: unexpected argument {tok!r} (options are --key value)")
+        key = tok[2:].replace("-", "_")
+        if "=" in key:
+            key, val = key.split("=", 1)
+        else:
+            val = next(it, None)
+            if val is None:
+                raise ScenarioError(f"species {name}: option --{key} needs a value")
+        try:
+            raw[key] = tomllib.loads(f"v = {val}")["v"]
+        except tomllib.TOMLDecodeError:
+            raw[key] = val  # a bare word: a string
+    return builder_kwargs(name, raw, lambda k, m: ScenarioError(f"species {name}: --{k}: {m}"))
+
+
+def _cmd_species(args, extra):
+    from .builders import BUILDERS
+    from .primitive import write_primitive
+
+    if args.name not in BUILDERS:
+        return _fail(f"unknown species {args.name!r} (builders: {', '.join(sorted(BUILDERS))})")
+    try:
+        kwargs = _parse_builder_options(args.name, extra)
+        sp = BUILDERS[args.name](**kwargs)
+        write_primitive(sp, args.output)
+    except (ValueError, OSError) as e:
+        return _fail(str(e))
+    print(f"wrote {sp.n_subunits} subunits and {len(sp.bonds)} bonds of {args.name} to {args.output}")
+    return 0
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="openmm-fibre", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a scenario (TOML) into an output folder")
+    r.add_argument("config", help="scenario file (.toml)")
+    r.add_argument("--output", "-o", required=True, help="output folder")
+    r.add_argument("--engine", choices=("openmm", "reference"), help="override the scenario's engine")
+    r.add_argument("--platform", choices=("Reference", "CPU", "OpenCL", "CUDA"), help="OpenMM platform")
+    r.add_argument("--resume", action="store_true", help="continue from the folder's last checkpoint")
+    r.add_argument("--overwrite", action="store_true", help="replace a run already in the folder")
+    r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p = sub.add_parser("plot", help="plot a run folder's observables")
+    p.add_argument("folder")
+    s = sub.add_parser("species", help="write a builder's particle as a primitive-matrix file",
+                       description="Builder options are given as --key value (e.g. --levels 40 --E 8000).")
+    s.add_argument("name", help="builder name")
+    s.add_argument("--output", "-o", required=True, help="primitive-matrix file to write")
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args, extra = ap.parse_known_args(argv)
+    if args.command == "species":
+        return _cmd_species(args, extra)
+    if extra:
+        ap.error(f"unrecognized arguments: {' '.join(extra)}")
+    return {"run": _cmd_run, "plot": _cmd_plot}[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""How subunits move: Stokes-drag dynamics in an imposed linear flow, as OpenMM CustomIntegrators.
+
+Every subunit i feels the Stokes drag -zeta_i (v_i - v_inf(r_i)), zeta_i = 6 pi eta a_i (thesis
+eq. 5.4), besides the conservative forces f_i of its bonds. The rotational drag (5.5) is dropped,
+as in the thesis (section 5.2.5). Two equations of motion:
+
+* overdamped (inertialess):  dr/dt = v_inf(r) + f / zeta
+* inertial (eq. 5.15):        m dv/dt = -zeta (v - v_inf(r)) + f
+
+Time in the integrators is physical time; with ``rate`` the flow rate, one step of ``dt`` time
+covers ``|rate| dt`` strain. Each integrator keeps the strain reached in the global variable
+``strain``, so it survives checkpoints and XML serialisation. The flow tensor is written into the
+step expressions; its rate is the global ``rate`` (reverse the flow with ``set_rate(-1)``).
+
+Schemes (each step evaluates forces once):
+
+* :class:`OverdampedStokesIntegrator` - forward Euler on dr/dt. Stable for dt < 2 zeta / lambda_max
+  (lambda_max the largest stiffness eigenvalue).
+* :class:`InertialStokesIntegrator`, ``scheme="exponential"`` (default) - the drag relaxation is
+  integrated exactly over the step with the force and flow velocity frozen,
+  v' = w + (v - w) exp(-dt zeta / m), w = v_inf + f / zeta, then r' = r + dt v'. It tends to the
+  overdamped scheme as m -> 0, so it stays stable and accurate for the small subunit masses where
+  explicit schemes need dt << m / zeta.
+* ``scheme="trapezoidal"`` - the thesis's update (eq. 5.16):
+  V_{n+1} = V_n + dt/2 (a_{n-1} + a_n),  x_{n+1} = x_n + dt/2 (V_{n-1} + V_n). Stable only for
+  dt below about 2 m / zeta as well as the stiffness limit.
+
+:func:`openmm_fibre.stability.stable_time_step` gives the limit for a given set of particles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm as mm
+
+from .flows import LinearFlow
+
+__all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "flow_velocity_expression", "SCHEMES"]
+
+SCHEMES = ("overdamped", "exponential", "trapezoidal")
+
+
+def flow_velocity_expression(unit_gradient) -> str:
+    """Per-DOF expression for v_inf = rate * K_hat . x, keeping only the non-zero entries."""
+    K = np.asarray(unit_gradient, float)
+    comps = "_x(x)", "_y(x)", "_z(x)"
+    rows = []
+    for i in range(3):
+        terms = [f"{float(K[i, j])!r}*{comps[j]}" for j in range(3) if K[i, j] != 0.0]
+        rows.append(" + ".join(terms) if terms else "0")
+    return f"rate*vector({rows[0]}, {rows[1]}, {rows[2]})"
+
+
+class _StokesIntegrator(mm.CustomIntegrator):
+    """Common set-up: validated arguments, flow globals, per-DOF mobility 1/zeta."""
+
+    def __init__(self, dt, flow, viscosity, radii):
+        if not isinstance(flow, LinearFlow):
+            raise TypeError("flow must be an openmm_fibre.flows.LinearFlow")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive strain increment, got {dt}")
+        if not (np.isfinite(viscosity) and viscosity > 0):
+            raise ValueError(f"viscosity must be > 0, got {viscosity}")
+        radii = np.asarray(radii, float).reshape(-1)
+        if radii.size == 0 or np.any(radii <= 0):
+            raise ValueError("every subunit needs a radius > 0")
+        # dt is given in strain; the step size is time = strain / |rate|.
+        super().__init__(float(dt) / abs(flow.rate))
+        self.addGlobalVariable("rate", flow.rate)
+        self.addGlobalVariable("strain", 0.0)
+        self.addGlobalVariable("strain_step", float(dt))
+        self.addGlobalVariable("viscosity", float(viscosity))
+        self.addPerDofVariable("mobility", 0.0)
+        mob = 1.0 / (6.0 * np.pi * float(viscosity) * radii)
+        self.setPerDofVariableByName("mobility", [mm.Vec3(m, m, m) for m in mob])
+        self._flow_expr = flow_velocity_expression(flow.unit_gradient)
+
+    def _add_strain_step(self):
+        self.addComputeGlobal("strain", "strain + dt*abs(rate)")
+
+    # Python-side conveniences; the state itself lives in globals (survives checkpoints/XML).
+    def set_rate(self, rate: float):
+        """Change the flow rate (and sign); the strain step stays the same, so dt in time changes."""
+        if not np.isfinite(rate) or rate == 0:
+            raise ValueError(f"flow rate must be finite and non-zero, got {rate}")
+        self.setGlobalVariableByName("rate", float(rate))
+        self.sync_step_size()
+
+    def sync_step_size(self):
+        """Set the time step to strain_step / |rate| (the step size is not part of a checkpoint)."""
+        self.setStepSize(self.getGlobalVariableByName("strain_step") / abs(self.getGlobalVariableByName("rate")))
+
+    @property
+    def strain(self) -> float:
+        return self.getGlobalVariableByName("strain")
+
+
+class OverdampedStokesIntegrator(_StokesIntegrator):
+    """Inertialess Stokes dynamics dr/dt = v_inf(r) + f / (6 pi eta a), forward Euler.
+
+    Parameters
+    ----------
+    dt : float
+        Step in strain units (strain = |rate| * time).
+    flow : LinearFlow
+        Imposed flow.
+    viscosity : float
+        Non-dimensional solvent viscosity eta.
+    radii : (N,) array
+        Subunit radii a_i.
+
+    The OpenMM velocities hold dr/dt of the last step (used for Reynolds numbers).
+    """
+
+    scheme = "overdamped"
+
+    def __init__(self, dt, flow, viscosity, radii):
+        super().__init__(dt, flow, viscosity, radii)
+        self.addComputePerDof("v", f"{self._flow_expr} + f*mobility")
+        self.addComputePerDof("x", "x + dt*v")
+        self._add_strain_step()
+
+
+class InertialStokesIntegrator(_StokesIntegrator):
+    """Subunit dynamics with inertia, m dv/dt = -6 pi eta a (v - v_inf(r)) + f (thesis eq. 5.15).
+
+    Parameters
+    ----------
+    dt, flow, viscosity, radii
+        As for :class:`OverdampedStokesIntegrator`.
+    scheme : {"exponential", "trapezoidal"}
+        "exponential" (default): exact drag relaxation over the step, then r' = r + dt v'.
+        "trapezoidal": the thesis's two-level update, eq. 5.16.
+
+    Subunit masses are the System's particle masses.
+    """
+
+    def __init__(self, dt, flow, viscosity, radii, scheme="exponential"):
+        if scheme not in ("exponential", "trapezoidal"):
+            raise ValueError(f"scheme must be 'exponential' or 'trapezoidal', got {scheme!r}")
+        super().__init__(dt, flow, viscosity, radii)
+        self.scheme = scheme
+        if scheme == "exponential":
+            self._add_exponential_step()
+        else:
+            self._add_trapezoidal_step()
+        self._add_strain_step()
+
+    def _add_exponential_step(self):
+        self.addPerDofVariable("w", 0.0)
+        self.addComputePerDof("w", f"{self._flow_expr} + f*mobility")
+        self.addComputePerDof("v", "w + (v - w)*exp(-dt/(m*mobility))")
+        self.addComputePerDof("x", "x + dt*v")
+
+    def _add_trapezoidal_step(self):
+        for name in ("acc", "acc_prev", "v_prev", "v_next"):
+            self.addPerDofVariable(name, 0.0)
+        self.addGlobalVariable("started", 0.0)
+        self.addComputePerDof("acc", f"(f - (v - {self._flow_expr})/mobility)/m")
+        # The first step has no previous level: start from a_{-1} = a_0, V_{-1} = V_0.
+        self.beginIfBlock("started = 0")
+        self.addComputePerDof("acc_prev", "acc")
+        self.addComputePerDof("v_prev", "v")
+        self.addComputeGlobal("started", "1")
+        self.endBlock()
+        self.addComputePerDof("v_next", "v + 0.5*dt*(acc_prev + acc)")
+        self.addComputePerDof("x", "x + 0.5*dt*(v_prev + v)")
+        self.addComputePerDof("v_prev", "v")
+        self.addComputePerDof("acc_prev", "acc")
+        self.addComputePerDof("v", "v_next")

@@ -1,0 +1,59 @@
+"""Per-frame observables of every particle: centre of mass, orientation, orbit constant, Reynolds
+number, tracer position and the largest bond strain (for blow-up detection)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .analysis import orbit_constant, orientation_vector, subunit_reynolds
+
+__all__ = ["FrameObservables", "OBSERVABLE_SHAPES"]
+
+# name -> per-frame shape suffix after (particles,)
+OBSERVABLE_SHAPES = {
+    "center_of_mass": (3,),
+    "orientation": (3,),
+    "orbit_constant": (),
+    "reynolds_max": (),
+    "tracer": (3,),
+    "bond_strain_max": (),
+}
+
+
+class FrameObservables:
+    """Computes the observables of one frame from positions and velocities.
+
+    The orbit constant (eq. 2.4) uses each particle's free-draining effective aspect ratio
+    (:attr:`Species.effective_aspect_ratio`), the ratio at which a rigid copy follows Jeffery's
+    equation exactly. The tracer is each particle's subunit 0 (the thesis's subunit "#1").
+    """
+
+    def __init__(self, particles, layout, viscosity):
+        self.particles = list(particles)
+        self.offsets = layout["offsets"]
+        self.viscosity = float(viscosity)
+        self.aspect = np.array([p.effective_aspect_ratio for p in self.particles])
+        # Bonds of zero stiffness carry no force and may stretch freely: not checked.
+        b = layout["bonds"][layout["k_bond"] > 0]
+        self.bi, self.bj = (b[:, 0], b[:, 1]) if len(b) else (np.zeros(0, int),) * 2
+        self.r0 = layout["rest_lengths"][layout["k_bond"] > 0]
+        self.bond_particle = layout["particle_of"][self.bi] if len(b) else np.zeros(0, int)
+        self.mass = layout["mass"]
+        self.radius = layout["radius"]
+
+    def __call__(self, x, v) -> dict:
+        P = len(self.particles)
+        out = {k: np.zeros((P,) + s) for k, s in OBSERVABLE_SHAPES.items()}
+        re = subunit_reynolds(np.linalg.norm(v, axis=1), self.mass, self.radius, self.viscosity)
+        for k, (sp, a, b) in enumerate(zip(self.particles, self.offsets[:-1], self.offsets[1:])):
+            xs = x[a:b]
+            out["center_of_mass"][k] = xs.mean(axis=0)
+            out["orientation"][k] = orientation_vector(xs, sp.orientation_kind, sp.orientation_ref)
+            out["reynolds_max"][k] = re[a:b].max()
+            out["tracer"][k] = xs[0]
+        out["orbit_constant"] = np.array([orbit_constant(P, r) for P, r in zip(out["orientation"], self.aspect)])
+        if len(self.bi):
+            r = np.linalg.norm(x[self.bj] - x[self.bi], axis=1)
+            strain = np.abs(r - self.r0) / self.r0
+            np.maximum.at(out["bond_strain_max"], self.bond_particle, strain)
+        return out

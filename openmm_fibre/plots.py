@@ -1,0 +1,82 @@
+"""Plots of a finished (or partial) run: orientation against strain, the orbit, the orbit constant."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .output import read_observables  # noqa: E402
+
+MAX_LINES = 12
+
+
+def plot_run(folder) -> list[Path]:
+    """Write orientation.png, orbit.png and orbit_constant.png into ``folder``; return their paths."""
+    folder = Path(folder)
+    d = read_observables(folder / "observables.h5")
+    s, P, C = d["strain"], d["orientation"], d["orbit_constant"]
+    names = json.loads(d["attrs"].get("particle_names", "[]"))
+    n = P.shape[1]
+    show = range(min(n, MAX_LINES))
+    label = lambda k: f"{k}: {names[k]}" if k < len(names) else str(k)  # noqa: E731
+    paths = []
+
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6.5))
+    for c, ax in enumerate(axes):
+        for k in show:
+            ax.plot(s, P[:, k, c], lw=0.9, label=label(k) if c == 0 else None)
+        ax.set_ylabel(f"$P_{'xyz'[c]}$")
+        ax.set_ylim(-1.05, 1.05)
+    axes[-1].set_xlabel("strain $\\gamma$")
+    axes[0].set_title("Particle orientation")
+    if n > 1:
+        axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    fig.tight_layout()
+    paths.append(folder / "orientation.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    fig = plt.figure(figsize=(10, 4.5))
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    u, v = np.mgrid[0:2 * np.pi:40j, 0:np.pi:20j]
+    ax3.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.85", lw=0.4)
+    for k in show:
+        ax3.plot(P[:, k, 0], P[:, k, 1], P[:, k, 2], lw=0.9)
+    ax3.set_xlabel("$P_x$ (flow)")
+    ax3.set_ylabel("$P_y$ (gradient)")
+    ax3.set_zlabel("$P_z$ (vorticity)")
+    ax3.set_title("Orbit of the orientation vector")
+    ax = fig.add_subplot(1, 2, 2)
+    for k in show:
+        ax.plot(P[:, k, 0], P[:, k, 1], lw=0.8)
+    ax.set_aspect("equal")
+    ax.set_xlim(-1.05, 1.05)
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_xlabel("$P_x$")
+    ax.set_ylabel("$P_y$")
+    ax.set_title("Projection on the shear plane")
+    fig.tight_layout()
+    paths.append(folder / "orbit.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for k in show:
+        c = C[:, k]
+        ax.plot(s, np.where(np.isfinite(c), c, np.nan), lw=0.9, label=label(k))
+    ax.set_yscale("log")
+    ax.set_xlabel("strain $\\gamma$")
+    ax.set_ylabel("orbit constant $C$ (eq. 2.4)")
+    if n > 1:
+        ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    paths.append(folder / "orbit_constant.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths

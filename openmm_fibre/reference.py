@@ -1,0 +1,178 @@
+"""The reference engine: the same equations as the OpenMM engine, written independently in NumPy.
+
+It shares no force or integrator code with :mod:`openmm_fibre.forces` and
+:mod:`openmm_fibre.integrators`; only the particle data and the flow definition are common. The
+two engines therefore check each other (tests require agreement to 1e-8 relative), and this one
+is the baseline of every performance figure.
+
+Bending here is differentiated through the dot-product form cos theta = b1.b2 / (|b1| |b2|);
+the OpenMM force uses the law of cosines on three distances. Both give the same potential.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import scipy.sparse as sp
+
+from .flows import LinearFlow
+from .forces import bending_parameters
+
+__all__ = ["ReferenceEngine", "reference_forces"]
+
+
+class _ForceField:
+    """Vectorised bonded forces of the global subunit arrays (see :func:`species.combine`)."""
+
+    def __init__(self, n, bonds, rest_lengths, k_bond, angles, rest_angles, k_angle):
+        keep = np.asarray(k_bond) > 0
+        self.n = n
+        self.bi, self.bj = (np.asarray(bonds)[keep].T if np.any(keep) else (np.zeros(0, int),) * 2)
+        self.r0 = np.asarray(rest_lengths, float)[keep]
+        self.kb = np.asarray(k_bond, float)[keep]
+        nb = len(self.bi)
+        # Incidence matrix: column b has +1 at i and -1 at j, so forces = B @ (per-bond vectors).
+        self.B = sp.csr_matrix(
+            (np.r_[np.ones(nb), -np.ones(nb)], (np.r_[self.bi, self.bj], np.r_[np.arange(nb), np.arange(nb)])),
+            shape=(n, nb),
+        )
+        keep = np.asarray(k_angle) > 0
+        ang = np.asarray(angles).reshape(-1, 3)[keep]
+        self.a1, self.a2, self.a3 = ang.T if len(ang) else (np.zeros(0, int),) * 3
+        self.ka = np.asarray(k_angle, float)[keep]
+        straight, c0, s0sq = bending_parameters(np.asarray(rest_angles, float)[keep])
+        self.straight = straight.astype(bool)
+        self.c0, self.s0sq = c0, s0sq
+        na = len(self.a1)
+        rows = np.r_[self.a1, self.a2, self.a3]
+        cols = np.r_[np.arange(na), np.arange(na) + na, np.arange(na) + 2 * na]
+        # Scatter of the three per-triplet force vectors [F1; F2; F3].
+        self.A = sp.csr_matrix((np.ones(3 * na), (rows, cols)), shape=(n, 3 * na))
+
+    def forces(self, x):
+        F = np.zeros((self.n, 3))
+        if len(self.bi):
+            d = x[self.bj] - x[self.bi]
+            r = np.sqrt(np.einsum("ij,ij->i", d, d))
+            # Force on i pulls it towards j when the bond is stretched: k (r - r0) d / r.
+            fb = (self.kb * (r - self.r0) / r)[:, None] * d
+            F += self.B @ fb
+        if len(self.a1):
+            b1 = x[self.a1] - x[self.a2]
+            b2 = x[self.a3] - x[self.a2]
+            l1 = np.sqrt(np.einsum("ij,ij->i", b1, b1))
+            l2 = np.sqrt(np.einsum("ij,ij->i", b2, b2))
+            c = np.einsum("ij,ij->i", b1, b2) / (l1 * l2)
+            dUdc = np.where(self.straight, self.ka, self.ka * (c - self.c0) / self.s0sq)
+            g1 = b2 / (l1 * l2)[:, None] - (c / l1**2)[:, None] * b1
+            g3 = b1 / (l1 * l2)[:, None] - (c / l2**2)[:, None] * b2
+            F1 = -dUdc[:, None] * g1
+            F3 = -dUdc[:, None] * g3
+            F += self.A @ np.concatenate([F1, -(F1 + F3), F3])
+        return F
+
+    def energy(self, x):
+        e = 0.0
+        if len(self.bi):
+            r = np.linalg.norm(x[self.bj] - x[self.bi], axis=1)
+            e += 0.5 * np.sum(self.kb * (r - self.r0) ** 2)
+        if len(self.a1):
+            b1 = x[self.a1] - x[self.a2]
+            b2 = x[self.a3] - x[self.a2]
+            c = np.einsum("ij,ij->i", b1, b2) / (np.linalg.norm(b1, axis=1) * np.linalg.norm(b2, axis=1))
+            e += np.sum(np.where(self.straight, self.ka * (1 + c), 0.5 * self.ka * (c - self.c0) ** 2 / self.s0sq))
+        return e
+
+
+def reference_forces(layout):
+    """A callable x -> forces (N, 3) for the global arrays of :func:`species.combine`."""
+    return _ForceField(
+        len(layout["positions"]), layout["bonds"], layout["rest_lengths"], layout["k_bond"],
+        layout["angles"], layout["rest_angles"], layout["k_angle"],
+    ).forces
+
+
+class ReferenceEngine:
+    """NumPy integrator of the overdamped or inertial Stokes equations (see :mod:`integrators`).
+
+    Parameters
+    ----------
+    layout : dict
+        Global arrays from :func:`openmm_fibre.species.combine`.
+    flow : LinearFlow
+    viscosity : float
+    dt : float
+        Step in strain units.
+    scheme : {"overdamped", "exponential", "trapezoidal"}
+    """
+
+    name = "reference"
+    platform = "numpy"
+
+    def __init__(self, layout, flow: LinearFlow, viscosity, dt, scheme="overdamped"):
+        if scheme not in ("overdamped", "exponential", "trapezoidal"):
+            raise ValueError(f"unknown scheme {scheme!r}")
+        self.scheme = scheme
+        self.ff = _ForceField(
+            len(layout["positions"]), layout["bonds"], layout["rest_lengths"], layout["k_bond"],
+            layout["angles"], layout["rest_angles"], layout["k_angle"],
+        )
+        self.K_hat = np.array(flow.unit_gradient, float)
+        self.rate = float(flow.rate)
+        self.strain_step = float(dt)
+        self.mobility = (1.0 / (6.0 * np.pi * viscosity * np.asarray(layout["radius"], float)))[:, None]
+        self.mass = np.asarray(layout["mass"], float)[:, None]
+        self.x = np.array(layout["positions"], float)
+        self.v = self.flow_velocity(self.x)
+        self.strain = 0.0
+        self._acc_prev = None
+        self._v_prev = None
+
+    # -- state ---------------------------------------------------------------
+    def flow_velocity(self, x):
+        return self.rate * (x @ self.K_hat.T)
+
+    def set_rate(self, rate):
+        if not np.isfinite(rate) or rate == 0:
+            raise ValueError(f"flow rate must be finite and non-zero, got {rate}")
+        self.rate = float(rate)
+
+    def forces(self):
+        return self.ff.forces(self.x)
+
+    def checkpoint(self) -> bytes:
+        buf = io.BytesIO()
+        extra = {} if self._acc_prev is None else {"acc_prev": self._acc_prev, "v_prev": self._v_prev}
+        np.savez(buf, x=self.x, v=self.v, strain=self.strain, rate=self.rate, **extra)
+        return buf.getvalue()
+
+    def restore(self, data: bytes):
+        z = np.load(io.BytesIO(data))
+        self.x, self.v = z["x"].copy(), z["v"].copy()
+        self.strain, self.rate = float(z["strain"]), float(z["rate"])
+        self._acc_prev = z["acc_prev"].copy() if "acc_prev" in z else None
+        self._v_prev = z["v_prev"].copy() if "v_prev" in z else None
+
+    # -- dynamics ------------------------------------------------------------
+    def step(self, n=1):
+        dt = self.strain_step / abs(self.rate)
+        for _ in range(int(n)):
+            f = self.ff.forces(self.x)
+            u = self.flow_velocity(self.x)
+            if self.scheme == "overdamped":
+                self.v = u + f * self.mobility
+                self.x = self.x + dt * self.v
+            elif self.scheme == "exponential":
+                w = u + f * self.mobility
+                self.v = w + (self.v - w) * np.exp(-dt / (self.mass * self.mobility))
+                self.x = self.x + dt * self.v
+            else:
+                acc = (f - (self.v - u) / self.mobility) / self.mass
+                if self._acc_prev is None:
+                    self._acc_prev, self._v_prev = acc, self.v
+                v_next = self.v + 0.5 * dt * (self._acc_prev + acc)
+                self.x = self.x + 0.5 * dt * (self._v_prev + self.v)
+                self._v_prev, self._acc_prev = self.v, acc
+                self.v = v_next
+            self.strain += dt * abs(self.rate)

@@ -1,0 +1,186 @@
+"""Running a scenario into an output folder: frames, observables, checkpoints, resume, plots."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .observables import FrameObservables
+from .output import (ObservablesWriter, TrajectoryWriter, load_checkpoint, save_checkpoint, write_topology)
+from .progress import Progress
+from .scenario import Scenario
+from .simulation import FibreSimulation
+
+__all__ = ["run_scenario", "RunResult", "SimulationBlowUp", "RunError"]
+
+FILES = ("topology.pdb", "trajectory.dcd", "observables.h5", "checkpoint.npz", "scenario.toml")
+BOND_STRAIN_LIMIT = 1.0  # |r - d| / d beyond which a bond has been "stretched past sense"
+ESCAPE_FACTOR = 20.0  # a subunit this many particle sizes from its centre has escaped
+
+
+class RunError(ValueError):
+    """A run that cannot start (output folder, resume mismatch)."""
+
+
+class SimulationBlowUp(RuntimeError):
+    """The integration diverged; the message names the strain and the particle."""
+
+
+@dataclass
+class RunResult:
+    output: Path
+    frames: int
+    strain: float
+    wall_seconds: float
+    steps_per_second: float
+    engine: str
+    platform: str
+
+
+def _check_frame(obs, x, offsets, sizes, strain, particles):
+    bad = ~np.all(np.isfinite(x), axis=1)
+    if bad.any():
+        k = int(np.searchsorted(offsets, np.flatnonzero(bad)[0], side="right") - 1)
+        raise SimulationBlowUp(f"run blew up at strain {strain:.6g}: particle {k} ({particles[k].name}) "
+                               "has non-finite positions (time step too large?)")
+    bs = obs["bond_strain_max"]
+    if np.any(bs > BOND_STRAIN_LIMIT):
+        k = int(np.argmax(bs))
+        raise SimulationBlowUp(f"run blew up at strain {strain:.6g}: particle {k} ({particles[k].name}) has a bond "
+                               f"stretched by {100 * bs[k]:.0f}% of its rest length (time step too large, or bonds too soft?)")
+    for k, (a, b) in enumerate(zip(offsets[:-1], offsets[1:])):
+        far = np.linalg.norm(x[a:b] - obs["center_of_mass"][k], axis=1).max()
+        if far > ESCAPE_FACTOR * sizes[k]:
+            raise SimulationBlowUp(f"run blew up at strain {strain:.6g}: a subunit of particle {k} ({particles[k].name}) "
+                                   f"escaped to {far:.3g} from its centre (particle size {sizes[k]:.3g})")
+
+
+def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resume=False, overwrite=False,
+                 progress=True, plots=True, max_frames=None) -> RunResult:
+    """Run a scenario, writing its files into ``output``.
+
+    Parameters
+    ----------
+    engine, platform : str, optional
+        Override the scenario's [engine] table.
+    resume : bool
+        Continue from the folder's last checkpoint; the scenario text and engine must match.
+    overwrite : bool
+        Replace a finished or partial run already in the folder.
+    max_frames : int, optional
+        Stop (as if killed, after a checkpoint-free stretch) once this many new frames are
+        written; for tests of resume.
+    """
+    out = Path(output)
+    engine = engine or scenario.engine
+    platform = platform or scenario.platform
+    paths = {name: out / name for name in FILES}
+    if resume:
+        if not paths["checkpoint.npz"].is_file():
+            raise RunError(f"{out}: no checkpoint to resume from")
+        saved = paths["scenario.toml"].read_text() if paths["scenario.toml"].is_file() else None
+        if saved != scenario.text:
+            raise RunError(f"{out}: the scenario differs from the one this run started with; resume needs the same file")
+    else:
+        existing = [n for n in FILES if paths[n].exists()]
+        if existing and not overwrite:
+            raise RunError(f"{out}: already holds a run ({', '.join(existing)}); use --resume to continue it "
+                           "or --overwrite to replace it")
+        out.mkdir(parents=True, exist_ok=True)
+
+    sim = FibreSimulation(scenario.particles, scenario.flow, scenario.viscosity, scenario.dt, scenario.scheme,
+                          engine=engine, platform=platform, precision=scenario.precision)
+    layout = sim.layout
+    offsets = layout["offsets"]
+    sizes = np.array([max(2.0 * p.radius, np.ptp(p.positions, axis=0).max()) for p in scenario.particles])
+    observe = FrameObservables(scenario.particles, layout, scenario.viscosity)
+    spf = scenario.steps_per_frame
+    change_steps = [(int(round(s / scenario.dt)), r) for s, r in scenario.schedule]
+    attrs = {
+        "config": scenario.text, "version": __version__, "engine": sim.engine_name, "platform": sim.platform,
+        "scheme": scenario.scheme, "dt": scenario.dt, "viscosity": scenario.viscosity,
+        "particle_names": json.dumps([p.name for p in scenario.particles]),
+        "orbit_aspect_ratio": [p.effective_aspect_ratio for p in scenario.particles],
+        "aspect_ratio": [np.nan if p.aspect_ratio is None else p.aspect_ratio for p in scenario.particles],
+        "subunit_mass": [p.mass for p in scenario.particles],
+        "complete": False,
+    }
+
+    if resume:
+        data, meta = load_checkpoint(paths["checkpoint.npz"])
+        if meta["engine"] != sim.engine_name or meta["platform"] != sim.platform:
+            raise RunError(f"{out}: the run was started on {meta['engine']}/{meta['platform']}; "
+                           f"resume it on the same engine and platform, not {sim.engine_name}/{sim.platform}")
+        sim.restore(data)
+        frame = meta["frame"]
+        traj = TrajectoryWriter(paths["trajectory.dcd"], sim.topology, scenario.interval, append_after=frame + 1)
+        obsw = ObservablesWriter(paths["observables.h5"], len(scenario.particles), keep_frames=frame + 1)
+    else:
+        x, v = sim.state()
+        write_topology(paths["topology.pdb"], sim.topology, x)
+        paths["scenario.toml"].write_text(scenario.text)
+        traj = TrajectoryWriter(paths["trajectory.dcd"], sim.topology, scenario.interval)
+        obsw = ObservablesWriter(paths["observables.h5"], len(scenario.particles), attrs)
+        obs0 = observe(x, v)
+        traj.write(x)
+        obsw.add(sim.strain, obs0)
+        frame = 0
+
+    def checkpoint():
+        obsw.flush()
+        traj.flush()
+        save_checkpoint(paths["checkpoint.npz"], sim.checkpoint(),
+                        {"frame": frame, "engine": sim.engine_name, "platform": sim.platform})
+
+    if not resume:
+        checkpoint()
+
+    bar = Progress(scenario.strain, start=sim.strain, enabled=progress)
+    t0 = time.perf_counter()
+    steps_run = 0
+    written = 0
+    try:
+        while frame < scenario.n_frames:
+            if max_frames is not None and written >= max_frames:
+                return RunResult(out, frame + 1, sim.strain, time.perf_counter() - t0, 0.0, sim.engine_name, sim.platform)
+            s0, s1 = frame * spf, (frame + 1) * spf
+            cur = s0
+            for at, rate in change_steps:
+                if s0 <= at < s1:
+                    sim.step(at - cur)
+                    steps_run += at - cur
+                    cur = at
+                    sim.set_rate(rate)
+            sim.step(s1 - cur)
+            steps_run += s1 - cur
+            frame += 1
+            written += 1
+            x, v = sim.state()
+            obs = observe(x, v)
+            _check_frame(obs, x, offsets, sizes, sim.strain, scenario.particles)
+            traj.write(x)
+            obsw.add(sim.strain, obs)
+            if frame % scenario.frames_per_checkpoint == 0 or frame == scenario.n_frames:
+                checkpoint()
+            el = time.perf_counter() - t0
+            bar.update(sim.strain, steps_run / el if el > 0 else None)
+    except SimulationBlowUp:
+        # Keep every frame written before the failure.
+        obsw.flush()
+        traj.flush()
+        raise
+    finally:
+        bar.close()
+        traj.close()
+    wall = time.perf_counter() - t0
+    obsw.set_attr("complete", True)
+    if plots:
+        from .plots import plot_run
+
+        plot_run(out)
+    return RunResult(out, frame + 1, sim.strain, wall, steps_run / wall if wall > 0 else 0.0, sim.engine_name, sim.platform)

@@ -1,0 +1,311 @@
+"""Scenario files: a TOML description of one run, validated before anything runs.
+
+Every problem is reported as one :class:`ScenarioError` naming the file, the key and the reason
+(the CLI prints it on one line and exits with code 2). See ``systems/`` for examples and the
+README for the keys.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .flows import LinearFlow, PlanarExtension, SimpleShear, UniaxialExtension, flow_from_gradient
+from .species import Species
+
+__all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_scenario", "build_particle", "builder_kwargs"]
+
+_MISSING = object()
+FLOW_KINDS = ("shear", "planar_extension", "uniaxial_extension", "gradient")
+INTEGRATOR_KINDS = ("inertial", "overdamped")
+INERTIAL_SCHEMES = ("exponential", "trapezoidal")
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot run, with the offending key in the message."""
+
+
+@dataclass
+class Scenario:
+    """A validated run description (all numbers non-dimensional, time in strain)."""
+
+    viscosity: float
+    flow: LinearFlow
+    scheme: str
+    dt: float
+    strain: float
+    interval: float
+    checkpoint_interval: float
+    particles: list
+    schedule: list = field(default_factory=list)  # [(strain, rate)] rate changes
+    engine: str = "openmm"
+    platform: str = "CPU"
+    precision: str | None = None
+    text: str = ""
+    source: str = "<string>"
+
+    @property
+    def steps_per_frame(self) -> int:
+        return int(round(self.interval / self.dt))
+
+    @property
+    def n_frames(self) -> int:
+        """Frames after the initial one."""
+        return int(round(self.strain / self.interval))
+
+    @property
+    def frames_per_checkpoint(self) -> int:
+        return max(1, int(round(self.checkpoint_interval / self.interval)))
+
+
+class _Table:
+    """A TOML table whose keys are taken one by one, so leftovers can be reported as unknown."""
+
+    def __init__(self, data, where, src):
+        if not isinstance(data, dict):
+            raise ScenarioError(f"{src}: {where} must be a table")
+        self.data, self.where, self.src, self.used = data, where, src, set()
+
+    def err(self, key, msg):
+        return ScenarioError(f"{self.src}: {self.where} {key}: {msg}")
+
+    def take(self, key, kind, default=_MISSING, *, lo=None, hi=None, lo_open=False, choices=None):
+        self.used.add(key)
+        if key not in self.data:
+            if default is _MISSING:
+                raise self.err(key, "is required")
+            return default
+        v = self.data[key]
+        v = _coerce(v, kind, lambda m: self.err(key, m))
+        if choices is not None and v not in choices:
+            raise self.err(key, f"must be one of {', '.join(map(repr, choices))}, got {v!r}")
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise self.err(key, f"must be {'>' if lo_open else '>='} {lo}, got {v!r}")
+        if hi is not None and v > hi:
+            raise self.err(key, f"must be <= {hi}, got {v!r}")
+        return v
+
+    def finish(self):
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            known = ", ".join(sorted(self.used))
+            raise self.err(extra[0], f"unknown key (known keys here: {known})")
+
+
+def _coerce(v, kind, err):
+    if kind is float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise err(f"must be a number, got {v!r}")
+        if not math.isfinite(v):
+            raise err(f"must be finite, got {v!r}")
+        return float(v)
+    if kind is int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise err(f"must be an integer, got {v!r}")
+        return v
+    if kind is bool:
+        if not isinstance(v, bool):
+            raise err(f"must be true or false, got {v!r}")
+        return v
+    if kind is str:
+        if not isinstance(v, str):
+            raise err(f"must be a string, got {v!r}")
+        return v
+    if kind is dict:
+        if not isinstance(v, dict):
+            raise err(f"must be a table, got {v!r}")
+        return v
+    if kind == "vec3":
+        if not isinstance(v, list) or len(v) != 3:
+            raise err(f"must be a list of 3 numbers, got {v!r}")
+        return [_coerce(c, float, err) for c in v]
+    if kind == "mat3":
+        if not isinstance(v, list) or len(v) != 3:
+            raise err("must be a 3x3 list of lists")
+        return [_coerce(row, "vec3", err) for row in v]
+    if kind == "list":
+        if not isinstance(v, list):
+            raise err(f"must be a list, got {v!r}")
+        return v
+    raise TypeError(kind)
+
+
+def builder_kwargs(name, raw: dict, err) -> dict:
+    """Validate builder keyword arguments against the builder's signature (types and names)."""
+    from .builders import BUILDERS
+
+    fn = BUILDERS[name]
+    params = {k: p for k, p in inspect.signature(fn).parameters.items() if p.kind is p.KEYWORD_ONLY}
+    out = {}
+    for key, value in raw.items():
+        if key not in params:
+            raise err(key, f"unknown key for species {name!r} (its keys: {', '.join(params)})")
+        ann = params[key].annotation
+        ann = ann if not isinstance(ann, str) else {"int": int, "float": float, "bool": bool, "str": str}.get(
+            ann.split("|")[0].strip(), float)
+        if ann not in (int, float, bool, str):
+            ann = float
+        out[key] = _coerce(value, ann, lambda m, key=key: err(key, m))
+    return out
+
+
+def build_particle(entry: dict, where: str, src: str, base: Path) -> Species:
+    """One [[particles]] table -> a placed, oriented Species."""
+    from .builders import BUILDERS
+    from .primitive import read_primitive
+
+    t = _Table(dict(entry), where, src)
+    species = t.take("species", str)
+    orientation = t.take("orientation", "vec3", None)
+    position = t.take("position", "vec3", None)
+    if orientation is not None and np.linalg.norm(orientation) == 0:
+        raise t.err("orientation", "must be a non-zero vector")
+    if species == "file":
+        path = t.take("file", str)
+        radius = t.take("radius", float, 1.0, lo=0, lo_open=True)
+        mass = t.take("mass", float, 1.0, lo=0, lo_open=True)
+        E = t.take("E", float, None, lo=0)
+        G = t.take("G", float, None, lo=0)
+        t.finish()
+        p = Path(path) if Path(path).is_absolute() else base / path
+        if not p.is_file():
+            raise t.err("file", f"no such particle file: {p}")
+        try:
+            sp = read_primitive(p, radius=radius, mass=mass)
+        except ValueError as e:
+            raise ScenarioError(f"{src}: {where} file: {e}") from None
+        if E is not None or G is not None:
+            sp = sp.with_moduli(E=E, G=G)
+    else:
+        if species not in BUILDERS:
+            raise t.err("species", f"unknown species {species!r} (builders: {', '.join(sorted(BUILDERS))}, or 'file')")
+        raw = {k: v for k, v in entry.items() if k not in t.used}
+        kwargs = builder_kwargs(species, raw, t.err)
+        t.used.update(raw)
+        try:
+            sp = BUILDERS[species](**kwargs)
+        except ValueError as e:
+            raise ScenarioError(f"{src}: {where}: {e}") from None
+    if orientation is not None:
+        sp = sp.oriented(orientation)
+    if position is not None:
+        sp = sp.centred_at(position)
+    return sp
+
+
+def parse_scenario(text: str, source: str = "<string>", base: Path | None = None) -> Scenario:
+    """Parse and validate scenario TOML text."""
+    src = source
+    base = Path(base) if base is not None else Path(".")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{src}: not valid TOML: {e}") from None
+    top = _Table(data, "top level", src)
+
+    fluid = _Table(top.take("fluid", dict), "[fluid]", src)
+    viscosity = fluid.take("viscosity", float, lo=0, lo_open=True)
+    fluid.finish()
+
+    ft = _Table(top.take("flow", dict), "[flow]", src)
+    kind = ft.take("kind", str, choices=FLOW_KINDS)
+    rate = ft.take("rate", float, 1.0)
+    if rate == 0:
+        raise ft.err("rate", "must be non-zero")
+    if kind == "gradient":
+        tensor = np.array(ft.take("tensor", "mat3"))
+        try:
+            flow = flow_from_gradient(tensor, rate)
+        except ValueError as e:
+            raise ft.err("tensor", str(e)) from None
+    else:
+        flow = {"shear": SimpleShear, "planar_extension": PlanarExtension,
+                "uniaxial_extension": UniaxialExtension}[kind](rate)
+    schedule_raw = ft.take("schedule", "list", [])
+    ft.finish()
+
+    it = _Table(top.take("integrator", dict), "[integrator]", src)
+    ikind = it.take("kind", str, choices=INTEGRATOR_KINDS)
+    if ikind == "inertial":
+        scheme = it.take("scheme", str, "exponential", choices=INERTIAL_SCHEMES)
+        subunit_mass = it.take("subunit_mass", float, None, lo=0, lo_open=True)
+    else:
+        scheme = "overdamped"
+        for key in ("scheme", "subunit_mass"):
+            if key in it.data:
+                raise it.err(key, "is only used by kind = \"inertial\"")
+        subunit_mass = None
+    dt = it.take("dt", float, lo=0, lo_open=True)
+    strain = it.take("strain", float, lo=0, lo_open=True)
+    it.finish()
+
+    ot = _Table(top.take("output", dict, {}), "[output]", src)
+    interval = ot.take("interval", float, min(strain, 0.1), lo=0, lo_open=True)
+    checkpoint_interval = ot.take("checkpoint_interval", float, max(interval, strain / 20), lo=0, lo_open=True)
+    ot.finish()
+    if dt > interval:
+        raise ScenarioError(f"{src}: [integrator] dt: must not exceed [output] interval ({interval}), got {dt}")
+    if interval > strain:
+        raise ScenarioError(f"{src}: [output] interval: must not exceed [integrator] strain ({strain})")
+    for name, a, b, what in (("[output] interval", interval, dt, "time steps (dt)"),
+                             ("[integrator] strain", strain, interval, "output intervals")):
+        n = round(a / b)
+        if abs(n * b - a) > 1e-9 * a:
+            raise ScenarioError(f"{src}: {name}: {a} must be a whole number of {what} ({b})")
+
+    et = _Table(top.take("engine", dict, {}), "[engine]", src)
+    from .simulation import ENGINES, PLATFORMS
+
+    engine = et.take("name", str, "openmm", choices=ENGINES)
+    platform = et.take("platform", str, "CPU", choices=PLATFORMS)
+    precision = et.take("precision", str, None, choices=("single", "mixed", "double"))
+    et.finish()
+
+    schedule = []
+    for k, item in enumerate(schedule_raw):
+        if (not isinstance(item, list) or len(item) != 2
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in item)):
+            raise ft.err("schedule", f"entry {k} must be [strain, rate], got {item!r}")
+        s, r = float(item[0]), float(item[1])
+        if not (0 < s < strain) or r == 0:
+            raise ft.err("schedule", f"entry {k}: strain must lie in (0, {strain}) and rate be non-zero, got {item!r}")
+        if abs(round(s / dt) * dt - s) > 1e-9 * s:
+            raise ft.err("schedule", f"entry {k}: strain {s} must be a whole number of time steps ({dt})")
+        schedule.append((s, r))
+    if [s for s, _ in schedule] != sorted(s for s, _ in schedule):
+        raise ft.err("schedule", "entries must be in increasing strain")
+
+    plist = top.take("particles", "list", [])
+    top.finish()
+    if not plist:
+        raise ScenarioError(f"{src}: [[particles]]: at least one particle is required")
+    particles = []
+    for k, entry in enumerate(plist):
+        where = f"[[particles]] #{k + 1}"
+        if not isinstance(entry, dict):
+            raise ScenarioError(f"{src}: {where}: must be a table")
+        sp = build_particle(entry, where, src, base)
+        if subunit_mass is not None and "mass" not in entry:
+            sp = sp.with_mass(subunit_mass)
+        particles.append(sp)
+
+    return Scenario(viscosity=viscosity, flow=flow, scheme=scheme, dt=dt, strain=strain, interval=interval,
+                    checkpoint_interval=checkpoint_interval, particles=particles, schedule=schedule,
+                    engine=engine, platform=platform, precision=precision, text=text, source=src)
+
+
+def load_scenario(path) -> Scenario:
+    """Read and validate a scenario file."""
+    p = Path(path)
+    if not p.is_file():
+        raise ScenarioError(f"{p}: no such scenario file")
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{p}: cannot read: {e}") from None
+    return parse_scenario(text, str(p), p.parent)

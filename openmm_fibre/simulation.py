@@ -1,0 +1,189 @@
+"""One simulation of non-interacting particles in an imposed flow, on either engine.
+
+:class:`FibreSimulation` owns the particles, the flow and an engine: the OpenMM engine (System,
+CustomIntegrator and Context on a chosen platform) or the NumPy reference engine. Both expose
+the same small interface (``step``, ``state``, ``strain``, ``set_rate``, ``checkpoint``,
+``restore``), so scenarios, reporters and tests run unchanged on either.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm as mm
+
+from .flows import LinearFlow
+from .integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
+from .reference import ReferenceEngine
+from .stability import TimeStepError, stable_time_step
+from .system import build_system
+
+__all__ = ["FibreSimulation", "OpenMMEngine", "ENGINES", "PLATFORMS"]
+
+ENGINES = ("openmm", "reference")
+PLATFORMS = ("Reference", "CPU", "OpenCL", "CUDA")
+
+
+def _platform(name, precision):
+    names = [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())]
+    if name not in names:
+        raise ValueError(f"OpenMM platform {name!r} is not available here (available: {', '.join(names)})")
+    platform = mm.Platform.getPlatformByName(name)
+    props = {}
+    if name in ("OpenCL", "CUDA"):
+        # Mixed precision keeps positions and the per-DOF updates in double: a small strain
+        # step added to a position of order 100 is lost in single precision.
+        props["Precision"] = precision or "mixed"
+    elif precision not in (None, "double"):
+        raise ValueError(f"platform {name} computes in double precision; precision {precision!r} is not offered")
+    return platform, props
+
+
+class OpenMMEngine:
+    """The OpenMM engine: a Context with a Stokes CustomIntegrator."""
+
+    name = "openmm"
+
+    def __init__(self, psys, flow, viscosity, dt, scheme, platform="CPU", precision=None):
+        radii = psys.layout["radius"]
+        if scheme == "overdamped":
+            self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii)
+        else:
+            self.integrator = InertialStokesIntegrator(dt, flow, viscosity, radii, scheme=scheme)
+        plat, props = _platform(platform, precision)
+        self.context = mm.Context(psys.system, self.integrator, plat, props)
+        self.platform = plat.getName()
+        x = psys.layout["positions"]
+        self.context.setPositions(x)
+        self.context.setVelocities(flow.velocity(x))
+
+    def step(self, n=1):
+        self.integrator.step(int(n))
+
+    def state(self):
+        s = self.context.getState(getPositions=True, getVelocities=True)
+        return (s.getPositions(asNumpy=True).value_in_unit(mm.unit.nanometer),
+                s.getVelocities(asNumpy=True).value_in_unit(mm.unit.nanometer / mm.unit.picosecond))
+
+    def forces(self):
+        s = self.context.getState(getForces=True)
+        return s.getForces(asNumpy=True).value_in_unit(mm.unit.kilojoule_per_mole / mm.unit.nanometer)
+
+    @property
+    def strain(self):
+        return self.integrator.getGlobalVariableByName("strain")
+
+    @property
+    def rate(self):
+        return self.integrator.getGlobalVariableByName("rate")
+
+    def set_rate(self, rate):
+        self.integrator.set_rate(rate)
+
+    def checkpoint(self) -> bytes:
+        return self.context.createCheckpoint()
+
+    def restore(self, data: bytes):
+        self.context.loadCheckpoint(data)
+        self.integrator.sync_step_size()
+
+
+class _ReferenceAdapter(ReferenceEngine):
+    def state(self):
+        return self.x.copy(), self.v.copy()
+
+
+class FibreSimulation:
+    """Particles in a linear flow, integrated by one engine.
+
+    Parameters
+    ----------
+    particles : list of Species
+        Already placed and oriented; they do not interact with each other.
+    flow : LinearFlow
+    viscosity : float
+        Solvent viscosity eta (drag 6 pi eta a per subunit).
+    dt : float
+        Step in strain units.
+    scheme : {"overdamped", "exponential", "trapezoidal"}
+        "overdamped" integrates the inertialess equation; the other two the inertial eq. 5.15
+        with subunit masses from the particles.
+    engine : {"openmm", "reference"}
+    platform : str
+        OpenMM platform name (openmm engine only).
+    precision : str, optional
+        OpenCL/CUDA precision ("mixed" by default, or "double", "single").
+    check_stability : bool
+        Refuse a dt above the linear stability limit (:mod:`openmm_fibre.stability`).
+    """
+
+    def __init__(self, particles, flow: LinearFlow, viscosity, dt, scheme="overdamped", *,
+                 engine="openmm", platform="CPU", precision=None, check_stability=True):
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+        if not (np.isfinite(viscosity) and viscosity > 0):
+            raise ValueError(f"viscosity must be > 0, got {viscosity}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be > 0, got {dt}")
+        self.particles = list(particles)
+        self.flow = flow
+        self.viscosity = float(viscosity)
+        self.dt = float(dt)
+        self.scheme = scheme
+        if check_stability:
+            limit, k = stable_time_step(self.particles, viscosity, scheme, flow.rate)
+            if dt > limit:
+                raise TimeStepError(
+                    f"dt = {dt:.4g} strain is above the stability limit {limit:.4g} of the {scheme} scheme "
+                    f"for particle {k} ({self.particles[k].name}: stiffness, drag 6*pi*eta*a = "
+                    f"{6 * np.pi * viscosity * self.particles[k].radius:.4g}, mass {self.particles[k].mass:.4g}); "
+                    f"use dt <= {limit:.4g}")
+            self.stable_dt = limit
+        self.psys = build_system(self.particles)
+        if engine == "openmm":
+            self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision)
+        else:
+            self.engine = _ReferenceAdapter(self.psys.layout, flow, viscosity, dt, scheme)
+
+    # delegation
+    @property
+    def layout(self):
+        return self.psys.layout
+
+    @property
+    def topology(self):
+        return self.psys.topology
+
+    @property
+    def strain(self) -> float:
+        return self.engine.strain
+
+    @property
+    def engine_name(self) -> str:
+        return self.engine.name
+
+    @property
+    def platform(self) -> str:
+        return self.engine.platform
+
+    def step(self, n=1):
+        self.engine.step(n)
+
+    def state(self):
+        """(positions, velocities), each (N, 3), in one engine query."""
+        return self.engine.state()
+
+    def set_rate(self, rate):
+        """Change the flow rate during a run (negative reverses the flow)."""
+        self.engine.set_rate(rate)
+
+    def run_to(self, strain):
+        """Step until the given strain is reached (to the nearest step)."""
+        n = int(round((strain - self.strain) / self.dt))
+        if n > 0:
+            self.step(n)
+
+    def checkpoint(self) -> bytes:
+        return self.engine.checkpoint()
+
+    def restore(self, data: bytes):
+        self.engine.restore(data)

@@ -1,0 +1,62 @@
+"""Turning particles into an OpenMM System and Topology (an explicit step, STYLE.md rule 2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import openmm as mm
+import openmm.app as app
+
+from .forces import bending_force, bond_force
+from .species import Species, combine
+
+__all__ = ["ParticleSystem", "build_system", "build_topology"]
+
+
+@dataclass(eq=False)
+class ParticleSystem:
+    """An OpenMM System of several particles, with its Topology and global subunit arrays."""
+
+    system: mm.System
+    topology: app.Topology
+    particles: list
+    layout: dict
+
+    @property
+    def n_subunits(self) -> int:
+        return len(self.layout["positions"])
+
+
+def build_topology(particles) -> app.Topology:
+    """One chain, one residue per particle, one atom (element None) per subunit, bonds included
+    so that trajectory readers and DCD writers keep each particle whole."""
+    top = app.Topology()
+    chain = top.addChain("A")
+    for k, p in enumerate(particles):
+        res = top.addResidue((p.name[:3] or "PRT").upper(), chain, id=str(k + 1))
+        atoms = [top.addAtom("S", None, res) for _ in range(p.n_subunits)]
+        seen = set()
+        for i, j in p.bonds:
+            if (i, j) not in seen:
+                seen.add((i, j))
+                top.addBond(atoms[i], atoms[j])
+    return top
+
+
+def build_system(particles) -> ParticleSystem:
+    """An OpenMM System holding the particles' subunits (masses), bonds and bending joints."""
+    particles = list(particles)
+    if not all(isinstance(p, Species) for p in particles):
+        raise TypeError("particles must be openmm_fibre.species.Species objects")
+    layout = combine(particles)
+    system = mm.System()
+    for m in layout["mass"]:
+        system.addParticle(float(m))
+    f = bond_force(layout["bonds"], layout["rest_lengths"], layout["k_bond"])
+    if f.getNumBonds():
+        system.addForce(f)
+    b = bending_force(layout["angles"], layout["rest_angles"], layout["k_angle"])
+    if b is not None:
+        system.addForce(b)
+    return ParticleSystem(system, build_topology(particles), particles, layout)
