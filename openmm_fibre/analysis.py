@@ -19,7 +19,8 @@ def orientation_vector(x, kind="axis", ref=(0, -1)) -> np.ndarray:
     ``kind`` is "axis" (principal, longest axis of the gyration tensor: rods), "normal"
     (shortest axis: plates) or "end_to_end" (from subunit ref[0] to ref[1]: chains). The sign
     is body-fixed: "axis" points from ref[0] towards ref[1]; "normal" along
-    (x[ref[1]] - x[ref[0]]) x (x[ref[2]] - x[ref[0]]).
+    (x[ref[1]] - x[ref[0]]) x (x[ref[2]] - x[ref[0]]). Where the gyration tensor has no distinct
+    principal axis (a cube-like body) that reference vector itself is returned.
     """
     x = np.asarray(x, float)
     if kind == "end_to_end":
@@ -28,14 +29,17 @@ def orientation_vector(x, kind="axis", ref=(0, -1)) -> np.ndarray:
     r = x - x.mean(axis=0)
     w, vecs = np.linalg.eigh(r.T @ r)
     if kind == "axis":
-        v = vecs[:, 2]
-        s = np.dot(v, x[ref[1]] - x[ref[0]])
+        ref_vec = x[ref[1]] - x[ref[0]]
+        v, gap = vecs[:, 2], w[2] - w[1]
     elif kind == "normal":
-        v = vecs[:, 0]
-        s = np.dot(v, np.cross(x[ref[1]] - x[ref[0]], x[ref[2]] - x[ref[0]]))
+        ref_vec = np.cross(x[ref[1]] - x[ref[0]], x[ref[2]] - x[ref[0]])
+        v, gap = vecs[:, 0], w[1] - w[0]
     else:
         raise ValueError(f"unknown orientation kind {kind!r}")
-    return -v if s < 0 else v
+    if gap <= 1e-6 * max(w[2], 1e-300):
+        # No distinct principal axis (a cube, say): the body-fixed reference vector is the axis.
+        return ref_vec / np.linalg.norm(ref_vec)
+    return -v if np.dot(v, ref_vec) < 0 else v
 
 
 # ---------------------------------------------------------------------------- orbits

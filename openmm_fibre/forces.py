@@ -26,8 +26,9 @@ import openmm as mm
 
 __all__ = ["bond_force", "bending_force", "STRAIGHT_TOLERANCE", "BENDING_EXPRESSION"]
 
-# Rest angles within this of pi (radians) are treated as straight joints.
-STRAIGHT_TOLERANCE = 1e-9
+# Rest angles within this of pi (radians) are treated as straight joints: the bent form divides
+# by sin^2 of the rest angle, which rounding makes tiny but non-zero for collinear bonds.
+STRAIGHT_TOLERANCE = 1e-5
 
 BENDING_EXPRESSION = (
     "kb*select(straight, 1 + c, 0.5*(c - c0)^2/s0sq);"

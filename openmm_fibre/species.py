@@ -68,7 +68,8 @@ class Species:
     positions : (n, 3) array
         Subunit centres, in subunit radii.
     bonds : (nb, 2) int array
-        Bonded subunit pairs (0-based, i < j, each pair once).
+        Bonded subunit pairs (0-based). A pair may repeat: each copy is a bond of its own, as the
+        thesis allows to double a bond's rigidity locally (section 5.2.1).
     E, G : (nb,) arrays
         Per-bond extensional and shear moduli E_sim, G_sim (thesis eq. 5.1). The extension
         stiffness is k_e = (pi a / 2) E (eq. 5.9a). G is carried for files and future torsion;
@@ -214,6 +215,12 @@ class Species:
 
     # ------------------------------------------------------------------ copies
     def replace(self, **changes) -> "Species":
+        """A copy with fields changed; new bonds or angles get rest values from the geometry
+        unless given."""
+        if "bonds" in changes and "rest_lengths" not in changes:
+            changes["rest_lengths"] = None
+        if "angles" in changes and "rest_angles" not in changes:
+            changes["rest_angles"] = None
         return dataclasses.replace(self, **changes)
 
     def translated(self, shift) -> "Species":
@@ -249,6 +256,41 @@ class Species:
         if bending_E is not None:
             ch["bending_E"] = np.full(len(self.angles), float(bending_E))
         return self.replace(**ch)
+
+    def with_straight_joints(self, bending_E=None, tol=1e-6) -> "Species":
+        """A copy with a bending joint wherever two bonds of a subunit continue in a straight line.
+
+        The thesis applies bending (eqs. 5.10b-5.12, 5.15) to every bond; here every straight
+        line of bonds through a subunit (a lattice row, a rod's edge) becomes a chain with the
+        conservative bending joint of :mod:`openmm_fibre.forces`, stiffness k_b = (pi a^3 / 8) E
+        per joint (``bending_E`` default: the mean E of the two bonds). Joints already present
+        are kept, not duplicated.
+        """
+        have = {(int(a), int(b), int(c)) for a, b, c in self.angles} | {(int(c), int(b), int(a)) for a, b, c in self.angles}
+        nbrs = [[] for _ in range(self.n_subunits)]
+        for k, (i, j) in enumerate(self.bonds):
+            nbrs[i].append((j, k))
+            nbrs[j].append((i, k))
+        new, newE = [], []
+        for j, lst in enumerate(nbrs):
+            for a in range(len(lst)):
+                for b in range(a + 1, len(lst)):
+                    (i, ka), (k, kb) = lst[a], lst[b]
+                    if i == k or (i, j, k) in have:
+                        continue
+                    u = self.positions[i] - self.positions[j]
+                    w = self.positions[k] - self.positions[j]
+                    c = np.dot(u, w) / (np.linalg.norm(u) * np.linalg.norm(w))
+                    if c < -1.0 + tol:
+                        new.append((i, j, k))
+                        have.update({(i, j, k), (k, j, i)})
+                        newE.append(0.5 * (self.E[ka] + self.E[kb]) if bending_E is None else float(bending_E))
+        if not new:
+            return self
+        angles = np.concatenate([self.angles, np.array(new, dtype=np.int64)])
+        bE = np.concatenate([self.bending_E, np.array(newE)])
+        rest = np.concatenate([self.rest_angles, np.full(len(new), np.pi)])
+        return self.replace(angles=angles, bending_E=bE, rest_angles=rest)
 
     def without_bending(self) -> "Species":
         """A copy with no bending terms (a limp thread)."""
