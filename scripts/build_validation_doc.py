@@ -1,0 +1,51 @@
+"""Assemble docs/VALIDATION.md from the sections the validation scripts write.
+
+Each script in scripts/ writes its own section (docs/validation/NAME.md, with the numbers it
+measured and the command that reproduces them); this script only concatenates them in order.
+
+    python3 scripts/build_validation_doc.py
+"""
+
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+ORDER = ["rods", "plate", "hinch"]
+
+HEADER = """# Validation against the thesis
+
+Every number below is produced by a script in `scripts/`; each section names its command.
+Regenerate this file with `python3 scripts/build_validation_doc.py` after running them.
+
+The core engine has **no hydrodynamic interaction between subunits** (the Oseen wake, thesis eqs.
+5.7-5.8, and lubrication, 5.13-5.14, belong to the next milestone). Its results therefore compare
+with the thesis's *free-draining* runs, "without long-range hydrodynamic interaction" (the open
+circles of Figs. 5.9 and 5.12). Results that need the wake: the thesis's default (filled-circle)
+periods of Fig. 5.9, on average 15.1 % longer than free-draining, and the refined shape factor
+lambda_corr = 0.7124 fitted to them (Fig. 5.10); the slightly better spin prediction at low aspect
+ratio of Fig. 5.12; the CPU cost comparison of Fig. 5.13. Everything else in chapter 5 (orbits,
+spin, the Hinch thread, plate orbits and their Reynolds-number drift, the other shapes) the thesis
+itself computed or argued to be essentially unchanged without the wake.
+
+Conventions used throughout: shear flow along x, gradient along y, vorticity along z, rate 1;
+time in strain. Re = rho |v| a / eta with rho = m / (4/3 pi a^3); the thesis's tabulated Re_max
+values are 1/3 of this convention (both are given). The orbit constant C is eq. 2.4 evaluated with
+each particle's free-draining equivalent aspect ratio.
+
+"""
+
+
+def main():
+    parts = [HEADER]
+    names = ORDER + sorted(p.stem for p in (DOCS / "validation").glob("*.md") if p.stem not in ORDER)
+    for name in names:
+        p = DOCS / "validation" / f"{name}.md"
+        if p.is_file():
+            parts.append(p.read_text().strip() + "\n\n")
+        else:
+            parts.append(f"## {name}\n\n*Not yet produced: run `python3 scripts/validate_{name}.py`.*\n\n")
+    (DOCS / "VALIDATION.md").write_text("".join(parts))
+    print(f"wrote {DOCS / 'VALIDATION.md'}")
+
+
+if __name__ == "__main__":
+    main()
