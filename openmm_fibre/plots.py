@@ -16,6 +16,26 @@ from .output import read_observables  # noqa: E402
 MAX_LINES = 12
 
 
+def _jeffery_curves(d, show):
+    """Jeffery's equation (2.2) from each particle's initial orientation, with its free-draining
+    aspect ratio: the orbit a rigid copy would follow (only for a steady flow)."""
+    from .theory import integrate_jeffery
+
+    attrs = d["attrs"]
+    if "flow_unit_gradient" not in attrs or json.loads(attrs.get("flow_schedule", "[]")):
+        return {}
+    K = np.asarray(attrs["flow_unit_gradient"]) * float(attrs["flow_rate"])
+    ratios = np.asarray(attrs["orbit_aspect_ratio"], float)
+    s = d["strain"]
+    if len(s) < 2:
+        return {}
+    out = {}
+    for k in show:
+        if np.isfinite(ratios[k]):
+            out[k] = integrate_jeffery(d["orientation"][0, k], s[-1], K, ratios[k], t_eval=s)
+    return out
+
+
 def plot_run(folder) -> list[Path]:
     """Write orientation.png, orbit.png and orbit_constant.png into ``folder``; return their paths."""
     folder = Path(folder)
@@ -27,14 +47,17 @@ def plot_run(folder) -> list[Path]:
     label = lambda k: f"{k}: {names[k]}" if k < len(names) else str(k)  # noqa: E731
     paths = []
 
+    theory = _jeffery_curves(d, show)
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 6.5))
     for c, ax in enumerate(axes):
         for k in show:
-            ax.plot(s, P[:, k, c], lw=0.9, label=label(k) if c == 0 else None)
+            line, = ax.plot(s, P[:, k, c], lw=0.9, label=label(k) if c == 0 else None)
+            if k in theory:
+                ax.plot(theory[k][0], theory[k][1][:, c], ls=":", lw=0.9, color=line.get_color())
         ax.set_ylabel(f"$P_{'xyz'[c]}$")
         ax.set_ylim(-1.05, 1.05)
     axes[-1].set_xlabel("strain $\\gamma$")
-    axes[0].set_title("Particle orientation")
+    axes[0].set_title("Particle orientation" + (" (dotted: Jeffery, eq. 2.2, rigid free-draining a_e)" if theory else ""))
     if n > 1:
         axes[0].legend(fontsize=7, ncol=3, loc="upper right")
     fig.tight_layout()

@@ -108,6 +108,9 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         "orbit_aspect_ratio": [p.effective_aspect_ratio for p in scenario.particles],
         "aspect_ratio": [np.nan if p.aspect_ratio is None else p.aspect_ratio for p in scenario.particles],
         "subunit_mass": [p.mass for p in scenario.particles],
+        "flow_unit_gradient": scenario.flow.unit_gradient,
+        "flow_rate": scenario.flow.rate,
+        "flow_schedule": json.dumps(scenario.schedule),
         "complete": False,
     }
 
