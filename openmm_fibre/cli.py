@@ -100,7 +100,8 @@ def build_parser():
     r.add_argument("config", help="scenario file (.toml)")
     r.add_argument("--output", "-o", required=True, help="output folder")
     r.add_argument("--engine", choices=("openmm", "reference"), help="override the scenario's engine")
-    r.add_argument("--platform", choices=("Reference", "CPU", "OpenCL", "CUDA"), help="OpenMM platform")
+    r.add_argument("--platform", choices=("auto", "Reference", "CPU", "OpenCL", "CUDA"),
+                   help="OpenMM platform (auto: the fastest for the forces present)")
     r.add_argument("--resume", action="store_true", help="continue from the folder's last checkpoint")
     r.add_argument("--overwrite", action="store_true", help="replace a run already in the folder")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")

@@ -44,7 +44,7 @@ class Scenario:
     particles: list
     schedule: list = field(default_factory=list)  # [(strain, rate)] rate changes
     engine: str = "openmm"
-    platform: str = "CPU"
+    platform: str = "auto"
     precision: str | None = None
     text: str = ""
     source: str = "<string>"
@@ -262,7 +262,7 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
     from .simulation import ENGINES, PLATFORMS
 
     engine = et.take("name", str, "openmm", choices=ENGINES)
-    platform = et.take("platform", str, "CPU", choices=PLATFORMS)
+    platform = et.take("platform", str, "auto", choices=PLATFORMS)
     precision = et.take("precision", str, None, choices=("single", "mixed", "double"))
     et.finish()
 

@@ -20,7 +20,19 @@ from .system import build_system
 __all__ = ["FibreSimulation", "OpenMMEngine", "ENGINES", "PLATFORMS"]
 
 ENGINES = ("openmm", "reference")
-PLATFORMS = ("Reference", "CPU", "OpenCL", "CUDA")
+PLATFORMS = ("auto", "Reference", "CPU", "OpenCL", "CUDA")
+
+
+def choose_platform(system) -> str:
+    """The platform "auto" stands for: Reference while the System has only bonded forces.
+
+    On the CPU platform a CustomIntegrator and bonded forces run the same single-threaded
+    Reference code with more overhead (docs/PERFORMANCE.md measures it 1.5-2.5x slower below
+    ~3,000 subunits); its own speed is in nonbonded (pair) forces.
+    """
+    bonded = (mm.HarmonicBondForce, mm.CustomCompoundBondForce, mm.HarmonicAngleForce, mm.CustomBondForce)
+    forces = [system.getForce(i) for i in range(system.getNumForces())]
+    return "Reference" if all(isinstance(f, bonded) for f in forces) else "CPU"
 
 
 def _platform(name, precision):
@@ -43,12 +55,14 @@ class OpenMMEngine:
 
     name = "openmm"
 
-    def __init__(self, psys, flow, viscosity, dt, scheme, platform="CPU", precision=None):
+    def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None):
         radii = psys.layout["radius"]
         if scheme == "overdamped":
             self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii)
         else:
             self.integrator = InertialStokesIntegrator(dt, flow, viscosity, radii, scheme=scheme)
+        if platform == "auto":
+            platform = choose_platform(psys.system)
         plat, props = _platform(platform, precision)
         self.context = mm.Context(psys.system, self.integrator, plat, props)
         self.platform = plat.getName()
@@ -109,7 +123,7 @@ class FibreSimulation:
         with subunit masses from the particles.
     engine : {"openmm", "reference"}
     platform : str
-        OpenMM platform name (openmm engine only).
+        OpenMM platform name (openmm engine only), or "auto" (:func:`choose_platform`).
     precision : str, optional
         OpenCL/CUDA precision ("mixed" by default, or "double", "single").
     check_stability : bool
@@ -117,7 +131,7 @@ class FibreSimulation:
     """
 
     def __init__(self, particles, flow: LinearFlow, viscosity, dt, scheme="overdamped", *,
-                 engine="openmm", platform="CPU", precision=None, check_stability=True):
+                 engine="openmm", platform="auto", precision=None, check_stability=True):
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         if not (np.isfinite(viscosity) and viscosity > 0):
