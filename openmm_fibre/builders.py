@@ -282,17 +282,38 @@ def twisted_rod(*, levels: int = 21, side: float = 3.0, level_height: float = 3.
 
 
 # ---------------------------------------------------------------------------- plates
-def _plate(b, args, nx, ny, layers, spacing, E, G, mass, radius, aspect):
+def _second_row_bonds(ijk):
+    """Pairs two pitches apart along a lattice row (x or y), in one layer or adjacent layers."""
+    index = {tuple(v): n for n, v in enumerate(ijk)}
+    pairs = []
+    for n, (i, j, k) in enumerate(ijk):
+        for di, dj in ((2, 0), (0, 2)):
+            for dk in (-1, 0, 1):
+                m = index.get((i + di, j + dj, k + dk))
+                if m is not None:
+                    pairs.append((min(n, m), max(n, m)))
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
+def _plate(b, args, nx, ny, layers, spacing, E, G, mass, radius, aspect, bracing):
+    if bracing not in (1, 2):
+        raise ValueError(f"{b}: bracing={bracing!r} is invalid; bracing must be 1 or 2")
     nx = _int(b, "nx", nx, 2)
     ny = _int(b, "ny", ny, 2)
     # One layer is flat, hence floppy out of plane with extension-only bonds.
     layers = _int(b, "layers", layers, 2)
+    if bracing == 2 and layers > 2:
+        raise ValueError(f"{b}: bracing=2 with layers={layers} would give a subunit 38 bonds, more than the "
+                         "30 of the primitive format; use bracing = 1 for plates of more than two layers")
     spacing = _real(b, "spacing", spacing, 0.0)
     E, G, mass, radius = _common(b, E, G, mass, radius)
     k, j, i = np.meshgrid(np.arange(layers), np.arange(ny), np.arange(nx), indexing="ij")
     pos = spacing * np.stack([i, j, k], axis=-1).reshape(-1, 3).astype(float)
     _check_no_overlap(b, pos, {"spacing": spacing})
     bonds = _lattice_bonds(pos, spacing)
+    if bracing == 2:
+        ijk = np.stack([i, j, k], axis=-1).reshape(-1, 3)
+        bonds = np.concatenate([bonds, _second_row_bonds(ijk)])
     # Corners (0,0), (nx-1,0), (0,ny-1) of the bottom layer: (b - a) x (c - a) is +z.
     ref = (0, nx - 1, (ny - 1) * nx)
     ar = (layers - 1) / (max(nx, ny) - 1) if aspect else None
@@ -302,13 +323,19 @@ def _plate(b, args, nx, ny, layers, spacing, E, G, mass, radius, aspect):
 
 def plate(*, nx: int = 10, ny: int = 10, layers: int = 2, spacing: float = 2.0,
           E: float = 5000.0, G: float = 5000.0, mass: float = 1.0,
-          radius: float = 1.0) -> Species:
+          radius: float = 1.0, bracing: int = 2) -> Species:
     """The square plate of thesis Fig. 5.17 (left): a cross-braced simple-cubic slab.
 
     nx*ny*layers subunits on a simple-cubic lattice of pitch ``spacing`` (2: touching), edges
-    along x and y, normal along z. Every pair within spacing*sqrt(3) is bonded (nearest,
-    face-diagonal and body-diagonal neighbours), a fully cross-braced, rigid spaceframe; no
-    subunit has more than 26 bonds.
+    along x and y, normal along z. ``bracing = 1``: every pair within spacing*sqrt(3) is bonded
+    (nearest, face-diagonal and body-diagonal neighbours), a cross-braced, rigid spaceframe.
+    ``bracing = 2`` (default) adds the pairs two pitches apart along the x and y rows, in the
+    same layer and across adjacent layers: 25 bonds per interior subunit of a two-layer plate,
+    within the thesis's 30 (eq. 5.1). The thesis does not give its plate's bond pattern; with
+    ``bracing = 1`` the elastic 10 x 10 x 2 plate at E = 5000, eta = 10 is soft enough in bending
+    that its orbit constant drifts about 8 % in two orbits, with ``bracing = 2`` under 5 %
+    (``docs/validation/plate.md``). Plates of more than two layers need ``bracing = 1`` to stay
+    within 30 bonds.
 
     Parameters
     ----------
@@ -322,6 +349,8 @@ def plate(*, nx: int = 10, ny: int = 10, layers: int = 2, spacing: float = 2.0,
         Bond moduli E_sim, G_sim (thesis: 5000).
     mass, radius : float
         Subunit mass m and radius a; positions are scaled by ``radius``.
+    bracing : int
+        1 (nearest shells) or 2 (also second neighbours along the rows), see above.
 
     Returns
     -------
@@ -331,19 +360,20 @@ def plate(*, nx: int = 10, ny: int = 10, layers: int = 2, spacing: float = 2.0,
         centres: 1/9 for the 200-subunit 10 x 10 x 2 plate.
     """
     args = dict(locals())
-    return _plate("plate", args, nx, ny, layers, spacing, E, G, mass, radius, aspect=True)
+    return _plate("plate", args, nx, ny, layers, spacing, E, G, mass, radius, aspect=True, bracing=bracing)
 
 
 def rectangle(*, nx: int = 10, ny: int = 5, layers: int = 2, spacing: float = 2.0,
               E: float = 5000.0, G: float = 5000.0, mass: float = 1.0,
-              radius: float = 1.0) -> Species:
+              radius: float = 1.0, bracing: int = 2) -> Species:
     """The rectangular plate of thesis Fig. 5.17 (right): :func:`plate` with 10 x 5 x 2.
 
     Parameters are those of :func:`plate`. The particle is not axisymmetric, so
     ``aspect_ratio`` is None; the orientation is the plate normal (+z).
     """
     args = dict(locals())
-    return _plate("rectangle", args, nx, ny, layers, spacing, E, G, mass, radius, aspect=False)
+    return _plate("rectangle", args, nx, ny, layers, spacing, E, G, mass, radius, aspect=False,
+                  bracing=bracing)
 
 
 # ---------------------------------------------------------------------------- torus

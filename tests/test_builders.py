@@ -191,9 +191,13 @@ def test_plate_fig_5_17():
     x = sp.positions
     assert np.ptp(x[:, 0]) == pytest.approx(18.0) and np.ptp(x[:, 1]) == pytest.approx(18.0)
     assert np.ptp(x[:, 2]) == pytest.approx(2.0)
-    # Cross-braced simple cubic: 6 + 12 + 8 neighbours in the bulk, bond lengths 2, 2r2, 2r3.
+    # Cross-braced simple cubic: 6 + 12 + 8 neighbours in the bulk, bond lengths 2, 2r2, 2r3,
+    # and (bracing 2) second neighbours along the rows, 4 and 2r5 across the layers.
     lengths = np.unique(sp.rest_lengths.round(9))
-    np.testing.assert_allclose(lengths, [2.0, 2 * math.sqrt(2), 2 * math.sqrt(3)])
+    np.testing.assert_allclose(lengths, [2.0, 2 * math.sqrt(2), 2 * math.sqrt(3), 4.0, 2 * math.sqrt(5)])
+    np.testing.assert_allclose(np.unique(plate(bracing=1).rest_lengths.round(9)),
+                               [2.0, 2 * math.sqrt(2), 2 * math.sqrt(3)])
+    assert np.bincount(sp.bonds.ravel()).max() == 25
     np.testing.assert_allclose(sp.orientation(), [0, 0, 1], atol=1e-12)
     n = np.array([np.sin(np.radians(60)), 0.0, np.cos(np.radians(60))])
     np.testing.assert_allclose(sp.oriented(n).orientation(), n, atol=1e-9)
@@ -209,7 +213,6 @@ def test_rectangle_fig_5_17_right():
 
 def test_plate_bond_count_matches_lattice_formula():
     nx, ny, nz = 4, 3, 2
-    sp = plate(nx=nx, ny=ny, layers=nz)
     # Neighbour offsets (dx, dy, dz) with |d| <= sqrt(3), counted once.
     count = 0
     for dx in range(-1, 2):
@@ -217,7 +220,10 @@ def test_plate_bond_count_matches_lattice_formula():
             for dz in range(-1, 2):
                 if (dx, dy, dz) > (0, 0, 0):
                     count += (nx - abs(dx)) * (ny - abs(dy)) * (nz - abs(dz))
-    assert len(sp.bonds) == count
+    assert len(plate(nx=nx, ny=ny, layers=nz, bracing=1).bonds) == count
+    # bracing 2: offsets (2, 0, dz) and (0, 2, dz), dz in -1, 0, 1
+    rows = (nx - 2) * ny + nx * (ny - 2)
+    assert len(plate(nx=nx, ny=ny, layers=nz).bonds) == count + rows * (nz + 2 * (nz - 1))
 
 
 # ---------------------------------------------------------------------------- torus

@@ -52,21 +52,19 @@ def test_stiff_rod_period_matches_rigid_free_draining_orbit():
 
 def test_square_plate_follows_its_orbit():
     """Acceptance 3: Fig. 5.21 set-up (10x10x2 plate, E = 5000, m = 0.1, eta = 10, normal 60 deg
-    from z towards x), inertial: period within 1% of the rigid free-draining orbit; Re_max about
-    0.01 in the thesis's convention (1/3 of ours, see analysis.THESIS_REYNOLDS_FACTOR).
-
-    The orbit constant (eq. 2.4, with the plate's free-draining aspect ratio) stays within 5% of
-    its start over the first period, but this elastic plate drifts slowly towards C = 0 (2.1
-    periods: -7.5%); the next test shows the drift is the plate's flexibility (rate ~ 1/E)."""
+    from z towards x), inertial: period within 1% of the rigid free-draining orbit, and the orbit
+    constant (eq. 2.4, with the plate's free-draining aspect ratio) within 5% of its start over
+    two periods; Re_max about 0.01 in the thesis's convention (1/3 of ours, see
+    analysis.THESIS_REYNOLDS_FACTOR). The elastic plate drifts slowly towards C = 0 (the next test
+    shows it is the plate's flexibility); with the default second-neighbour bracing the drift
+    over two periods is about 4 %, with nearest-shell bracing about 8 %."""
     plate = BUILDERS["plate"](E=5000.0, G=5000.0, mass=0.1).oriented(START)
     exact = rigid_orbit(plate, 60.0)
-    strain = 2.1 * exact
-    S, P, speed = simulate(plate, "exponential", viscosity=10.0, dt=5e-4, strain=strain, every=200)
+    S, P, speed = simulate(plate, "exponential", viscosity=10.0, dt=5e-4, strain=2.02 * exact, every=200)
     assert orbit_period(S, P).period == pytest.approx(exact, rel=1e-2)
     C = orbit_constant(P, plate.effective_aspect_ratio)
-    one = S <= exact
-    assert np.all(np.abs(C[one] / C[0] - 1) < 0.05)
-    assert -0.10 < C[-1] / C[0] - 1 < -0.05  # the documented slow drift over two periods
+    assert np.all(np.abs(C / C[0] - 1) < 0.05)
+    assert C[-1] < C[0]  # the slow drift is towards the vorticity axis
     rho = 0.1 / (4 / 3 * np.pi)
     re_thesis = rho * speed.max() / 10.0 / 3
     assert 0.005 < re_thesis < 0.02

@@ -42,7 +42,7 @@ def test_straight_joints_follow_lattice_lines():
     interior point of each lattice line (x rows, y rows, in-plane diagonals)."""
     chain = BUILDERS["chain"](n=7, bending=False)
     assert len(chain.with_straight_joints().angles) == 5
-    plate = BUILDERS["plate"]().with_straight_joints()
+    plate = BUILDERS["plate"](bracing=1).with_straight_joints()
     # per layer: x and y rows 2 * 10 * 8, the two diagonal directions 2 * 8 * 8; two layers
     assert len(plate.angles) == 2 * (2 * 10 * 8 + 2 * 8 * 8)
     np.testing.assert_allclose(plate.rest_angles, np.pi)
