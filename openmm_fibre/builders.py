@@ -60,12 +60,17 @@ def _fail(builder, name, value, valid):
     raise ValueError(f"{builder}: {name}={value!r} is invalid; {name} must be {valid}")
 
 
+# A bound on any count argument, so a typo cannot ask for billions of subunits.
+MAX_COUNT = 100_000
+
+
 def _int(builder, name, value, lo, hi=None):
+    hi = MAX_COUNT if hi is None else hi
     ok = isinstance(value, Integral) and not isinstance(value, bool)
     if not ok and isinstance(value, Real) and not isinstance(value, bool):
         ok = math.isfinite(value) and float(value).is_integer()
     if not ok or value < lo or (hi is not None and value > hi):
-        valid = f"an integer >= {lo}" if hi is None else f"an integer in {lo}..{hi}"
+        valid = f"an integer in {lo}..{hi}"
         _fail(builder, name, value, valid)
     return int(value)
 

@@ -67,6 +67,9 @@ def _dcd_layout(path):
 def truncate_dcd(path, n_frames):
     """Cut a DCD file back to its first ``n_frames`` frames (and fix the frame count)."""
     header, frame, _ = _dcd_layout(path)
+    have = (Path(path).stat().st_size - header) // frame
+    if have < n_frames:
+        raise ValueError(f"{path}: holds {have} frames, fewer than the {n_frames} its checkpoint expects")
     with open(path, "r+b") as f:
         f.truncate(header + n_frames * frame)
         f.seek(8)
@@ -119,6 +122,9 @@ class ObservablesWriter:
         else:
             with h5py.File(self.path, "a") as f:
                 for name in ("strain",) + tuple(OBSERVABLE_SHAPES):
+                    if name not in f or f[name].shape[0] < keep_frames:
+                        raise ValueError(f"{self.path}: dataset {name!r} is missing or shorter than the "
+                                         f"{keep_frames} frames its checkpoint expects")
                     f[name].resize(keep_frames, axis=0)
 
     def add(self, strain, obs):

@@ -1,12 +1,14 @@
 """The reference engine: the same equations as the OpenMM engine, written independently in NumPy.
 
 It shares no force or integrator code with :mod:`openmm_fibre.forces` and
-:mod:`openmm_fibre.integrators`; only the particle data and the flow definition are common. The
-two engines therefore check each other (tests require agreement to 1e-8 relative), and this one
-is the baseline of every performance figure.
+:mod:`openmm_fibre.integrators` (only the particle data, the flow definition and the rule that
+says which joints count as straight are common). The two engines therefore check each other
+(tests require agreement to 1e-8 relative), and this one is the baseline of every performance
+figure.
 
-Bending here is differentiated through the dot-product form cos theta = b1.b2 / (|b1| |b2|);
-the OpenMM force uses the law of cosines on three distances. Both give the same potential.
+Bending here is differentiated through the dot-product form cos theta = b1.b2 / (|b1| |b2|)
+(and theta = atan2(|b1 x b2|, b1.b2) for bent joints); the OpenMM forces use the law of cosines on
+three distances and OpenMM's own angle(). Both give the same potentials.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .flows import LinearFlow
-from .forces import bending_parameters
+from .forces import is_straight
 
 __all__ = ["ReferenceEngine", "reference_forces"]
 
@@ -41,9 +43,8 @@ class _ForceField:
         ang = np.asarray(angles).reshape(-1, 3)[keep]
         self.a1, self.a2, self.a3 = ang.T if len(ang) else (np.zeros(0, int),) * 3
         self.ka = np.asarray(k_angle, float)[keep]
-        straight, c0, s0sq = bending_parameters(np.asarray(rest_angles, float)[keep])
-        self.straight = straight.astype(bool)
-        self.c0, self.s0sq = c0, s0sq
+        self.theta0 = np.asarray(rest_angles, float)[keep]
+        self.straight = is_straight(self.theta0)
         na = len(self.a1)
         rows = np.r_[self.a1, self.a2, self.a3]
         cols = np.r_[np.arange(na), np.arange(na) + na, np.arange(na) + 2 * na]
@@ -63,8 +64,15 @@ class _ForceField:
             b2 = x[self.a3] - x[self.a2]
             l1 = np.sqrt(np.einsum("ij,ij->i", b1, b1))
             l2 = np.sqrt(np.einsum("ij,ij->i", b2, b2))
-            c = np.einsum("ij,ij->i", b1, b2) / (l1 * l2)
-            dUdc = np.where(self.straight, self.ka, self.ka * (c - self.c0) / self.s0sq)
+            dot = np.einsum("ij,ij->i", b1, b2)
+            c = dot / (l1 * l2)
+            # dU/dc: k_b for U = k_b (1 + c); for U = k_b (theta - theta0)^2 / 2 it is
+            # -k_b (theta - theta0) / sin(theta), sin(theta) from the cross product for accuracy.
+            sin = np.linalg.norm(np.cross(b1, b2), axis=1) / (l1 * l2)
+            theta = np.arctan2(sin, c)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                bent = -self.ka * (theta - self.theta0) / sin
+            dUdc = np.where(self.straight, self.ka, bent)
             g1 = b2 / (l1 * l2)[:, None] - (c / l1**2)[:, None] * b1
             g3 = b1 / (l1 * l2)[:, None] - (c / l2**2)[:, None] * b2
             F1 = -dUdc[:, None] * g1
@@ -80,8 +88,10 @@ class _ForceField:
         if len(self.a1):
             b1 = x[self.a1] - x[self.a2]
             b2 = x[self.a3] - x[self.a2]
-            c = np.einsum("ij,ij->i", b1, b2) / (np.linalg.norm(b1, axis=1) * np.linalg.norm(b2, axis=1))
-            e += np.sum(np.where(self.straight, self.ka * (1 + c), 0.5 * self.ka * (c - self.c0) ** 2 / self.s0sq))
+            l12 = np.linalg.norm(b1, axis=1) * np.linalg.norm(b2, axis=1)
+            c = np.einsum("ij,ij->i", b1, b2) / l12
+            theta = np.arctan2(np.linalg.norm(np.cross(b1, b2), axis=1) / l12, c)
+            e += np.sum(np.where(self.straight, self.ka * (1 + c), 0.5 * self.ka * (theta - self.theta0) ** 2))
         return e
 
 

@@ -42,12 +42,15 @@ class RunResult:
     platform: str
 
 
-def _check_frame(obs, x, offsets, sizes, strain, particles):
+def _check_finite(x, offsets, strain, particles):
     bad = ~np.all(np.isfinite(x), axis=1)
     if bad.any():
         k = int(np.searchsorted(offsets, np.flatnonzero(bad)[0], side="right") - 1)
         raise SimulationBlowUp(f"run blew up at strain {strain:.6g}: particle {k} ({particles[k].name}) "
                                "has non-finite positions (time step too large?)")
+
+
+def _check_frame(obs, x, offsets, sizes, strain, particles):
     bs = obs["bond_strain_max"]
     if np.any(bs > BOND_STRAIN_LIMIT):
         k = int(np.argmax(bs))
@@ -94,7 +97,13 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         out.mkdir(parents=True, exist_ok=True)
 
     sim = FibreSimulation(scenario.particles, scenario.flow, scenario.viscosity, scenario.dt, scenario.scheme,
-                          engine=engine, platform=platform, precision=scenario.precision)
+                          engine=engine, platform=platform, precision=scenario.precision,
+                          rates=[r for _, r in scenario.schedule])
+    if overwrite and not resume:
+        # A stale checkpoint beside a new scenario.toml must never be resumed.
+        for name in FILES:
+            if paths[name].exists():
+                paths[name].unlink()
     layout = sim.layout
     offsets = layout["offsets"]
     sizes = np.array([max(2.0 * p.radius, np.ptp(p.positions, axis=0).max()) for p in scenario.particles])
@@ -115,7 +124,10 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     }
 
     if resume:
-        data, meta = load_checkpoint(paths["checkpoint.npz"])
+        try:
+            data, meta = load_checkpoint(paths["checkpoint.npz"])
+        except Exception as e:  # a damaged file: say so on one line
+            raise RunError(f"{paths['checkpoint.npz']}: cannot read the checkpoint ({e})") from None
         if meta["engine"] != sim.engine_name or meta["platform"] != sim.platform:
             raise RunError(f"{out}: the run was started on {meta['engine']}/{meta['platform']}; "
                            f"resume it on the same engine and platform, not {sim.engine_name}/{sim.platform}")
@@ -164,6 +176,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
             frame += 1
             written += 1
             x, v = sim.state()
+            _check_finite(x, offsets, sim.strain, scenario.particles)
             obs = observe(x, v)
             _check_frame(obs, x, offsets, sizes, sim.strain, scenario.particles)
             traj.write(x)
@@ -172,8 +185,8 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
                 checkpoint()
             el = time.perf_counter() - t0
             bar.update(sim.strain, steps_run / el if el > 0 else None)
-    except SimulationBlowUp:
-        # Keep every frame written before the failure.
+    except BaseException:
+        # Keep every frame written before the failure, in both files alike.
         obsw.flush()
         traj.flush()
         raise

@@ -24,6 +24,7 @@ _MISSING = object()
 FLOW_KINDS = ("shear", "planar_extension", "uniaxial_extension", "gradient")
 INTEGRATOR_KINDS = ("inertial", "overdamped")
 INERTIAL_SCHEMES = ("exponential", "trapezoidal")
+MAX_COUNT = 1e12  # steps per frame or frames per run: beyond this a number is surely a typo
 
 
 class ScenarioError(ValueError):
@@ -101,9 +102,13 @@ def _coerce(v, kind, err):
     if kind is float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise err(f"must be a number, got {v!r}")
-        if not math.isfinite(v):
+        try:
+            fv = float(v)
+        except OverflowError:
+            raise err(f"is too large, got {v!r}") from None
+        if not math.isfinite(fv):
             raise err(f"must be finite, got {v!r}")
-        return float(v)
+        return fv
     if kind is int:
         if isinstance(v, bool) or not isinstance(v, int):
             raise err(f"must be an integer, got {v!r}")
@@ -246,7 +251,8 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
 
     ot = _Table(top.take("output", dict, {}), "[output]", src)
     interval = ot.take("interval", float, min(strain, 0.1), lo=0, lo_open=True)
-    checkpoint_interval = ot.take("checkpoint_interval", float, max(interval, strain / 20), lo=0, lo_open=True)
+    default_ck = max(1, round(strain / 20 / interval)) * interval if interval > 0 else interval
+    checkpoint_interval = ot.take("checkpoint_interval", float, default_ck, lo=0, lo_open=True)
     ot.finish()
     if dt > interval:
         raise ScenarioError(f"{src}: [integrator] dt: must not exceed [output] interval ({interval}), got {dt}")
@@ -254,9 +260,16 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
         raise ScenarioError(f"{src}: [output] interval: must not exceed [integrator] strain ({strain})")
     for name, a, b, what in (("[output] interval", interval, dt, "time steps (dt)"),
                              ("[integrator] strain", strain, interval, "output intervals")):
-        n = round(a / b)
+        ratio = a / b
+        if not math.isfinite(ratio) or ratio > MAX_COUNT:
+            raise ScenarioError(f"{src}: {name}: {a} / {b} = {ratio:.3g} {what}, more than the {MAX_COUNT:.0e} allowed")
+        n = round(ratio)
         if abs(n * b - a) > 1e-9 * a:
             raise ScenarioError(f"{src}: {name}: {a} must be a whole number of {what} ({b})")
+    ratio = checkpoint_interval / interval
+    if abs(round(ratio) - ratio) > 1e-9 * ratio or round(ratio) < 1:
+        raise ScenarioError(f"{src}: [output] checkpoint_interval: {checkpoint_interval} must be a whole number "
+                            f"(>= 1) of output intervals ({interval})")
 
     et = _Table(top.take("engine", dict, {}), "[engine]", src)
     from .simulation import ENGINES, PLATFORMS
@@ -272,13 +285,13 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
                 or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in item)):
             raise ft.err("schedule", f"entry {k} must be [strain, rate], got {item!r}")
         s, r = float(item[0]), float(item[1])
-        if not (0 < s < strain) or r == 0:
+        if not (0 < s < strain) or r == 0 or not math.isfinite(r):
             raise ft.err("schedule", f"entry {k}: strain must lie in (0, {strain}) and rate be non-zero, got {item!r}")
         if abs(round(s / dt) * dt - s) > 1e-9 * s:
             raise ft.err("schedule", f"entry {k}: strain {s} must be a whole number of time steps ({dt})")
         schedule.append((s, r))
-    if [s for s, _ in schedule] != sorted(s for s, _ in schedule):
-        raise ft.err("schedule", "entries must be in increasing strain")
+    if any(b[0] <= a[0] for a, b in zip(schedule, schedule[1:])):
+        raise ft.err("schedule", "entries must be in strictly increasing strain")
 
     plist = top.take("particles", "list", [])
     top.finish()

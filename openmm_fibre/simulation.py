@@ -127,11 +127,16 @@ class FibreSimulation:
     precision : str, optional
         OpenCL/CUDA precision ("mixed" by default, or "double", "single").
     check_stability : bool
-        Refuse a dt above the linear stability limit (:mod:`openmm_fibre.stability`).
+        Refuse a dt above the linear stability limit (:mod:`openmm_fibre.stability`), at the
+        smallest |rate| among ``flow.rate`` and ``rates`` (later rates the run will use: a step
+        of dt strain is dt / |rate| in time), and refuse later :meth:`set_rate` calls that would
+        exceed it.
+    rates : sequence of float
+        Other flow rates this run will switch to.
     """
 
     def __init__(self, particles, flow: LinearFlow, viscosity, dt, scheme="overdamped", *,
-                 engine="openmm", platform="auto", precision=None, check_stability=True):
+                 engine="openmm", platform="auto", precision=None, check_stability=True, rates=()):
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         if not (np.isfinite(viscosity) and viscosity > 0):
@@ -143,11 +148,15 @@ class FibreSimulation:
         self.viscosity = float(viscosity)
         self.dt = float(dt)
         self.scheme = scheme
+        self._time_limit = np.inf
         if check_stability:
-            limit, k = stable_time_step(self.particles, viscosity, scheme, flow.rate)
+            slowest = min([abs(flow.rate)] + [abs(float(r)) for r in rates])
+            limit, k = stable_time_step(self.particles, viscosity, scheme, slowest)
+            self._time_limit = limit / slowest
             if dt > limit:
+                at = "" if slowest == abs(flow.rate) else f" at the slowest flow rate {slowest:.4g}"
                 raise TimeStepError(
-                    f"dt = {dt:.4g} strain is above the stability limit {limit:.4g} of the {scheme} scheme "
+                    f"dt = {dt:.4g} strain is above the stability limit {limit:.4g}{at} of the {scheme} scheme "
                     f"for particle {k} ({self.particles[k].name}: stiffness, drag 6*pi*eta*a = "
                     f"{6 * np.pi * viscosity * self.particles[k].radius:.4g}, mass {self.particles[k].mass:.4g}); "
                     f"use dt <= {limit:.4g}")
@@ -187,7 +196,14 @@ class FibreSimulation:
         return self.engine.state()
 
     def set_rate(self, rate):
-        """Change the flow rate during a run (negative reverses the flow)."""
+        """Change the flow rate during a run (negative reverses the flow). The strain step stays
+        dt, so the time step becomes dt / |rate|; a rate that makes it unstable is refused."""
+        if not np.isfinite(rate) or rate == 0:
+            raise ValueError(f"flow rate must be finite and non-zero, got {rate}")
+        if self.dt / abs(rate) > self._time_limit:
+            raise TimeStepError(f"flow rate {rate:.4g} would make the time step dt/|rate| = {self.dt / abs(rate):.4g} "
+                                f"exceed the stability limit {self._time_limit:.4g}; use |rate| >= "
+                                f"{self.dt / self._time_limit:.4g} or a smaller dt")
         self.engine.set_rate(rate)
 
     def run_to(self, strain):

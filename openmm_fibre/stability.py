@@ -34,7 +34,9 @@ def max_stiffness_eigenvalue(species: Species) -> float:
     n = 3 * len(x0)
     if not (np.any(k_bond > 0) or np.any(k_angle > 0)):
         return 0.0
-    h = 1e-6 * max(1.0, float(np.ptp(x0)))
+    # Finite-difference step on the scale of the shortest bond, so small particles work too.
+    scale = float(np.min(species.rest_lengths)) if len(species.rest_lengths) else float(np.ptp(x0)) or 1.0
+    h = 1e-6 * scale
 
     def hess_vec(v):
         dv = v.reshape(-1, 3) * h
@@ -44,7 +46,7 @@ def max_stiffness_eigenvalue(species: Species) -> float:
         H = np.column_stack([hess_vec(e) for e in np.eye(n)])
         return float(np.linalg.eigvalsh(0.5 * (H + H.T))[-1])
     op = spla.LinearOperator((n, n), matvec=hess_vec, dtype=float)
-    vals = spla.eigsh(op, k=1, which="LA", tol=1e-4, return_eigenvectors=False, v0=np.ones(n))
+    vals = spla.eigsh(op, k=1, which="LA", tol=1e-8, return_eigenvectors=False, v0=np.ones(n))
     return float(vals[0])
 
 
@@ -82,12 +84,16 @@ def scheme_limit(scheme, lam_max, zeta, m=1.0) -> float:
     """Largest stable step (time units) for stiffness lam_max, drag zeta and mass m."""
     if scheme == "overdamped":
         return np.inf if lam_max <= 0 else 2.0 * zeta / lam_max
-    hi = 1e-9
+    lo = 1e-9
+    while not _stable(scheme, lo, lam_max, zeta, m):
+        lo *= 0.5
+        if lo < 1e-300:
+            return 0.0
+    hi = 2.0 * lo
     while _stable(scheme, hi, lam_max, zeta, m):
-        hi *= 2.0
+        lo, hi = hi, 2.0 * hi
         if hi > 1e6:
             return np.inf
-    lo = hi / 2.0
     for _ in range(50):
         mid = 0.5 * (lo + hi)
         if _stable(scheme, mid, lam_max, zeta, m):
@@ -97,8 +103,13 @@ def scheme_limit(scheme, lam_max, zeta, m=1.0) -> float:
     return lo
 
 
+# The limit is that of the linearised starting configuration; keep a small margin below it.
+SAFETY = 0.98
+
+
 def stable_time_step(particles, viscosity, scheme, rate=1.0) -> tuple[float, int]:
-    """The largest stable strain step for these particles, and the index of the limiting particle."""
+    """The largest stable strain step for these particles at this flow rate (with a 2 % margin
+    below the linear limit), and the index of the limiting particle."""
     cache = {}
     best, which = np.inf, -1
     for k, p in enumerate(particles):
@@ -107,7 +118,7 @@ def stable_time_step(particles, viscosity, scheme, rate=1.0) -> tuple[float, int
                float(np.sum(p.bending_E)), p.radius, p.mass)
         if key not in cache:
             zeta = 6.0 * np.pi * viscosity * p.radius
-            cache[key] = scheme_limit(scheme, max_stiffness_eigenvalue(p), zeta, p.mass) * abs(rate)
+            cache[key] = SAFETY * scheme_limit(scheme, max_stiffness_eigenvalue(p), zeta, p.mass) * abs(rate)
         if cache[key] < best:
             best, which = cache[key], k
     return best, which

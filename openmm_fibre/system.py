@@ -8,7 +8,7 @@ import numpy as np
 import openmm as mm
 import openmm.app as app
 
-from .forces import bending_force, bond_force
+from .forces import bending_forces, bond_force
 from .species import Species, combine
 
 __all__ = ["ParticleSystem", "build_system", "build_topology"]
@@ -56,7 +56,6 @@ def build_system(particles) -> ParticleSystem:
     f = bond_force(layout["bonds"], layout["rest_lengths"], layout["k_bond"])
     if f.getNumBonds():
         system.addForce(f)
-    b = bending_force(layout["angles"], layout["rest_angles"], layout["k_angle"])
-    if b is not None:
+    for b in bending_forces(layout["angles"], layout["rest_angles"], layout["k_angle"]):
         system.addForce(b)
     return ParticleSystem(system, build_topology(particles), particles, layout)

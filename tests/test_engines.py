@@ -44,7 +44,8 @@ def test_reference_engine_matches_openmm_reference_platform(scheme):
     assert np.abs(x2 - x0).max() > 1.0  # the particles did move and deform
     assert np.abs(x1 - x2).max() <= 1e-8 * np.abs(x2).max()
     assert np.abs(v1 - v2).max() <= 1e-8 * np.abs(v2).max()
-    assert sims[0].strain == pytest.approx(1000 * 1e-3 * 0.8 / 0.8, rel=1e-12)
+    # 1000 strain steps of 1e-3 (the time step is 1e-3 / 0.8 at rate 0.8)
+    assert sims[0].strain == pytest.approx(1.0, rel=1e-12)
 
 
 def test_bonded_forces_agree_between_engines():
@@ -98,6 +99,43 @@ def test_inertial_subunit_relaxes_to_flow_velocity():
     x, v = sim.state()
     tau = 0.5 / (6 * np.pi)
     assert v[0, 0] == pytest.approx(3.0 * (1 - np.exp(-1e-3 / tau)), rel=1e-12)
+
+
+def test_bent_joint_torque_is_the_thesis_law_at_large_deflection():
+    """A bent joint's energy is k_b (theta - theta_eq)^2 / 2 exactly (torque k_b (theta - theta_eq),
+    eq. 5.10b) even far from its rest angle, in both engines' force fields (energies and forces
+    from the OpenMM System agree with the NumPy one)."""
+    from openmm_fibre.reference import _ForceField
+
+    kb = np.pi / 8 * 100.0
+    theta0 = np.pi - 0.05  # a nearly straight rest angle, as on a slightly curved fibre
+    for th in (theta0 - 0.6, theta0 - 0.15, theta0 + 0.03):
+        pos = np.array([[2.0, 0, 0], [0, 0, 0], [2 * np.cos(th), 2 * np.sin(th), 0]])
+        ff = _ForceField(3, np.zeros((0, 2), int), [], [], [[0, 1, 2]], [theta0], [kb])
+        assert ff.energy(pos) == pytest.approx(0.5 * kb * (th - theta0) ** 2, rel=1e-9)
+        sp = Species("joint", pos, [[0, 1], [1, 2]], 0.0, 0.0, angles=[[0, 1, 2]], bending_E=100.0,
+                     rest_angles=[theta0])
+        sims = [FibreSimulation([sp], SimpleShear(), 1.0, 1e-4, "overdamped", engine=e, platform="Reference",
+                                check_stability=False) for e in ("openmm", "reference")]
+        f1, f2 = sims[0].engine.forces(), sims[1].engine.forces()
+        np.testing.assert_allclose(f1, f2, atol=1e-9 * np.abs(f2).max())
+        # torque about the vertex from the force on bead 3 equals k_b (theta - theta0)
+        torque = np.cross(pos[2] - pos[1], f2[2])[2]
+        assert torque == pytest.approx(-kb * (th - theta0), rel=1e-9)
+
+
+def test_rate_schedule_is_part_of_the_stability_check():
+    """dt is in strain: a slower rate later in the run means a longer time step. A rate the
+    step would be unstable at is refused up front, and so is set_rate to it mid-run."""
+    sp = dumbbell(1000.0)
+    limit, _ = stable_time_step([sp], 1.0, "overdamped")
+    dt = 0.5 * limit
+    with pytest.raises(TimeStepError, match="slowest flow rate 0.25"):
+        FibreSimulation([sp], SimpleShear(1.0), 1.0, dt, "overdamped", engine="reference", rates=[0.25])
+    sim = FibreSimulation([sp], SimpleShear(1.0), 1.0, dt, "overdamped", engine="reference", rates=[-0.8])
+    sim.set_rate(-0.8)
+    with pytest.raises(TimeStepError, match="exceed the stability limit"):
+        sim.set_rate(0.25)
 
 
 def dumbbell(k_E=100.0, mass=1.0):

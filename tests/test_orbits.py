@@ -45,8 +45,7 @@ def test_stiff_rod_period_matches_rigid_free_draining_orbit():
     exact = rigid_orbit(rod, 50.0)
     S, P, _ = simulate(rod, "overdamped", viscosity=5.0, dt=1e-3, strain=50.0, every=50)
     measured = orbit_period(S, P).period
-    assert measured == pytest.approx(exact, rel=5e-3)
-    # ... and much tighter in fact: the bonds barely deform.
+    # The acceptance asks for 0.5 %; the stiff bonds barely deform, so it holds ten times tighter.
     assert measured == pytest.approx(exact, rel=5e-4)
 
 
@@ -72,7 +71,13 @@ def test_square_plate_follows_its_orbit():
 
 def test_plate_orbit_drift_comes_from_flexibility():
     """Drift of C over half an orbit falls as 1/E: tenfold stiffer bonds, tenfold less drift, so a
-    rigid plate keeps its orbit (the exact rigid free-draining plate conserves C to 1e-9)."""
+    rigid plate keeps its orbit (the exact rigid free-draining plate conserves C, checked here)."""
+    plate0 = BUILDERS["plate"]().oriented(START)
+    r_rel = plate0.positions - plate0.centroid
+    t, R = integrate_rigid_free_draining(r_rel, SimpleShear().gradient, 15.0, t_eval=np.linspace(0, 15.0, 151))
+    Pr = np.array([orientation_vector(r_rel @ Rk.T, "normal", plate0.orientation_ref) for Rk in R])
+    Cr = orbit_constant(Pr, plate0.effective_aspect_ratio)
+    assert np.abs(Cr / Cr[0] - 1).max() < 1e-8
     drifts = []
     for E in (5000.0, 50000.0):
         plate = BUILDERS["plate"](E=E, G=E).oriented(START)

@@ -180,3 +180,48 @@ orientation = [1.0, 0.0, 0.0]
     obs = read_observables(tmp_path / "observables.h5")
     # extension by exp(strain) - 1 > 1 happens at strain ln 2 = 0.69: frames up to there are kept
     assert 0.6 < obs["strain"][-1] < 0.75 and len(obs["strain"]) >= 12
+
+
+def test_resume_across_a_rate_change_with_the_trapezoidal_scheme(tmp_path):
+    """A flow reversal scheduled between the last checkpoint and the interruption, with the
+    thesis's two-level scheme (whose previous-step state must survive the checkpoint): the
+    resumed run equals the uninterrupted one."""
+    text = SCENARIO.format(strain=3.0, kind="inertial", mass="subunit_mass = 0.2\nscheme = \"trapezoidal\"",
+                           engine="openmm", platform="Reference")
+    text = text.replace('kind = "shear"', 'kind = "shear"\nschedule = [[1.15, -1.0], [2.5, 1.0]]')
+    text = text.replace("dt = 1e-3", "dt = 2.5e-4")  # the trapezoidal scheme needs dt < ~2 m / zeta
+    sc = parse_scenario(text)
+    run_scenario(sc, tmp_path / "whole", progress=False, plots=False)
+    run_scenario(sc, tmp_path / "cut", progress=False, plots=False, max_frames=12)
+    run_scenario(sc, tmp_path / "cut", resume=True, progress=False, plots=False)
+    _assert_same_run(tmp_path / "whole", tmp_path / "cut")
+    # the reversal really happened: the rod's centre of mass x stays put but its orientation
+    # retraces its path between strain 1.15 and 2.3
+    P = read_observables(tmp_path / "whole" / "observables.h5")["orientation"][:, 0]
+    np.testing.assert_allclose(P[23], P[0], atol=2e-3)
+
+
+def test_non_finite_positions_stop_the_run_with_files_consistent(tmp_path, monkeypatch):
+    """A divergence that reaches NaN within one frame is reported as a blow-up (exit code 3 in
+    the CLI), and the trajectory and observables keep the same frames."""
+    import openmm_fibre.runner as runner
+
+    class Diverging(runner.FibreSimulation):
+        calls = 0
+
+        def state(self):
+            x, v = super().state()
+            Diverging.calls += 1
+            if Diverging.calls > 14:
+                x = x.copy()
+                x[30] = np.nan
+            return x, v
+
+    monkeypatch.setattr(runner, "FibreSimulation", Diverging)
+    with pytest.raises(SimulationBlowUp, match=r"particle 1 \(chain\) has non-finite positions"):
+        run_scenario(scenario(3.0), tmp_path, progress=False)
+    import mdtraj as md
+
+    obs = read_observables(tmp_path / "observables.h5")
+    t = md.load(str(tmp_path / "trajectory.dcd"), top=str(tmp_path / "topology.pdb"))
+    assert len(obs["strain"]) == t.n_frames == 14

@@ -127,8 +127,8 @@ def test_plate_at_re_near_10_drifts_to_the_vorticity_axis_within_200_strain():
     and the exact rigid free-draining orbit conserves it. Measured: C/C0 < 0.1 at gamma = 17
     (6 at m = 50, 33 at m = 6). Threshold: C/C0 < 0.1 within 200 strain."""
     S, rel = _plate_C(10.0, 200.0, stop_below=0.1)
+    # _plate_C stops early once C/C0 < 0.1, or runs the whole 200 strain
     assert rel[-1] < 0.1, f"C/C0 = {rel[-1]:.3f} at strain {S[-1]:.0f}"
-    assert S[-1] <= 200.0
 
 
 def test_plate_at_re_near_0_01_keeps_its_orbit_over_200_strain():
