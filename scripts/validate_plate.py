@@ -333,7 +333,7 @@ def report(out, md, command):
         "The 10 x 10 x 2 plate (200 subunits, pitch 2; `bracing = 2`: every pair within 2 sqrt(3) bonded and the",
         "second neighbours along the x and y rows, in a layer and across, 25 bonds per interior subunit), E = G = 5000,",
         "normal n started in the xz plane 60 degrees from z, simple shear of rate 1, inertial",
-        "exponential scheme on the OpenMM CPU platform. Its free-draining effective aspect ratio is",
+        "exponential scheme on the OpenMM engine (platform auto, i.e. Reference). Its free-draining effective aspect ratio is",
         f"a_e = {o['effective_aspect_ratio']:.4f} (the thesis: a_r = 1/9 geometric, 1/10 in its theory curve).",
         "",
         "* (a) Orbit: `systems/plate_orbit.toml` (m = 0.1, eta = 10, dt = 1e-3), three orbits, against the",
@@ -460,7 +460,7 @@ def report(out, md, command):
         command,
         "```",
         "",
-        f"Wall time of the whole script: {out['wall_seconds'] / 60:.1f} min (one CPU core, OpenMM CPU platform).",
+        f"Wall time of the whole script: {out['wall_seconds'] / 60:.1f} min (one CPU core, OpenMM Reference platform).",
         "Raw numbers: `plate.json` next to this file.",
         "",
     ]
