@@ -125,7 +125,8 @@ def _assert_same_run(a, b):
 def test_killed_run_resumes_from_its_checkpoint(tmp_path):
     """Acceptance 9 (a real kill): SIGKILL the CLI mid-run, resume it; the observables, the
     trajectory frames and the final checkpointed frame equal those of an uninterrupted run."""
-    text = SCENARIO.format(strain=30.0, kind="overdamped", mass="", engine="openmm", platform="Reference")
+    # Long enough (1000 frames) that the kill surely lands mid-run on a fast machine.
+    text = SCENARIO.format(strain=100.0, kind="overdamped", mass="", engine="openmm", platform="Reference")
     cfg = tmp_path / "run.toml"
     cfg.write_text(text)
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -142,7 +143,7 @@ def test_killed_run_resumes_from_its_checkpoint(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     frame_at_kill = load_checkpoint(ck)[1]["frame"]
-    assert 50 <= frame_at_kill < 300, "the run must be killed mid-way"
+    assert 50 <= frame_at_kill < 1000, "the run must be killed mid-way"
     out = subprocess.run(cmd + ["--output", str(tmp_path / "cut"), "--resume"], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     _assert_same_run(tmp_path / "whole", tmp_path / "cut")
