@@ -1,5 +1,9 @@
 """What the fluid does: imposed linear flows v_inf(r) = rate * K_hat . r (thesis eq. 5.6, section 5.2.6).
 
+(Non-linear 2D fields from finite-element solutions are :class:`openmm_fibre.fieldflow.FieldFlow`;
+both kinds offer ``rate``, ``velocity``, ``unit_velocity``, ``with_rate``, ``velocity_expression``
+and ``tabulated_functions``, which is all the engines use.)
+
 A flow is a unit-rate velocity-gradient tensor ``K_hat`` (``gradient[i][j] = dv_i / dx_j``) and a
 rate. Strain is measured as ``rate * time``, so with the thesis's shear rate of 1 a strain unit is
 a time unit. The rate may change during a run (``Simulation.set_rate``); the tensor may not.
@@ -54,8 +58,25 @@ class LinearFlow:
         """Fluid velocity at positions x (..., 3)."""
         return np.asarray(x, float) @ self.gradient.T
 
+    def unit_velocity(self, x) -> np.ndarray:
+        """Velocity at unit rate, K_hat . x, at positions x (..., 3)."""
+        return np.asarray(x, float) @ self.unit_gradient.T
+
     def with_rate(self, rate) -> "LinearFlow":
         return LinearFlow(self.unit_gradient, rate, self.name)
+
+    def velocity_expression(self) -> str:
+        """Per-DOF OpenMM expression of K_hat . x (non-zero entries only); the integrators
+        multiply it by their global ``rate``."""
+        comps = "_x(x)", "_y(x)", "_z(x)"
+        rows = []
+        for i in range(3):
+            terms = [f"{float(self.unit_gradient[i, j])!r}*{comps[j]}" for j in range(3) if self.unit_gradient[i, j] != 0.0]
+            rows.append(" + ".join(terms) if terms else "0")
+        return f"vector({rows[0]}, {rows[1]}, {rows[2]})"
+
+    def tabulated_functions(self) -> dict:
+        return {}
 
 
 def SimpleShear(rate: float = 1.0) -> LinearFlow:

@@ -1,4 +1,4 @@
-"""How subunits move: Stokes-drag dynamics in an imposed linear flow, as OpenMM CustomIntegrators.
+"""How subunits move: Stokes-drag dynamics in an imposed flow, as OpenMM CustomIntegrators.
 
 Every subunit i feels the Stokes drag -zeta_i (v_i - v_inf(r_i)), zeta_i = 6 pi eta a_i (thesis
 eq. 5.4), besides the conservative forces f_i of its bonds. The rotational drag (5.5) is dropped,
@@ -9,13 +9,16 @@ as in the thesis (section 5.2.5). Two equations of motion:
 
 Time in the integrators is physical time; with ``rate`` the flow rate, one step of ``dt`` time
 covers ``|rate| dt`` strain. Each integrator keeps the strain reached in the global variable
-``strain``, so it survives checkpoints and XML serialisation. The flow tensor is written into the
-step expressions; its rate is the global ``rate`` (reverse the flow with ``set_rate(-1)``).
+``strain``, so it survives checkpoints and XML serialisation. The flow's unit-rate velocity is
+written into the step expressions (a linear flow's tensor K_hat, or a 2D field's tabulated
+spline, :mod:`openmm_fibre.fieldflow`); its rate is the global ``rate`` (reverse the flow with
+``set_rate(-1)``).
 
 Schemes (each step evaluates forces once):
 
-* :class:`OverdampedStokesIntegrator` - forward Euler on dr/dt. Stable for dt < 2 zeta / lambda_max
-  (lambda_max the largest stiffness eigenvalue).
+* :class:`OverdampedStokesIntegrator` - forward Euler on dr/dt (or ``scheme="heun"``, its
+  second-order explicit-trapezoidal variant). Stable for dt < 2 zeta / lambda_max (lambda_max the
+  largest stiffness eigenvalue).
 * :class:`InertialStokesIntegrator`, ``scheme="exponential"`` (default) - the drag relaxation is
   integrated exactly over the step with the force and flow velocity frozen,
   v' = w + (v - w) exp(-dt zeta / m), w = v_inf + f / zeta, then r' = r + dt v'. It tends to the
@@ -37,26 +40,25 @@ from .flows import LinearFlow
 
 __all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "flow_velocity_expression", "SCHEMES"]
 
-SCHEMES = ("overdamped", "exponential", "trapezoidal")
+SCHEMES = ("overdamped", "heun", "exponential", "trapezoidal")
 
 
 def flow_velocity_expression(unit_gradient) -> str:
     """Per-DOF expression for v_inf = rate * K_hat . x, keeping only the non-zero entries."""
-    K = np.asarray(unit_gradient, float)
-    comps = "_x(x)", "_y(x)", "_z(x)"
-    rows = []
-    for i in range(3):
-        terms = [f"{float(K[i, j])!r}*{comps[j]}" for j in range(3) if K[i, j] != 0.0]
-        rows.append(" + ".join(terms) if terms else "0")
-    return f"rate*vector({rows[0]}, {rows[1]}, {rows[2]})"
+    return f"rate*{LinearFlow(unit_gradient).velocity_expression()}"
+
+
+def _check_flow(flow):
+    needed = ("rate", "velocity", "velocity_expression", "tabulated_functions")
+    if not all(hasattr(flow, n) for n in needed):
+        raise TypeError("flow must be a LinearFlow (openmm_fibre.flows) or a FieldFlow (openmm_fibre.fieldflow)")
 
 
 class _StokesIntegrator(mm.CustomIntegrator):
     """Common set-up: validated arguments, flow globals, per-DOF mobility 1/zeta."""
 
     def __init__(self, dt, flow, viscosity, radii):
-        if not isinstance(flow, LinearFlow):
-            raise TypeError("flow must be an openmm_fibre.flows.LinearFlow")
+        _check_flow(flow)
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive strain increment, got {dt}")
         if not (np.isfinite(viscosity) and viscosity > 0):
@@ -73,7 +75,9 @@ class _StokesIntegrator(mm.CustomIntegrator):
         self.addPerDofVariable("mobility", 0.0)
         mob = 1.0 / (6.0 * np.pi * float(viscosity) * radii)
         self.setPerDofVariableByName("mobility", [mm.Vec3(m, m, m) for m in mob])
-        self._flow_expr = flow_velocity_expression(flow.unit_gradient)
+        for name, function in flow.tabulated_functions().items():
+            self.addTabulatedFunction(name, function)
+        self._flow_expr = f"rate*{flow.velocity_expression()}"
 
     def _add_strain_step(self):
         self.addComputeGlobal("strain", "strain + dt*abs(rate)")
@@ -96,13 +100,18 @@ class _StokesIntegrator(mm.CustomIntegrator):
 
 
 class OverdampedStokesIntegrator(_StokesIntegrator):
-    """Inertialess Stokes dynamics dr/dt = v_inf(r) + f / (6 pi eta a), forward Euler.
+    """Inertialess Stokes dynamics dr/dt = v_inf(r) + f / (6 pi eta a).
+
+    ``scheme="euler"`` (default) is forward Euler, as the thesis steps. ``scheme="heun"`` is the
+    explicit trapezoidal rule (two force evaluations per step, second order): its stability
+    limit on the stiffness is Euler's, but it does not spiral outwards on curved streamlines
+    (Euler's radius grows by a relative (omega dt)^2 / 2 per step at angular velocity omega).
 
     Parameters
     ----------
     dt : float
         Step in strain units (strain = |rate| * time).
-    flow : LinearFlow
+    flow : LinearFlow or FieldFlow
         Imposed flow.
     viscosity : float
         Non-dimensional solvent viscosity eta.
@@ -112,13 +121,28 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
     The OpenMM velocities hold dr/dt of the last step (used for Reynolds numbers).
     """
 
-    scheme = "overdamped"
-
-    def __init__(self, dt, flow, viscosity, radii):
+    def __init__(self, dt, flow, viscosity, radii, scheme="euler"):
+        if scheme not in ("euler", "heun"):
+            raise ValueError(f"overdamped scheme must be 'euler' or 'heun', got {scheme!r}")
         super().__init__(dt, flow, viscosity, radii)
-        self.addComputePerDof("v", f"{self._flow_expr} + f*mobility")
-        self.addComputePerDof("x", "x + dt*v")
+        self.scheme = "overdamped" if scheme == "euler" else "heun"
+        if scheme == "euler":
+            self.addComputePerDof("v", f"{self._flow_expr} + f*mobility")
+            self.addComputePerDof("x", "x + dt*v")
+        else:
+            self._add_heun_step()
         self._add_strain_step()
+
+    def _add_heun_step(self):
+        # Explicit trapezoidal rule (Heun, second order): predictor with the velocity at x, then
+        # the mean of the velocities at x and at the predicted point (forces recomputed there).
+        self.addPerDofVariable("x_start", 0.0)
+        self.addPerDofVariable("k1", 0.0)
+        self.addComputePerDof("x_start", "x")
+        self.addComputePerDof("k1", f"{self._flow_expr} + f*mobility")
+        self.addComputePerDof("x", "x_start + dt*k1")
+        self.addComputePerDof("v", f"0.5*(k1 + {self._flow_expr} + f*mobility)")
+        self.addComputePerDof("x", "x_start + dt*v")
 
 
 class InertialStokesIntegrator(_StokesIntegrator):

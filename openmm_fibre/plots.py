@@ -1,4 +1,5 @@
-"""Plots of a finished (or partial) run: orientation against strain, the orbit, the orbit constant."""
+"""Plots of a finished (or partial) run: orientation against strain, the orbit, the orbit constant;
+for runs in a 2D field also the tracer paths and the tracers' distance from the field's origin."""
 
 from __future__ import annotations
 
@@ -102,4 +103,42 @@ def plot_run(folder) -> list[Path]:
     paths.append(folder / "orbit_constant.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
+    if d["attrs"].get("flow_kind") == "field":
+        paths += _plot_field_run(folder, d, show, label)
     return paths
+
+
+def _plot_field_run(folder, d, show, label):
+    """Tracer (subunit 0) paths in field units, and their distance from the field origin (the
+    Couette radius) against strain."""
+    info = json.loads(d["attrs"]["flow_field"])
+    scale = float(info["scale"])
+    s, T = d["strain"], d["tracer"] / scale
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    per = info.get("periodic_x")
+    for k in show:
+        x = T[:, k, 0]
+        if per:
+            x0, x1 = per
+            x = x0 + np.mod(x - x0, x1 - x0)
+            jumps = np.flatnonzero(np.abs(np.diff(x)) > 0.5 * (x1 - x0))
+            x = np.insert(x, jumps + 1, np.nan)
+            y = np.insert(T[:, k, 1], jumps + 1, np.nan)
+        else:
+            y = T[:, k, 1]
+        ax.plot(x, y, lw=0.7, label=label(k))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (field units)")
+    ax.set_ylabel("y (field units)")
+    ax.set_title(f"Tracer paths in the {info['field']} field")
+    for k in show:
+        ax2.plot(s, np.hypot(T[:, k, 0], T[:, k, 1]), lw=0.8, label=label(k))
+    ax2.set_xlabel("strain $\\gamma$ (" + info.get("reference", "") + ")")
+    ax2.set_ylabel("tracer distance from the origin (field units)")
+    if len(list(show)) > 1:
+        ax2.legend(fontsize=7)
+    fig.tight_layout()
+    path = folder / "tracers.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return [path]

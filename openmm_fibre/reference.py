@@ -18,7 +18,6 @@ import io
 import numpy as np
 import scipy.sparse as sp
 
-from .flows import LinearFlow
 from .forces import is_straight
 
 __all__ = ["ReferenceEngine", "reference_forces"]
@@ -110,38 +109,47 @@ class ReferenceEngine:
     ----------
     layout : dict
         Global arrays from :func:`openmm_fibre.species.combine`.
-    flow : LinearFlow
+    flow : LinearFlow or FieldFlow
     viscosity : float
     dt : float
         Step in strain units.
-    scheme : {"overdamped", "exponential", "trapezoidal"}
+    scheme : {"overdamped", "heun", "exponential", "trapezoidal"}
     """
 
     name = "reference"
     platform = "numpy"
 
-    def __init__(self, layout, flow: LinearFlow, viscosity, dt, scheme="overdamped"):
-        if scheme not in ("overdamped", "exponential", "trapezoidal"):
+    def __init__(self, layout, flow, viscosity, dt, scheme="overdamped"):
+        if scheme not in ("overdamped", "heun", "exponential", "trapezoidal"):
             raise ValueError(f"unknown scheme {scheme!r}")
         self.scheme = scheme
         self.ff = _ForceField(
             len(layout["positions"]), layout["bonds"], layout["rest_lengths"], layout["k_bond"],
             layout["angles"], layout["rest_angles"], layout["k_angle"],
         )
-        self.K_hat = np.array(flow.unit_gradient, float)
+        self.flow = flow
         self.rate = float(flow.rate)
+        self._outside_grid = getattr(flow, "outside_grid", None)
         self.strain_step = float(dt)
         self.mobility = (1.0 / (6.0 * np.pi * viscosity * np.asarray(layout["radius"], float)))[:, None]
         self.mass = np.asarray(layout["mass"], float)[:, None]
         self.x = np.array(layout["positions"], float)
-        self.v = self.flow_velocity(self.x)
         self.strain = 0.0
+        self.v = self.flow_velocity(self.x)
         self._acc_prev = None
         self._v_prev = None
 
     # -- state ---------------------------------------------------------------
     def flow_velocity(self, x):
-        return self.rate * (x @ self.K_hat.T)
+        if self._outside_grid is not None:
+            out = self._outside_grid(x)
+            if np.any(out):
+                from .fieldflow import FieldDomainError
+
+                i = int(np.flatnonzero(out)[0])
+                raise FieldDomainError(f"subunit {i} at ({x[i, 0]:.6g}, {x[i, 1]:.6g}) is outside the tabulated flow "
+                                       f"field at strain {self.strain:.6g}")
+        return self.rate * self.flow.unit_velocity(x)
 
     def set_rate(self, rate):
         if not np.isfinite(rate) or rate == 0:
@@ -172,6 +180,12 @@ class ReferenceEngine:
             u = self.flow_velocity(self.x)
             if self.scheme == "overdamped":
                 self.v = u + f * self.mobility
+                self.x = self.x + dt * self.v
+            elif self.scheme == "heun":
+                k1 = u + f * self.mobility
+                xp = self.x + dt * k1
+                k2 = self.flow_velocity(xp) + self.ff.forces(xp) * self.mobility
+                self.v = 0.5 * (k1 + k2)
                 self.x = self.x + dt * self.v
             elif self.scheme == "exponential":
                 w = u + f * self.mobility

@@ -57,8 +57,9 @@ class OpenMMEngine:
 
     def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None):
         radii = psys.layout["radius"]
-        if scheme == "overdamped":
-            self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii)
+        if scheme in ("overdamped", "heun"):
+            self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii,
+                                                         scheme="euler" if scheme == "overdamped" else "heun")
         else:
             self.integrator = InertialStokesIntegrator(dt, flow, viscosity, radii, scheme=scheme)
         if platform == "auto":
@@ -113,13 +114,14 @@ class FibreSimulation:
     ----------
     particles : list of Species
         Already placed and oriented; they do not interact with each other.
-    flow : LinearFlow
+    flow : LinearFlow or FieldFlow
     viscosity : float
         Solvent viscosity eta (drag 6 pi eta a per subunit).
     dt : float
         Step in strain units.
-    scheme : {"overdamped", "exponential", "trapezoidal"}
-        "overdamped" integrates the inertialess equation; the other two the inertial eq. 5.15
+    scheme : {"overdamped", "heun", "exponential", "trapezoidal"}
+        "overdamped" (forward Euler) and "heun" (second order) integrate the inertialess
+        equation; the other two the inertial eq. 5.15
         with subunit masses from the particles.
     engine : {"openmm", "reference"}
     platform : str
@@ -135,7 +137,7 @@ class FibreSimulation:
         Other flow rates this run will switch to.
     """
 
-    def __init__(self, particles, flow: LinearFlow, viscosity, dt, scheme="overdamped", *,
+    def __init__(self, particles, flow, viscosity, dt, scheme="overdamped", *,
                  engine="openmm", platform="auto", precision=None, check_stability=True, rates=()):
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")

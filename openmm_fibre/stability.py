@@ -54,6 +54,9 @@ def _amplification(scheme, dt, lam, zeta, m):
     """One-step amplification matrix of a mode m x'' = -lam x - zeta x' (zero flow)."""
     if scheme == "overdamped":
         return np.array([[1.0 - dt * lam / zeta]])
+    if scheme == "heun":
+        z = dt * lam / zeta
+        return np.array([[1.0 - z + 0.5 * z * z]])
     if scheme == "exponential":
         e = np.exp(-dt * zeta / m)
         k = lam / zeta
@@ -82,7 +85,8 @@ def _stable(scheme, dt, lam_max, zeta, m):
 
 def scheme_limit(scheme, lam_max, zeta, m=1.0) -> float:
     """Largest stable step (time units) for stiffness lam_max, drag zeta and mass m."""
-    if scheme == "overdamped":
+    if scheme in ("overdamped", "heun"):
+        # |1 - z| <= 1 and |1 - z + z^2/2| <= 1 both hold exactly for 0 <= z <= 2.
         return np.inf if lam_max <= 0 else 2.0 * zeta / lam_max
     lo = 1e-9
     while not _stable(scheme, lo, lam_max, zeta, m):
