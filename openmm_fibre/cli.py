@@ -1,4 +1,4 @@
-"""How a person drives it: ``openmm-fibre run | plot | species``.
+"""How a person drives it: ``openmm-fibre run | plot | species | flow``.
 
 User errors (a bad scenario, particle file, parameter or time step) print one line
 ``openmm-fibre: error: ...`` and exit with code 2; a run that blows up prints its message and
@@ -33,8 +33,83 @@ def _cmd_run(args):
         return _fail(f"{e}; frames written so far are kept in {args.output}", EXIT_BLOWUP)
     except (ValueError, RunError, OSError) as e:
         return _fail(str(e))
+    if res.ended:
+        print(f"run ended early: {res.ended}")
     print(f"wrote {res.frames} frames to strain {res.strain:.6g} in {res.output} "
           f"({res.engine}/{res.platform}, {res.steps_per_second:.3g} steps/s)")
+    return 0
+
+
+def _geometry_options(fn):
+    """Keyword-only parameters of a geometry function: name -> (type, default)."""
+    import inspect
+
+    out = {}
+    for k, p in inspect.signature(fn).parameters.items():
+        if p.kind is p.KEYWORD_ONLY:
+            t = type(p.default) if p.default is not None and p.default is not inspect.Parameter.empty else float
+            out[k] = (t, p.default)
+    return out
+
+
+def _cmd_flow(args, extra):
+    from .field import FieldError
+    from .fieldio import read_field, write_field
+
+    if args.action == "check":
+        if extra:
+            return _fail(f"flow check: unexpected arguments {' '.join(extra)}")
+        try:
+            f = read_field(args.target)
+        except FieldError as e:
+            return _fail(str(e))
+        (x0, y0), (x1, y1) = f.bounds
+        speed = (f.velocity**2).sum(axis=1).max() ** 0.5
+        print(f"{args.target}: {f.name}, {len(f.points)} nodes, {len(f.cells)} {'6-node' if f.order == 2 else '3-node'} "
+              f"triangles, x {x0:.6g}..{x1:.6g}, y {y0:.6g}..{y1:.6g}, max speed {speed:.6g}, "
+              f"reference rate {f.reference_rate:.6g} ({f.reference})"
+              + (f", periodic in x over {f.periodic_x}" if f.periodic_x else ""))
+        return 0
+    from .stokes import GEOMETRIES
+
+    if args.target not in GEOMETRIES:
+        return _fail(f"unknown geometry {args.target!r} (geometries: {', '.join(sorted(GEOMETRIES))})")
+    if not args.output:
+        return _fail("flow solve: --output FIELD.vtu is required")
+    fn = GEOMETRIES[args.target]
+    opts = _geometry_options(fn)
+    kwargs = {}
+    it = iter(extra)
+    for tok in it:
+        if not tok.startswith("--"):
+            return _fail(f"flow solve {args.target}: unexpected argument {tok!r} (options are --key value)")
+        key = tok[2:].replace("-", "_")
+        val = None
+        if "=" in key:
+            key, val = key.split("=", 1)
+        if key not in opts:
+            return _fail(f"flow solve {args.target}: unknown option --{key} (options: "
+                         f"{', '.join('--' + k.replace('_', '-') for k in opts)})")
+        if val is None:
+            val = next(it, None)
+        if val is None:
+            return _fail(f"flow solve {args.target}: option --{key} needs a value")
+        t = opts[key][0]
+        try:
+            if t is bool:
+                if val.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError(val)
+                kwargs[key] = val.lower() in ("true", "1", "yes")
+            else:
+                kwargs[key] = t(val)
+        except ValueError:
+            return _fail(f"flow solve {args.target}: --{key.replace('_', '-')} must be {t.__name__}, got {val!r}")
+    try:
+        f = fn(**kwargs)
+        write_field(f, args.output)
+    except (ValueError, OSError) as e:
+        return _fail(f"flow solve {args.target}: {e}")
+    print(f"wrote {args.target} field ({len(f.points)} nodes, {len(f.cells)} triangles) to {args.output}")
     return 0
 
 
@@ -111,6 +186,13 @@ def build_parser():
                        description="Builder options are given as --key value (e.g. --levels 40 --E 8000).")
     s.add_argument("name", help="builder name")
     s.add_argument("--output", "-o", required=True, help="primitive-matrix file to write")
+    f = sub.add_parser("flow", help="solve a 2D flow field (couette, channel, diverging, y4) or check a field file",
+                       description="flow solve GEOMETRY --output FIELD.vtu [--option value ...]; "
+                                   "flow check FIELD.vtu. Geometry options are the keyword arguments of the "
+                                   "functions in openmm_fibre.stokes (e.g. --n-radial 24 --r-outer 3.717).")
+    f.add_argument("action", choices=("solve", "check"))
+    f.add_argument("target", help="geometry name (solve) or field file (check)")
+    f.add_argument("--output", "-o", help="field file to write (.vtu)")
     return ap
 
 
@@ -120,6 +202,8 @@ def main(argv=None):
     args, extra = ap.parse_known_args(argv)
     if args.command == "species":
         return _cmd_species(args, extra)
+    if args.command == "flow":
+        return _cmd_flow(args, extra)
     if extra:
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
     return {"run": _cmd_run, "plot": _cmd_plot}[args.command](args)

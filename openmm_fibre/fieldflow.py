@@ -71,23 +71,28 @@ class GridSpline:
     Parameters
     ----------
     x, y : 1D arrays
-        Uniformly spaced grid coordinates (at least 2 each).
-    values : (nx, ny) array
-        Node values, ``values[i, j]`` at ``(x[i], y[j])``.
+        Uniformly spaced grid coordinates (at least 4 each).
+    values : (nx, ny) or (nx, ny, k) array
+        Node values, ``values[i, j]`` at ``(x[i], y[j])``; a trailing axis holds k components
+        splined independently (evaluated together).
     """
 
     def __init__(self, x, y, values):
         self.x = np.asarray(x, float)
         self.y = np.asarray(y, float)
         f = np.asarray(values, float)
-        if f.shape != (len(self.x), len(self.y)) or len(self.x) < 4 or len(self.y) < 4:
-            raise ValueError("values must be (len(x), len(y)) with at least 4 nodes per axis")
+        if f.shape[:2] != (len(self.x), len(self.y)) or f.ndim not in (2, 3) or len(self.x) < 4 or len(self.y) < 4:
+            raise ValueError("values must be (len(x), len(y)[, k]) with at least 4 nodes per axis")
+        self.scalar = f.ndim == 2
+        f = f[..., None] if self.scalar else f
         self.f = f
-        self.fx = _natural_derivative(self.x, f, 0)
-        self.fy = _natural_derivative(self.y, f, 1)
-        self.fxy = _natural_derivative(self.x, self.fy, 0)
         self.hx = (self.x[-1] - self.x[0]) / (len(self.x) - 1)
         self.hy = (self.y[-1] - self.y[0]) / (len(self.y) - 1)
+        fx = _natural_derivative(self.x, f, 0)
+        fy = _natural_derivative(self.y, f, 1)
+        fxy = _natural_derivative(self.x, fy, 0)
+        # Node data (f, hx fx, hy fy, hx hy fxy) side by side: one gather per cell corner.
+        self._node = np.stack([f, self.hx * fx, self.hy * fy, self.hx * self.hy * fxy], axis=2)
 
     def inside(self, px, py):
         return (px >= self.x[0]) & (px <= self.x[-1]) & (py >= self.y[0]) & (py <= self.y[-1])
@@ -95,24 +100,25 @@ class GridSpline:
     def __call__(self, px, py):
         px = np.asarray(px, float)
         py = np.asarray(py, float)
+        shape = np.broadcast(px, py).shape
+        px, py = np.broadcast_to(px, shape).ravel(), np.broadcast_to(py, shape).ravel()
         ok = self.inside(px, py)
         i = np.clip(np.floor((px - self.x[0]) / self.hx).astype(np.int64), 0, len(self.x) - 2)
         j = np.clip(np.floor((py - self.y[0]) / self.hy).astype(np.int64), 0, len(self.y) - 2)
-        s = (px - self.x[i]) / self.hx
-        t = (py - self.y[j]) / self.hy
-        hs, ht = _hermite(s), _hermite(t)
-        out = np.zeros(np.broadcast(px, py).shape)
+        hs = _hermite((px - self.x[i]) / self.hx)
+        ht = _hermite((py - self.y[j]) / self.hy)
+        out = np.zeros((len(px), self.f.shape[2]))
         for a in (0, 1):
             for b in (0, 1):
-                ia, jb = i + a, j + b
-                out += (self.f[ia, jb] * hs[a] * ht[b]
-                        + self.hx * self.fx[ia, jb] * hs[2 + a] * ht[b]
-                        + self.hy * self.fy[ia, jb] * hs[a] * ht[2 + b]
-                        + self.hx * self.hy * self.fxy[ia, jb] * hs[2 + a] * ht[2 + b])
-        return np.where(ok, out, 0.0)
+                n = self._node[i + a, j + b]  # (m, 4, k)
+                w = np.stack([hs[a] * ht[b], hs[2 + a] * ht[b], hs[a] * ht[2 + b], hs[2 + a] * ht[2 + b]], axis=1)
+                out += np.einsum("mq,mqk->mk", w, n)
+        out[~ok] = 0.0
+        out = out.reshape(shape + (self.f.shape[2],))
+        return out[..., 0] if self.scalar else out
 
-    def openmm_function(self) -> mm.Continuous2DFunction:
-        return mm.Continuous2DFunction(len(self.x), len(self.y), self.f.ravel(order="F").tolist(),
+    def openmm_function(self, component: int = 0) -> mm.Continuous2DFunction:
+        return mm.Continuous2DFunction(len(self.x), len(self.y), self.f[:, :, component].ravel(order="F").tolist(),
                                        float(self.x[0]), float(self.x[-1]), float(self.y[0]), float(self.y[-1]))
 
 
@@ -213,8 +219,9 @@ class FieldFlow:
     velocity_scale : float, optional
         Factor on FE velocities (default ``scale``, which keeps strain rates as in the FE units).
     grid_spacing : float, optional
-        Tabulation grid spacing in FE units (default: half the median corner-to-corner edge of
-        the mesh, coarsened if needed to stay within :data:`MAX_GRID_NODES`).
+        Tabulation grid spacing in FE units (default: half the 10th percentile of the mesh's
+        corner-to-corner edge lengths, so the finest parts of the mesh are resolved; coarsened
+        if needed to stay within :data:`MAX_GRID_NODES`).
     margin : float, optional
         Grid margin around the mesh in FE units (default 10% of the mesh's larger extent).
     rate : float, optional
@@ -248,8 +255,9 @@ class FieldFlow:
             raise ValueError(f"margin must be >= 0, got {margin}")
         if _tables is None:
             _tables = self._tabulate(grid_spacing)
-        self.grid_spacing, self.gx, self.gy, self.ux, self.uy = _tables
-        self.max_speed = float(np.abs(self.rate) * np.sqrt(self.ux.f**2 + self.uy.f**2).max())
+        self.grid_spacing, self.gx, self.gy, self.spline = _tables
+        self._unit_max_speed = float(np.sqrt((self.spline.f**2).sum(axis=2)).max())
+        self.max_speed = abs(self.rate) * self._unit_max_speed
 
     # -- tabulation ----------------------------------------------------------------------------
     def _tabulate(self, spacing):
@@ -258,7 +266,7 @@ class FieldFlow:
         if spacing is None:
             c = f.cells[:, :3]
             edges = np.linalg.norm(f.points[c] - f.points[np.roll(c, 1, axis=1)], axis=2)
-            spacing = 0.5 * float(np.median(edges))
+            spacing = 0.5 * float(np.percentile(edges, 10))
         spacing = float(spacing)
         if not (np.isfinite(spacing) and spacing > 0):
             raise ValueError(f"grid_spacing must be > 0, got {spacing}")
@@ -290,11 +298,11 @@ class FieldFlow:
         # Unit-rate velocity in particle units: u_hat = velocity_scale v / rate = scale v / reference_rate.
         k = self.scale / self.field.reference_rate
         gxp, gyp = gx * self.scale, gy * self.scale
-        return spacing, gxp, gyp, GridSpline(gxp, gyp, k * vel[..., 0]), GridSpline(gxp, gyp, k * vel[..., 1])
+        return spacing, gxp, gyp, GridSpline(gxp, gyp, k * vel)
 
     def with_rate(self, rate) -> "FieldFlow":
         return FieldFlow(self.field, self.scale, self.velocity_scale, margin=self.margin, rate=rate,
-                         _tables=(self.grid_spacing, self.gx, self.gy, self.ux, self.uy))
+                         _tables=(self.grid_spacing, self.gx, self.gy, self.spline))
 
     # -- evaluation ----------------------------------------------------------------------------
     def _wrap_x(self, px):
@@ -308,8 +316,7 @@ class FieldFlow:
         x = np.asarray(x, float)
         px, py = self._wrap_x(x[..., 0]), x[..., 1]
         out = np.zeros(x.shape)
-        out[..., 0] = self.ux(px, py)
-        out[..., 1] = self.uy(px, py)
+        out[..., :2] = self.spline(px, py)
         return out
 
     def velocity(self, x) -> np.ndarray:
@@ -345,7 +352,7 @@ class FieldFlow:
         return f"vector(field_ux({px}, _y(x)), field_uy({px}, _y(x)), 0)"
 
     def tabulated_functions(self) -> dict:
-        return {"field_ux": self.ux.openmm_function(), "field_uy": self.uy.openmm_function()}
+        return {"field_ux": self.spline.openmm_function(0), "field_uy": self.spline.openmm_function(1)}
 
     # -- domain ------------------------------------------------------------------------------
     def outside_mesh(self, x) -> np.ndarray:
@@ -355,7 +362,7 @@ class FieldFlow:
 
     def outside_grid(self, x) -> np.ndarray:
         x = np.asarray(x, float).reshape(-1, 3)
-        return ~self.ux.inside(self._wrap_x(x[:, 0]), x[:, 1])
+        return ~self.spline.inside(self._wrap_x(x[:, 0]), x[:, 1])
 
     def safe_steps(self, dt_time: float, speed_factor: float = 2.0) -> int:
         """Steps after which a subunit that started inside the mesh can have crossed at most
@@ -370,8 +377,9 @@ class FieldFlow:
     def tabulation_error(self, n: int = 20000, seed: int = 0) -> dict:
         """Spline against the FE solution at ``n`` random points inside the mesh.
 
-        Returns max and rms of |u_spline - u_FE| relative to the field's largest speed, and
-        the points' count."""
+        Returns max and rms of |u_spline - u_FE| relative to the field's largest speed, the
+        max over points more than two grid cells from any wall (walls and re-entrant corners
+        are where the spline meets the extension outside the mesh), and the points' count."""
         rng = np.random.default_rng(seed)
         (x0, y0), (x1, y1) = self.field.bounds
         pts = np.column_stack([rng.uniform(x0, x1, 4 * n), rng.uniform(y0, y1, 4 * n)])
@@ -379,11 +387,15 @@ class FieldFlow:
         X = np.column_stack([pts * self.scale, np.zeros(len(pts))])
         spline = self.velocity(X)[:, :2]
         exact = self.exact_velocity(X)[:, :2]
-        err = np.linalg.norm(spline - exact, axis=1)
-        vmax = np.abs(self.rate) * np.sqrt(self.ux.f**2 + self.uy.f**2).max()
-        return {"max": float(err.max() / vmax), "rms": float(np.sqrt(np.mean(err**2)) / vmax),
-                "points": int(len(pts)), "grid_spacing": self.grid_spacing,
-                "grid": [len(self.gx), len(self.gy)]}
+        err = np.linalg.norm(spline - exact, axis=1) / self.max_speed
+        from scipy.spatial import cKDTree
+
+        bnodes, _ = _boundary_nodes(self.field)
+        wall = cKDTree(self.field.points[bnodes]).query(pts)[0]
+        inner = wall > 2 * self.grid_spacing
+        return {"max": float(err.max()), "rms": float(np.sqrt(np.mean(err**2))),
+                "max_away_from_walls": float(err[inner].max()) if inner.any() else float("nan"),
+                "points": int(len(pts)), "grid_spacing": self.grid_spacing, "grid": [len(self.gx), len(self.gy)]}
 
     def describe(self) -> dict:
         return {"field": self.field.name, "scale": self.scale, "velocity_scale": self.velocity_scale,

@@ -40,6 +40,7 @@ class RunResult:
     steps_per_second: float
     engine: str
     platform: str
+    ended: str | None = None  # why a field run stopped before its strain (a particle left the mesh)
 
 
 def _check_finite(x, offsets, strain, particles):
@@ -117,17 +118,26 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         "orbit_aspect_ratio": [p.effective_aspect_ratio for p in scenario.particles],
         "aspect_ratio": [np.nan if p.aspect_ratio is None else p.aspect_ratio for p in scenario.particles],
         "subunit_mass": [p.mass for p in scenario.particles],
-        "flow_unit_gradient": scenario.flow.unit_gradient,
         "flow_rate": scenario.flow.rate,
         "flow_schedule": json.dumps(scenario.schedule),
         "complete": False,
     }
+    field = getattr(scenario.flow, "kind", "linear") == "field"
+    if field:
+        attrs["flow_kind"] = "field"
+        attrs["flow_field"] = json.dumps(scenario.flow.describe())
+        attrs["field_tabulation_error"] = json.dumps(scenario.flow.tabulation_error(n=5000))
+    else:
+        attrs["flow_kind"] = "linear"
+        attrs["flow_unit_gradient"] = scenario.flow.unit_gradient
 
     if resume:
         try:
             data, meta = load_checkpoint(paths["checkpoint.npz"])
         except Exception as e:  # a damaged file: say so on one line
             raise RunError(f"{paths['checkpoint.npz']}: cannot read the checkpoint ({e})") from None
+        if meta.get("ended"):
+            raise RunError(f"{out}: the run has ended ({meta['ended']}); nothing to resume")
         if meta["engine"] != sim.engine_name or meta["platform"] != sim.platform:
             raise RunError(f"{out}: the run was started on {meta['engine']}/{meta['platform']}; "
                            f"resume it on the same engine and platform, not {sim.engine_name}/{sim.platform}")
@@ -146,11 +156,42 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         obsw.add(sim.strain, obs0)
         frame = 0
 
-    def checkpoint():
+    def checkpoint(ended=None):
         obsw.flush()
         traj.flush()
-        save_checkpoint(paths["checkpoint.npz"], sim.checkpoint(),
-                        {"frame": frame, "engine": sim.engine_name, "platform": sim.platform})
+        meta = {"frame": frame, "engine": sim.engine_name, "platform": sim.platform}
+        if ended:
+            meta["ended"] = ended
+        save_checkpoint(paths["checkpoint.npz"], sim.checkpoint(), meta)
+
+    # Field flows: check the domain often enough that no subunit can cross the grid margin
+    # unseen (FieldFlow.safe_steps); a particle leaving the mesh ends the run.
+    check_every = scenario.flow.safe_steps(scenario.dt / abs(scenario.flow.rate)) if field else None
+
+    def advance(n):
+        """Step n times; for field flows in chunks with a domain check after each. Returns the
+        reason the run ended early, or None."""
+        nonlocal steps_run
+        if check_every is None:
+            sim.step(n)
+            steps_run += n
+            return None
+        done = 0
+        while done < n:
+            k = min(check_every, n - done)
+            sim.step(k)
+            steps_run += k
+            done += k
+            x_now, _ = sim.state()
+            _check_finite(x_now, offsets, sim.strain, scenario.particles)
+            out_mask = scenario.flow.outside_mesh(x_now)
+            if np.any(out_mask):
+                i = int(np.flatnonzero(out_mask)[0])
+                kp = int(np.searchsorted(offsets, i, side="right") - 1)
+                xy = x_now[i, :2] / scenario.flow.scale
+                return (f"particle {kp} ({scenario.particles[kp].name}) left the flow field's mesh at strain "
+                        f"{sim.strain:.6g} (subunit {i} at field coordinates ({xy[0]:.6g}, {xy[1]:.6g}))")
+        return None
 
     if not resume:
         checkpoint()
@@ -159,6 +200,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     t0 = time.perf_counter()
     steps_run = 0
     written = 0
+    ended = None
     try:
         while frame < scenario.n_frames:
             if max_frames is not None and written >= max_frames:
@@ -171,16 +213,20 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
                     steps_run += at - cur
                     cur = at
                     sim.set_rate(rate)
-            sim.step(s1 - cur)
-            steps_run += s1 - cur
+            ended = advance(s1 - cur)
             frame += 1
             written += 1
             x, v = sim.state()
             _check_finite(x, offsets, sim.strain, scenario.particles)
             obs = observe(x, v)
-            _check_frame(obs, x, offsets, sizes, sim.strain, scenario.particles)
+            if not ended:
+                _check_frame(obs, x, offsets, sizes, sim.strain, scenario.particles)
             traj.write(x)
             obsw.add(sim.strain, obs)
+            if ended:
+                obsw.set_attr("ended", ended)
+                checkpoint(ended)
+                break
             if frame % scenario.frames_per_checkpoint == 0 or frame == scenario.n_frames:
                 checkpoint()
             el = time.perf_counter() - t0
@@ -199,4 +245,5 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         from .plots import plot_run
 
         plot_run(out)
-    return RunResult(out, frame + 1, sim.strain, wall, steps_run / wall if wall > 0 else 0.0, sim.engine_name, sim.platform)
+    return RunResult(out, frame + 1, sim.strain, wall, steps_run / wall if wall > 0 else 0.0, sim.engine_name,
+                     sim.platform, ended)

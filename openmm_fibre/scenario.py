@@ -21,9 +21,10 @@ from .species import Species
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_scenario", "build_particle", "builder_kwargs"]
 
 _MISSING = object()
-FLOW_KINDS = ("shear", "planar_extension", "uniaxial_extension", "gradient")
+FLOW_KINDS = ("shear", "planar_extension", "uniaxial_extension", "gradient", "field")
 INTEGRATOR_KINDS = ("inertial", "overdamped")
 INERTIAL_SCHEMES = ("exponential", "trapezoidal")
+OVERDAMPED_SCHEMES = ("euler", "heun")
 MAX_COUNT = 1e12  # steps per frame or frames per run: beyond this a number is surely a typo
 
 
@@ -36,7 +37,7 @@ class Scenario:
     """A validated run description (all numbers non-dimensional, time in strain)."""
 
     viscosity: float
-    flow: LinearFlow
+    flow: LinearFlow  # or a FieldFlow (kind = "field")
     scheme: str
     dt: float
     strain: float
@@ -203,6 +204,29 @@ def build_particle(entry: dict, where: str, src: str, base: Path) -> Species:
     return sp
 
 
+def _field_flow(ft: "_Table", base: Path):
+    """[flow] kind = "field": a field file, scaled into particle units."""
+    from .field import FieldError
+    from .fieldflow import FieldFlow
+    from .fieldio import read_field
+
+    path = ft.take("file", str)
+    scale = ft.take("scale", float, lo=0, lo_open=True)
+    velocity_scale = ft.take("velocity_scale", float, None, lo=0, lo_open=True)
+    grid_spacing = ft.take("grid_spacing", float, None, lo=0, lo_open=True)
+    margin = ft.take("margin", float, None, lo=0)
+    p = Path(path) if Path(path).is_absolute() else base / path
+    if not p.is_file():
+        raise ft.err("file", f"no such field file: {p}")
+    try:
+        field = read_field(p)
+        return FieldFlow(field, scale, velocity_scale, grid_spacing=grid_spacing, margin=margin)
+    except FieldError as e:
+        raise ScenarioError(f"{ft.src}: [flow] file: {e}") from None
+    except ValueError as e:
+        raise ScenarioError(f"{ft.src}: [flow]: {e}") from None
+
+
 def parse_scenario(text: str, source: str = "<string>", base: Path | None = None) -> Scenario:
     """Parse and validate scenario TOML text."""
     src = source
@@ -219,10 +243,18 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
 
     ft = _Table(top.take("flow", dict), "[flow]", src)
     kind = ft.take("kind", str, choices=FLOW_KINDS)
-    rate = ft.take("rate", float, 1.0)
-    if rate == 0:
-        raise ft.err("rate", "must be non-zero")
-    if kind == "gradient":
+    if kind == "field":
+        if "rate" in ft.data:
+            raise ft.err("rate", 'is not used with kind = "field": the strain rate follows from the field and '
+                         "velocity_scale (see the field's reference rate)")
+        rate = None
+    else:
+        rate = ft.take("rate", float, 1.0)
+        if rate == 0:
+            raise ft.err("rate", "must be non-zero")
+    if kind == "field":
+        flow = _field_flow(ft, base)
+    elif kind == "gradient":
         tensor = np.array(ft.take("tensor", "mat3"))
         try:
             flow = flow_from_gradient(tensor, rate)
@@ -232,6 +264,8 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
         flow = {"shear": SimpleShear, "planar_extension": PlanarExtension,
                 "uniaxial_extension": UniaxialExtension}[kind](rate)
     schedule_raw = ft.take("schedule", "list", [])
+    if kind == "field" and schedule_raw:
+        raise ft.err("schedule", 'is not offered with kind = "field"')
     ft.finish()
 
     it = _Table(top.take("integrator", dict), "[integrator]", src)
@@ -240,10 +274,9 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
         scheme = it.take("scheme", str, "exponential", choices=INERTIAL_SCHEMES)
         subunit_mass = it.take("subunit_mass", float, None, lo=0, lo_open=True)
     else:
-        scheme = "overdamped"
-        for key in ("scheme", "subunit_mass"):
-            if key in it.data:
-                raise it.err(key, "is only used by kind = \"inertial\"")
+        scheme = {"euler": "overdamped", "heun": "heun"}[it.take("scheme", str, "euler", choices=OVERDAMPED_SCHEMES)]
+        if "subunit_mass" in it.data:
+            raise it.err("subunit_mass", "is only used by kind = \"inertial\"")
         subunit_mass = None
     dt = it.take("dt", float, lo=0, lo_open=True)
     strain = it.take("strain", float, lo=0, lo_open=True)
@@ -302,9 +335,30 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
         where = f"[[particles]] #{k + 1}"
         if not isinstance(entry, dict):
             raise ScenarioError(f"{src}: {where}: must be a table")
+        field_position = None
+        if "field_position" in entry:
+            entry = dict(entry)
+            if kind != "field":
+                raise ScenarioError(f'{src}: {where} field_position: is only used with [flow] kind = "field"')
+            if "position" in entry:
+                raise ScenarioError(f"{src}: {where} field_position: give either position or field_position, not both")
+            fp = entry.pop("field_position")
+            if not isinstance(fp, list) or len(fp) not in (2, 3):
+                raise ScenarioError(f"{src}: {where} field_position: must be [x, y] (or [x, y, z]) in field units, got {fp!r}")
+            fp = [_coerce(c, float, lambda m: ScenarioError(f"{src}: {where} field_position: {m}")) for c in fp]
+            field_position = [fp[0] * flow.scale, fp[1] * flow.scale, fp[2] * flow.scale if len(fp) == 3 else 0.0]
         sp = build_particle(entry, where, src, base)
+        if field_position is not None:
+            sp = sp.centred_at(field_position)
         if subunit_mass is not None and "mass" not in entry:
             sp = sp.with_mass(subunit_mass)
+        if kind == "field":
+            out = flow.outside_mesh(sp.positions)
+            if np.any(out):
+                i = int(np.flatnonzero(out)[0])
+                xy = sp.positions[i, :2] / flow.scale
+                raise ScenarioError(f"{src}: {where}: starts outside the flow field's mesh ({int(out.sum())} subunit(s); "
+                                    f"subunit {i} at field coordinates ({xy[0]:.6g}, {xy[1]:.6g}))")
         particles.append(sp)
 
     return Scenario(viscosity=viscosity, flow=flow, scheme=scheme, dt=dt, strain=strain, interval=interval,
