@@ -56,6 +56,12 @@ def _natural_derivative(coords, values, axis):
     return CubicSpline(coords, values, axis=axis, bc_type="natural")(coords, 1)
 
 
+# Corner (a, b) in the order 00, 10, 01, 11; data f, hx fx, hy fy, hx hy fxy. Their bicubic
+# Hermite weight is hs[S] * ht[T] with hs = (h00, h01, h10, h11)(s) (value at 0, 1; slope at 0, 1).
+_S_INDEX = np.array([[a, 2 + a, a, 2 + a] for a, b in ((0, 0), (1, 0), (0, 1), (1, 1))]).ravel()
+_T_INDEX = np.array([[b, b, 2 + b, 2 + b] for a, b in ((0, 0), (1, 0), (0, 1), (1, 1))]).ravel()
+
+
 def _hermite(s):
     s2, s3 = s * s, s * s * s
     return (2 * s3 - 3 * s2 + 1, -2 * s3 + 3 * s2, s3 - 2 * s2 + s, s3 - s2)
@@ -92,7 +98,8 @@ class GridSpline:
         fy = _natural_derivative(self.y, f, 1)
         fxy = _natural_derivative(self.x, fy, 0)
         # Node data (f, hx fx, hy fy, hx hy fxy) side by side: one gather per cell corner.
-        self._node = np.stack([f, self.hx * fx, self.hy * fy, self.hx * self.hy * fxy], axis=2)
+        node = np.stack([f, self.hx * fx, self.hy * fy, self.hx * self.hy * fxy], axis=2)
+        self._flat = np.ascontiguousarray(node.reshape(len(self.x) * len(self.y), 4, f.shape[2]))
 
     def inside(self, px, py):
         return (px >= self.x[0]) & (px <= self.x[-1]) & (py >= self.y[0]) & (py <= self.y[-1])
@@ -105,14 +112,14 @@ class GridSpline:
         ok = self.inside(px, py)
         i = np.clip(np.floor((px - self.x[0]) / self.hx).astype(np.int64), 0, len(self.x) - 2)
         j = np.clip(np.floor((py - self.y[0]) / self.hy).astype(np.int64), 0, len(self.y) - 2)
-        hs = _hermite((px - self.x[i]) / self.hx)
-        ht = _hermite((py - self.y[j]) / self.hy)
-        out = np.zeros((len(px), self.f.shape[2]))
-        for a in (0, 1):
-            for b in (0, 1):
-                n = self._node[i + a, j + b]  # (m, 4, k)
-                w = np.stack([hs[a] * ht[b], hs[2 + a] * ht[b], hs[a] * ht[2 + b], hs[2 + a] * ht[2 + b]], axis=1)
-                out += np.einsum("mq,mqk->mk", w, n)
+        hs = np.stack(_hermite((px - self.x[i]) / self.hx), axis=1)  # (m, 4): value a=0,1; slope a=0,1
+        ht = np.stack(_hermite((py - self.y[j]) / self.hy), axis=1)
+        ny = len(self.y)
+        base = i * ny + j
+        corners = np.stack([base, base + ny, base + 1, base + ny + 1], axis=1)  # (a, b) = 00, 10, 01, 11
+        n = self._flat[corners].reshape(len(px), 16, -1)  # (m, 4 corners x 4 data, k)
+        w = hs[:, _S_INDEX] * ht[:, _T_INDEX]  # (m, 16) Hermite weights of those data
+        out = np.matmul(w[:, None, :], n)[:, 0, :]
         out[~ok] = 0.0
         out = out.reshape(shape + (self.f.shape[2],))
         return out[..., 0] if self.scalar else out

@@ -317,7 +317,15 @@ def write_report(path, results, mach, notes, total, seconds, labels, devices, re
         "of docs/validation/rods.md). It leaves pocl's OpenCL out on purpose: OpenMM calls pocl an "
         "unsupported OpenCL implementation whose results may be incorrect, and it runs in mixed "
         "precision; on a machine with a CUDA device that platform is timed as well.\n")
-    path.write_text("\n".join(L))
+    text = "\n".join(L)
+    # Sections other scripts write into this file (between "<!-- section: NAME -->" and
+    # "<!-- end section -->") are kept.
+    if path.is_file():
+        old = path.read_text()
+        at = old.find("\n<!-- section: ")
+        if at >= 0:
+            text = text.rstrip("\n") + "\n" + old[at:]
+    path.write_text(text)
 
 
 if __name__ == "__main__":
