@@ -158,3 +158,25 @@ def test_heun_is_second_order_on_a_circle(engine):
             sim.step(int(round(2 * np.pi / dt)))
             r = np.linalg.norm(sim.state()[0][0, :2]) / 10.0
             assert r == pytest.approx(exact(dt) ** round(2 * np.pi / dt), rel=1e-12), (scheme, dt)
+
+
+def test_director_model_follows_jeffery_in_a_linear_field():
+    """Exact limit: in a field that is simple shear, the director model is Jeffery's orbit (the
+    independent closed-form integration in theory.integrate_jeffery), and its centre moves along
+    the streamline at the local speed."""
+    from openmm_fibre.director import director_path
+    from openmm_fibre.theory import integrate_jeffery
+
+    field = square_field(lambda x, y: (y, 0 * y), lo=(-2.0, -2.0), hi=(2.0, 2.0), n=9, order=2)
+    flow = FieldFlow(field, scale=100.0)
+    p0 = np.array([0.3, 0.8, 0.5])
+    d = director_path(flow, [-150.0, 30.0, 0.0], p0, 8.0, 5.0, n_out=41)
+    assert d["ended"] is None
+    _, P = integrate_jeffery(p0, 8.0, [[0, 1, 0], [0, 0, 0], [0, 0, 0]], 5.0, t_eval=d["strain"])
+    assert np.abs(d["orientation"] - P).max() < 1e-7
+    assert np.allclose(d["position"][:, 0], -150.0 + 30.0 * d["strain"], atol=1e-6)
+    assert np.allclose(d["position"][:, 1], 30.0, atol=1e-9)
+    # Carried out of the mesh (x = 200 is reached at strain 350/30): it says so and stops.
+    d = director_path(flow, [150.0, 30.0, 0.0], p0, 8.0, 5.0, n_out=41)
+    assert d["ended"] and "left the mesh" in d["ended"]
+    assert d["position"][-1, 0] <= 200.0
