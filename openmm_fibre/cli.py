@@ -78,32 +78,26 @@ def _cmd_flow(args, extra):
         return _fail("flow solve: --output FIELD.vtu is required")
     fn = GEOMETRIES[args.target]
     opts = _geometry_options(fn)
+    what = f"flow solve {args.target}"
     kwargs = {}
-    it = iter(extra)
-    for tok in it:
-        if not tok.startswith("--"):
-            return _fail(f"flow solve {args.target}: unexpected argument {tok!r} (options are --key value)")
-        key = tok[2:].replace("-", "_")
-        val = None
-        if "=" in key:
-            key, val = key.split("=", 1)
-        if key not in opts:
-            return _fail(f"flow solve {args.target}: unknown option --{key} (options: "
-                         f"{', '.join('--' + k.replace('_', '-') for k in opts)})")
-        if val is None:
-            val = next(it, None)
-        if val is None:
-            return _fail(f"flow solve {args.target}: option --{key} needs a value")
-        t = opts[key][0]
-        try:
+    try:
+        for key, val in _option_pairs(what, extra):
+            flag = "--" + key.replace("_", "-")
+            if key not in opts:
+                raise ValueError(f"{what}: unknown option {flag} (options: "
+                                 f"{', '.join('--' + k.replace('_', '-') for k in opts)})")
+            t = opts[key][0]
             if t is bool:
                 if val.lower() not in ("true", "false", "1", "0", "yes", "no"):
-                    raise ValueError(val)
+                    raise ValueError(f"{what}: {flag} must be true or false, got {val!r}")
                 kwargs[key] = val.lower() in ("true", "1", "yes")
             else:
-                kwargs[key] = t(val)
-        except ValueError:
-            return _fail(f"flow solve {args.target}: --{key.replace('_', '-')} must be {t.__name__}, got {val!r}")
+                try:
+                    kwargs[key] = t(val)
+                except ValueError:
+                    raise ValueError(f"{what}: {flag} must be {t.__name__}, got {val!r}") from None
+    except ValueError as e:
+        return _fail(str(e))
     try:
         f = fn(**kwargs)
         write_field(f, args.output)
@@ -127,6 +121,23 @@ def _cmd_plot(args):
     return 0
 
 
+def _option_pairs(what, tokens):
+    """(key, value text) for each ``--key value`` or ``--key=value`` in tokens (dashes in keys
+    read as underscores); a stray word or a missing value is a ValueError naming ``what``."""
+    it = iter(tokens)
+    for tok in it:
+        if not tok.startswith("--"):
+            raise ValueError(f"{what}: unexpected argument {tok!r} (options are --key value)")
+        key = tok[2:].replace("-", "_")
+        if "=" in key:
+            key, val = key.split("=", 1)
+        else:
+            val = next(it, None)
+            if val is None:
+                raise ValueError(f"{what}: option --{key.replace('_', '-')} needs a value")
+        yield key, val
+
+
 def _parse_builder_options(name, tokens):
     """``--key value`` pairs (values parsed as TOML scalars) -> builder keyword arguments."""
     import tomllib
@@ -134,17 +145,11 @@ def _parse_builder_options(name, tokens):
     from .scenario import ScenarioError, builder_kwargs
 
     raw = {}
-    it = iter(tokens)
-    for tok in it:
-        if not tok.startswith("--"):
-            raise ScenarioError(f"species {name}: unexpected argument {tok!r} (options are --key value)")
-        key = tok[2:].replace("-", "_")
-        if "=" in key:
-            key, val = key.split("=", 1)
-        else:
-            val = next(it, None)
-            if val is None:
-                raise ScenarioError(f"species {name}: option --{key} needs a value")
+    try:
+        pairs = list(_option_pairs(f"species {name}", tokens))
+    except ValueError as e:
+        raise ScenarioError(str(e)) from None
+    for key, val in pairs:
         try:
             raw[key] = tomllib.loads(f"v = {val}")["v"]
         except tomllib.TOMLDecodeError:
