@@ -205,25 +205,50 @@ def build_particle(entry: dict, where: str, src: str, base: Path) -> Species:
 
 
 def _field_flow(ft: "_Table", base: Path):
-    """[flow] kind = "field": a field file, scaled into particle units."""
+    """[flow] kind = "field": a field file (``file``) or a shipped geometry solved now
+    (``geometry`` with its options in ``[flow.geometry_options]``), scaled into particle units."""
+    import inspect
+
     from .field import FieldError
     from .fieldflow import FieldFlow
     from .fieldio import read_field
 
-    path = ft.take("file", str)
+    if ("file" in ft.data) == ("geometry" in ft.data):
+        raise ft.err("file", 'give either file = "FIELD.vtu" or geometry = "couette" | "channel" | "diverging" | "y4"')
     scale = ft.take("scale", float, lo=0, lo_open=True)
     velocity_scale = ft.take("velocity_scale", float, None, lo=0, lo_open=True)
     grid_spacing = ft.take("grid_spacing", float, None, lo=0, lo_open=True)
     margin = ft.take("margin", float, None, lo=0)
-    p = Path(path) if Path(path).is_absolute() else base / path
-    if not p.is_file():
-        raise ft.err("file", f"no such field file: {p}")
+    if "file" in ft.data:
+        path = ft.take("file", str)
+        p = Path(path) if Path(path).is_absolute() else base / path
+        if not p.is_file():
+            raise ft.err("file", f"no such field file: {p}")
+        try:
+            field = read_field(p)
+        except FieldError as e:
+            raise ScenarioError(f"{ft.src}: [flow] file: {e}") from None
+    else:
+        from .stokes import GEOMETRIES
+
+        name = ft.take("geometry", str, choices=tuple(sorted(GEOMETRIES)))
+        fn = GEOMETRIES[name]
+        ot = _Table(ft.take("geometry_options", dict, {}), "[flow.geometry_options]", ft.src)
+        kwargs = {}
+        for key, par in inspect.signature(fn).parameters.items():
+            if par.kind is par.KEYWORD_ONLY and key in ot.data:
+                kind = type(par.default) if isinstance(par.default, (bool, int, float)) else float
+                v = ot.take(key, kind)
+                kwargs[key] = float(v) if kind is float else v
+        ot.used.update(k for k, par in inspect.signature(fn).parameters.items() if par.kind is par.KEYWORD_ONLY)
+        ot.finish()
+        try:
+            field = fn(**kwargs)
+        except ValueError as e:
+            raise ScenarioError(f"{ft.src}: [flow.geometry_options]: {e}") from None
     try:
-        field = read_field(p)
         return FieldFlow(field, scale, velocity_scale, grid_spacing=grid_spacing, margin=margin)
-    except FieldError as e:
-        raise ScenarioError(f"{ft.src}: [flow] file: {e}") from None
-    except ValueError as e:
+    except (FieldError, ValueError) as e:
         raise ScenarioError(f"{ft.src}: [flow]: {e}") from None
 
 

@@ -189,3 +189,17 @@ def test_flow_solve_cli_writes_a_field_that_opens_in_meshio(tmp_path, capsys):
     assert "--n-radial must be int" in capsys.readouterr().err
     assert main(["flow", "solve", "pipe", "--output", str(out)]) == 2
     assert "unknown geometry" in capsys.readouterr().err
+
+
+def test_scenario_can_solve_a_shipped_geometry(tmp_path):
+    """[flow] geometry = "channel" solves the field at start-up; its options are checked."""
+    text = SCENARIO.format(file="unused", strain=0.2, x=1.0).replace(
+        'file = "unused"', 'geometry = "channel"\ngeometry_options = { length = 4.0, n_x = 8, n_y = 8, periodic = false }')
+    sc = parse_scenario(text, "s.toml", tmp_path)
+    assert sc.flow.field.name == "channel" and sc.flow.field.periodic_x is None
+    u = sc.flow.velocity([[20.0, 0.0, 0.0]])[0]
+    assert u[0] == pytest.approx(sc.flow.velocity_scale * 1.0, rel=1e-6)  # centreline speed 1, scaled
+    with pytest.raises(ScenarioError, match="bogus: unknown key .*n_x"):
+        parse_scenario(text.replace("n_x = 8", "bogus = 8"), "s.toml", tmp_path)
+    with pytest.raises(ScenarioError, match="either file"):
+        parse_scenario(text.replace('geometry = "channel"', 'geometry = "channel"\nfile = "a.vtu"'), "s.toml", tmp_path)
