@@ -9,7 +9,7 @@ measured and the command that reproduces them); this script only concatenates th
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
-ORDER = ["rods", "plate", "hinch"]
+ORDER = ["rods", "plate", "hinch", "couette", "y4", "diverging"]
 
 HEADER = """# Validation against the thesis
 

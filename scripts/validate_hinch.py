@@ -389,7 +389,7 @@ def main(argv=None):
     total = time.perf_counter() - t0
     res["wall_seconds"] = total
     md = docs / "validation" / "hinch.md"
-    report(res, md, "../figures/fig5_14_hinch.png", "PYTHONPATH=. python3 scripts/validate_hinch.py", total)
+    report(res, md, "figures/fig5_14_hinch.png", "PYTHONPATH=. python3 scripts/validate_hinch.py", total)
     (docs / "validation" / "hinch.json").write_text(json.dumps(res, indent=1))
     print(f"wrote {fig}, {md} and {md.with_suffix('.json')} in {total:.0f} s")
 
