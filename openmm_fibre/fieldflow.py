@@ -384,7 +384,7 @@ class FieldFlow:
     def tabulation_error(self, n: int = 20000, seed: int = 0) -> dict:
         """Spline against the FE solution at ``n`` random points inside the mesh.
 
-        Returns max and rms of |u_spline - u_FE| relative to the field's largest speed, the
+        Returns max and rms of |u_spline - u_FE| relative to the FE field's largest nodal speed, the
         max over points more than two grid cells from any wall (walls and re-entrant corners
         are where the spline meets the extension outside the mesh), and the points' count."""
         rng = np.random.default_rng(seed)
@@ -394,7 +394,10 @@ class FieldFlow:
         X = np.column_stack([pts * self.scale, np.zeros(len(pts))])
         spline = self.velocity(X)[:, :2]
         exact = self.exact_velocity(X)[:, :2]
-        err = np.linalg.norm(spline - exact, axis=1) / self.max_speed
+        # Relative to the largest speed of the FE solution itself (the grid's extension outside
+        # the mesh may be faster).
+        vmax = abs(self.rate) * self.scale / self.field.reference_rate * float(np.sqrt((self.field.velocity**2).sum(axis=1)).max())
+        err = np.linalg.norm(spline - exact, axis=1) / vmax
         from scipy.spatial import cKDTree
 
         bnodes, _ = _boundary_nodes(self.field)
