@@ -28,8 +28,15 @@ itself computed or argued to be essentially unchanged without the wake.
 
 Conventions used throughout: shear flow along x, gradient along y, vorticity along z, rate 1;
 time in strain. Re = rho |v| a / eta with rho = m / (4/3 pi a^3); the thesis's tabulated Re_max
-values are 1/3 of this convention (both are given). The orbit constant C is eq. 2.4 evaluated with
-each particle's free-draining equivalent aspect ratio.
+values of chapter 5 are 1/3 of this convention (both are given), while chapter 6 uses this
+convention itself (its y^4 example: m = eta = a = 1, |v| = 19.44, Re = 4.641). The orbit constant
+C is eq. 2.4 evaluated with each particle's free-draining equivalent aspect ratio.
+
+Chapters 6 and 7 (particles in 2D finite-element fields: the Couette cell, the y^4 channel, the
+diverging channel) use fields solved by `openmm_fibre.stokes` (P2/P1 Taylor-Hood; the Couette
+field matches the exact solution to 2e-7 of the wall speed) and sampled through the tabulated
+spline both engines share; each section states the spline's error against the FE solution. Strain
+there is counted at each field's stated reference rate.
 
 """
 
