@@ -170,28 +170,28 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
 
     def advance(n):
         """Step n times; for field flows in chunks with a domain check after each. Returns the
-        reason the run ended early, or None."""
+        reason the run ended early (or None) and the last state read, (x, v) or None."""
         nonlocal steps_run
         if check_every is None:
             sim.step(n)
             steps_run += n
-            return None
-        done = 0
+            return None, None
+        done, state = 0, None
         while done < n:
             k = min(check_every, n - done)
             sim.step(k)
             steps_run += k
             done += k
-            x_now, _ = sim.state()
-            _check_finite(x_now, offsets, sim.strain, scenario.particles)
-            out_mask = scenario.flow.outside_mesh(x_now)
+            state = sim.state()
+            _check_finite(state[0], offsets, sim.strain, scenario.particles)
+            out_mask = scenario.flow.outside_mesh(state[0])
             if np.any(out_mask):
                 i = int(np.flatnonzero(out_mask)[0])
                 kp = int(np.searchsorted(offsets, i, side="right") - 1)
-                xy = x_now[i, :2] / scenario.flow.scale
+                xy = state[0][i, :2] / scenario.flow.scale
                 return (f"particle {kp} ({scenario.particles[kp].name}) left the flow field's mesh at strain "
-                        f"{sim.strain:.6g} (subunit {i} at field coordinates ({xy[0]:.6g}, {xy[1]:.6g}))")
-        return None
+                        f"{sim.strain:.6g} (subunit {i} at field coordinates ({xy[0]:.6g}, {xy[1]:.6g}))"), state
+        return None, state
 
     if not resume:
         checkpoint()
@@ -213,11 +213,13 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
                     steps_run += at - cur
                     cur = at
                     sim.set_rate(rate)
-            ended = advance(s1 - cur)
+            ended, state = advance(s1 - cur)
             frame += 1
             written += 1
-            x, v = sim.state()
-            _check_finite(x, offsets, sim.strain, scenario.particles)
+            if state is None:  # field runs have just read (and checked) the state
+                state = sim.state()
+                _check_finite(state[0], offsets, sim.strain, scenario.particles)
+            x, v = state
             obs = observe(x, v)
             if not ended:
                 _check_frame(obs, x, offsets, sizes, sim.strain, scenario.particles)

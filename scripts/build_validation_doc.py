@@ -34,7 +34,8 @@ C is eq. 2.4 evaluated with each particle's free-draining equivalent aspect rati
 
 Chapters 6 and 7 (particles in 2D finite-element fields: the Couette cell, the y^4 channel, the
 diverging channel) use fields solved by `openmm_fibre.stokes` (P2/P1 Taylor-Hood; the Couette
-field matches the exact solution to 2e-7 of the wall speed) and sampled through the tabulated
+field's accuracy and convergence rate against the exact solution are checked by
+`tests/test_stokes.py`) and sampled through the tabulated
 spline both engines share; each section states the spline's error against the FE solution. Strain
 there is counted at each field's stated reference rate.
 
