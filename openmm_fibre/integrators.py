@@ -36,16 +36,10 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from .flows import LinearFlow
 
-__all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "flow_velocity_expression", "SCHEMES"]
+__all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
 
 SCHEMES = ("overdamped", "heun", "exponential", "trapezoidal")
-
-
-def flow_velocity_expression(unit_gradient) -> str:
-    """Per-DOF expression for v_inf = rate * K_hat . x, keeping only the non-zero entries."""
-    return f"rate*{LinearFlow(unit_gradient).velocity_expression()}"
 
 
 def _check_flow(flow):
