@@ -1,0 +1,29 @@
+#ifndef FIBRE_LUBRICATION_FORCE_IMPL_H_
+#define FIBRE_LUBRICATION_FORCE_IMPL_H_
+
+#include "FibreLubricationForce.h"
+#include "openmm/internal/ForceImpl.h"
+#include "openmm/Kernel.h"
+#include <map>
+#include <string>
+#include <vector>
+
+namespace FibrePlugin {
+
+class FibreLubricationForceImpl : public OpenMM::ForceImpl {
+public:
+    explicit FibreLubricationForceImpl(const FibreLubricationForce& owner) : owner(owner) {}
+    void initialize(OpenMM::ContextImpl& context) override;
+    const FibreLubricationForce& getOwner() const override { return owner; }
+    void updateContextState(OpenMM::ContextImpl& context, bool& forcesInvalid) override {}
+    double calcForcesAndEnergy(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy, int groups) override;
+    std::map<std::string, double> getDefaultParameters() override { return {}; }
+    std::vector<std::string> getKernelNames() override;
+private:
+    const FibreLubricationForce& owner;
+    OpenMM::Kernel kernel;
+};
+
+} // namespace FibrePlugin
+
+#endif

@@ -1,0 +1,57 @@
+// XML serialization of FibreLubricationForce (System XML, copy.deepcopy, checkpoints of Systems).
+#include "FibreLubricationForce.h"
+#include "openmm/serialization/SerializationProxy.h"
+#include "openmm/serialization/SerializationNode.h"
+#include "openmm/internal/windowsExport.h"
+
+using namespace FibrePlugin;
+using namespace OpenMM;
+
+namespace {
+
+class FibreLubricationForceProxy : public SerializationProxy {
+public:
+    FibreLubricationForceProxy() : SerializationProxy("FibreLubricationForce") {}
+    void serialize(const void* object, SerializationNode& node) const override {
+        node.setIntProperty("version", 1);
+        const FibreLubricationForce& force = *reinterpret_cast<const FibreLubricationForce*>(object);
+        node.setIntProperty("forceGroup", force.getForceGroup());
+        node.setStringProperty("name", force.getName());
+        node.setDoubleProperty("viscosity", force.getViscosity());
+        node.setDoubleProperty("cutoffGap", force.getCutoffGap());
+        node.setDoubleProperty("contactGap", force.getContactGap());
+        node.setBoolProperty("periodic", force.usesPeriodicBoundaryConditions());
+        SerializationNode& particles = node.createChildNode("Particles");
+        for (int i = 0; i < force.getNumParticles(); i++) {
+            int body;
+            double radius;
+            force.getParticleParameters(i, body, radius);
+            particles.createChildNode("Particle").setIntProperty("body", body).setDoubleProperty("radius", radius);
+        }
+    }
+    void* deserialize(const SerializationNode& node) const override {
+        if (node.getIntProperty("version") != 1)
+            throw OpenMMException("Unsupported version number for FibreLubricationForce");
+        FibreLubricationForce* force = new FibreLubricationForce(node.getDoubleProperty("viscosity"),
+                node.getDoubleProperty("cutoffGap"), node.getDoubleProperty("contactGap"));
+        force->setForceGroup(node.getIntProperty("forceGroup", 0));
+        force->setName(node.getStringProperty("name", "FibreLubricationForce"));
+        force->setUsesPeriodicBoundaryConditions(node.getBoolProperty("periodic", false));
+        for (const SerializationNode& p : node.getChildNode("Particles").getChildren())
+            force->addParticle(p.getIntProperty("body"), p.getDoubleProperty("radius"));
+        return force;
+    }
+};
+
+} // namespace
+
+extern "C" OPENMM_EXPORT void registerFibreSerializationProxies() {
+    SerializationProxy::registerProxy(typeid(FibreLubricationForce), new FibreLubricationForceProxy());
+}
+
+// Runs when the library is loaded (the Python package loads it before any System is serialized).
+namespace {
+struct RegisterAtLoad {
+    RegisterAtLoad() { registerFibreSerializationProxies(); }
+} registerAtLoad;
+}

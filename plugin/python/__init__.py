@@ -1,0 +1,28 @@
+"""Compiled OpenMM plugin of openmm-fibre (built by ``pip install``): forces OpenMM's custom
+forces cannot express because they depend on velocities.
+
+Importing it loads the kernel libraries into OpenMM: Reference and CPU always, OpenCL where
+the OpenCL platform exists. :data:`LOADED` and :data:`FAILED` say which.
+"""
+
+import os
+
+import openmm  # noqa: F401  (OpenMM's libraries must be loaded first)
+
+_here = os.path.dirname(os.path.abspath(__file__))
+LOADED = []
+FAILED = {}
+for _name in ("libFibrePluginReference.so", "libFibrePluginOpenCL.so"):
+    _path = os.path.join(_here, _name)
+    if not os.path.exists(_path):
+        FAILED[_name] = "not built"
+        continue
+    try:
+        openmm.Platform.loadPluginLibrary(_path)
+        LOADED.append(_name)
+    except Exception as _error:  # an OpenCL library without libOpenCL.so.1 on this machine
+        FAILED[_name] = str(_error)
+
+from .fibre import FibreLubricationForce  # noqa: E402
+
+__all__ = ["FibreLubricationForce", "LOADED", "FAILED"]

@@ -1,0 +1,46 @@
+// SWIG interface: FibreLubricationForce as an ordinary openmm.Force subclass in Python.
+%module(package="openmm_fibre_plugin") fibre
+
+%import(module="openmm") "swig/OpenMMSwigHeaders.i"
+%fragment("SWIG_AsVal_double");
+%include "swig/typemaps.i"
+
+%{
+#include "OpenMM.h"
+#include "OpenMMAmoeba.h"
+#include "OpenMMDrude.h"
+#include "openmm/RPMDIntegrator.h"
+#include "openmm/RPMDMonteCarloBarostat.h"
+#include "FibreLubricationForce.h"
+%}
+
+%apply int& OUTPUT { int& body };
+%apply double& OUTPUT { double& radius };
+
+namespace FibrePlugin {
+
+class FibreLubricationForce : public OpenMM::Force {
+public:
+    FibreLubricationForce(double viscosity, double cutoffGap, double contactGap);
+    int addParticle(int body, double radius);
+    int getNumParticles() const;
+    void getParticleParameters(int index, int& body, double& radius) const;
+    void setParticleParameters(int index, int body, double radius);
+    double getViscosity() const;
+    double getCutoffGap() const;
+    double getContactGap() const;
+    double getMaxInteractionDistance() const;
+    void setUsesPeriodicBoundaryConditions(bool periodic);
+    bool usesPeriodicBoundaryConditions() const;
+
+    %extend {
+        static FibrePlugin::FibreLubricationForce& cast(OpenMM::Force& force) {
+            return dynamic_cast<FibrePlugin::FibreLubricationForce&>(force);
+        }
+        static bool isinstance(OpenMM::Force& force) {
+            return (dynamic_cast<FibrePlugin::FibreLubricationForce*>(&force) != NULL);
+        }
+    }
+};
+
+}

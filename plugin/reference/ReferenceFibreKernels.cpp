@@ -1,0 +1,109 @@
+// Reference (and CPU) platform kernel for FibreLubricationForce: OpenMM's voxel-hash neighbour
+// list over centre distances up to 2 max(a) + cutoff gap, then the squeeze force on each pair.
+#include "FibreKernels.h"
+#include "openmm/OpenMMException.h"
+#include "openmm/internal/ContextImpl.h"
+#include "openmm/reference/ReferencePlatform.h"
+#include "openmm/reference/ReferenceForce.h"
+#include "openmm/reference/ReferenceNeighborList.h"
+#include "openmm/KernelFactory.h"
+#include "openmm/internal/windowsExport.h"
+#include <algorithm>
+#include <cmath>
+#include <set>
+#include <vector>
+
+using namespace FibrePlugin;
+using namespace OpenMM;
+
+namespace {
+
+class ReferenceCalcFibreLubricationForceKernel : public CalcFibreLubricationForceKernel {
+public:
+    ReferenceCalcFibreLubricationForceKernel(std::string name, const Platform& platform)
+        : CalcFibreLubricationForceKernel(name, platform) {}
+    void initialize(const System& system, const FibreLubricationForce& force) override {
+        int n = force.getNumParticles();
+        bodies.resize(n);
+        radii.resize(n);
+        for (int i = 0; i < n; i++)
+            force.getParticleParameters(i, bodies[i], radii[i]);
+        prefactor = 3 * M_PI * force.getViscosity();
+        cutoffGap = force.getCutoffGap();
+        contactGap = force.getContactGap();
+        maxDistance = force.getMaxInteractionDistance();
+        periodic = force.usesPeriodicBoundaryConditions();
+        noExclusions.resize(n);
+        if (periodic) {
+            Vec3 a, b, c;
+            system.getDefaultPeriodicBoxVectors(a, b, c);
+            double minEdge = std::min(a[0], std::min(b[1], c[2]));
+            if (maxDistance > 0.5 * minEdge)
+                throw OpenMMException("FibreLubricationForce: the interaction distance exceeds half the periodic box");
+        }
+    }
+    double execute(ContextImpl& context, bool includeForces, bool includeEnergy) override {
+        if (!includeForces)
+            return 0.0;
+        ReferencePlatform::PlatformData* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
+        const std::vector<Vec3>& x = *data->positions;
+        const std::vector<Vec3>& v = *data->velocities;
+        std::vector<Vec3>& f = *data->forces;
+        const Vec3* box = data->periodicBoxVectors;
+        computeNeighborListVoxelHash(pairs, (int) x.size(), x, noExclusions, box, periodic, maxDistance, 0.0, false);
+        double delta[ReferenceForce::LastDeltaRIndex];
+        for (const AtomPair& p : pairs) {
+            int i = p.first, j = p.second;
+            if (bodies[i] == bodies[j])
+                continue;
+            if (periodic)
+                ReferenceForce::getDeltaRPeriodic(x[i], x[j], box, delta);
+            else
+                ReferenceForce::getDeltaR(x[i], x[j], delta);
+            double r = delta[ReferenceForce::RIndex];
+            double gap = r - radii[i] - radii[j];
+            if (gap > cutoffGap)
+                continue;
+            double a = 2 * radii[i] * radii[j] / (radii[i] + radii[j]);
+            double c = prefactor * a * a / std::max(gap, contactGap);
+            Vec3 d(delta[ReferenceForce::XIndex], delta[ReferenceForce::YIndex], delta[ReferenceForce::ZIndex]); // r_j - r_i
+            // F_i = -c n (n . (v_i - v_j)) with n = -d / r.
+            double s = c * d.dot(v[i] - v[j]) / (r * r);
+            f[i] -= d * s;
+            f[j] += d * s;
+        }
+        return 0.0;
+    }
+private:
+    std::vector<int> bodies;
+    std::vector<double> radii;
+    std::vector<std::set<int> > noExclusions;
+    NeighborList pairs;
+    double prefactor, cutoffGap, contactGap, maxDistance;
+    bool periodic;
+};
+
+class ReferenceFibreKernelFactory : public KernelFactory {
+public:
+    KernelImpl* createKernelImpl(std::string name, const Platform& platform, ContextImpl& context) const override {
+        if (name == CalcFibreLubricationForceKernel::Name())
+            return new ReferenceCalcFibreLubricationForceKernel(name, platform);
+        throw OpenMMException("openmm-fibre: unknown kernel " + name);
+    }
+};
+
+} // namespace
+
+extern "C" OPENMM_EXPORT void registerPlatforms() {}
+
+extern "C" OPENMM_EXPORT void registerKernelFactories() {
+    for (const char* name : {"Reference", "CPU"}) {
+        try {
+            Platform& platform = Platform::getPlatformByName(name);
+            platform.registerKernelFactory(CalcFibreLubricationForceKernel::Name(), new ReferenceFibreKernelFactory());
+        }
+        catch (std::exception&) {
+            // That platform is not present.
+        }
+    }
+}
