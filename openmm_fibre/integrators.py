@@ -36,6 +36,8 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
+from .interactions import LUBRICATION_GROUP
+
 
 __all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
 
@@ -49,10 +51,12 @@ def _check_flow(flow):
 
 
 class _StokesIntegrator(mm.CustomIntegrator):
-    """Common set-up: validated arguments, flow globals, per-DOF mobility 1/zeta."""
+    """Common set-up: validated arguments, flow globals, per-DOF mobility 1/zeta, and the
+    lubrication velocity solve."""
 
-    def __init__(self, dt, flow, viscosity, radii):
+    def __init__(self, dt, flow, viscosity, radii, interactions=None):
         _check_flow(flow)
+        lubricated = interactions is not None and interactions.lubrication
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive strain increment, got {dt}")
         if not (np.isfinite(viscosity) and viscosity > 0):
@@ -72,6 +76,68 @@ class _StokesIntegrator(mm.CustomIntegrator):
         for name, function in flow.tabulated_functions().items():
             self.addTabulatedFunction(name, function)
         self._flow_expr = f"rate*{flow.velocity_expression()}"
+        # With lubrication the conservative forces are group 0 and the lubrication force (a
+        # function of the velocities) group LUBRICATION_GROUP, read separately.
+        self._f = "f_conservative" if lubricated else "f"
+        self.lubricated = lubricated
+        if lubricated:
+            self._add_solver_variables(interactions)
+
+    def _add_conservative_forces(self):
+        # Copied into a variable first: OpenMM 8.6 leaves fN unbound inside expressions that
+        # also use vector functions ("No value specified for variable f0").
+        if self.lubricated:
+            self.addComputePerDof("f_conservative", "f0")
+
+    def _add_solver_variables(self, interactions):
+        for name in ("cg_rr", "cg_bb", "cg_pap", "cg_alpha", "cg_rr_new", "cg_go", "cg_iterations"):
+            self.addGlobalVariable(name, 0.0)
+        self.addGlobalVariable("cg_tolerance2", float(interactions.tolerance) ** 2)
+        self.addGlobalVariable("cg_max_iterations", float(interactions.max_iterations))
+        # Diagnostics: the most iterations any solve took, and how many solves hit the limit.
+        self.addGlobalVariable("lub_iterations_max", 0.0)
+        self.addGlobalVariable("lub_unconverged", 0.0)
+        for name in ("cg_b", "cg_x", "cg_r", "cg_p", "cg_ap", "f_conservative"):
+            self.addPerDofVariable(name, 0.0)
+
+    def _add_velocity_solve(self, rhs, weight):
+        """Per-DOF ``v`` := the solution of (W^-1 + L) v = W^-1 rhs, with W the per-DOF
+        ``weight`` expression (a mobility) and L the lubrication resistance (F_lub = -L v).
+
+        Conjugate gradients on this symmetric positive definite system. The matrix-vector
+        product A p = p / W - F_lub(p) sets the velocities to p and re-reads the lubrication
+        force; ``x = x + 0`` marks the positions changed, because OpenMM recomputes forces only
+        after a position (or parameter) change, not after a velocity change.
+        """
+        lub = f"f{LUBRICATION_GROUP}"
+        self.addComputePerDof("cg_b", rhs)
+        self.addComputePerDof("cg_x", "cg_b")
+        self.addComputePerDof("v", "cg_x")
+        self.addComputePerDof("x", "x + 0")
+        # r = W^-1 b - A x = F_lub(x) for the starting guess x = b.
+        self.addComputePerDof("cg_r", lub)
+        self.addComputePerDof("cg_p", "cg_r")
+        self.addComputeSum("cg_rr", "cg_r*cg_r")
+        self.addComputeSum("cg_bb", f"(cg_b/({weight}))^2")
+        self.addComputeGlobal("cg_iterations", "0")
+        self.addComputeGlobal("cg_go", "step(cg_rr - cg_tolerance2*cg_bb - 1e-300)")
+        self.beginWhileBlock("cg_go > 0.5")
+        self.addComputePerDof("v", "cg_p")
+        self.addComputePerDof("x", "x + 0")
+        self.addComputePerDof("cg_ap", f"cg_p/({weight}) - {lub}")
+        self.addComputeSum("cg_pap", "cg_p*cg_ap")
+        self.addComputeGlobal("cg_alpha", "cg_rr/cg_pap")
+        self.addComputePerDof("cg_x", "cg_x + cg_alpha*cg_p")
+        self.addComputePerDof("cg_r", "cg_r - cg_alpha*cg_ap")
+        self.addComputeSum("cg_rr_new", "cg_r*cg_r")
+        self.addComputePerDof("cg_p", "cg_r + (cg_rr_new/cg_rr)*cg_p")
+        self.addComputeGlobal("cg_rr", "cg_rr_new")
+        self.addComputeGlobal("cg_iterations", "cg_iterations + 1")
+        self.addComputeGlobal("cg_go", "step(cg_rr - cg_tolerance2*cg_bb - 1e-300)*step(cg_max_iterations - cg_iterations - 0.5)")
+        self.endBlock()
+        self.addComputeGlobal("lub_iterations_max", "max(lub_iterations_max, cg_iterations)")
+        self.addComputeGlobal("lub_unconverged", "lub_unconverged + step(cg_rr - cg_tolerance2*cg_bb - 1e-300)")
+        self.addComputePerDof("v", "cg_x")
 
     def _add_strain_step(self):
         self.addComputeGlobal("strain", "strain + dt*abs(rate)")
@@ -115,17 +181,25 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
     The OpenMM velocities hold dr/dt of the last step (used for Reynolds numbers).
     """
 
-    def __init__(self, dt, flow, viscosity, radii, scheme="euler"):
+    def __init__(self, dt, flow, viscosity, radii, scheme="euler", interactions=None):
         if scheme not in ("euler", "heun"):
             raise ValueError(f"overdamped scheme must be 'euler' or 'heun', got {scheme!r}")
-        super().__init__(dt, flow, viscosity, radii)
+        super().__init__(dt, flow, viscosity, radii, interactions)
         self.scheme = "overdamped" if scheme == "euler" else "heun"
         if scheme == "euler":
-            self.addComputePerDof("v", f"{self._flow_expr} + f*mobility")
+            self._add_velocity(f"{self._flow_expr} + {self._f}*mobility")
             self.addComputePerDof("x", "x + dt*v")
         else:
             self._add_heun_step()
         self._add_strain_step()
+
+    def _add_velocity(self, free_velocity):
+        """v := the free-draining velocity, or with lubrication the coupled solution."""
+        self._add_conservative_forces()
+        if self.lubricated:
+            self._add_velocity_solve(free_velocity, "mobility")
+        else:
+            self.addComputePerDof("v", free_velocity)
 
     def _add_heun_step(self):
         # Explicit trapezoidal rule (Heun, second order): predictor with the velocity at x, then
@@ -133,9 +207,11 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         self.addPerDofVariable("x_start", 0.0)
         self.addPerDofVariable("k1", 0.0)
         self.addComputePerDof("x_start", "x")
-        self.addComputePerDof("k1", f"{self._flow_expr} + f*mobility")
+        self._add_velocity(f"{self._flow_expr} + {self._f}*mobility")
+        self.addComputePerDof("k1", "v")
         self.addComputePerDof("x", "x_start + dt*k1")
-        self.addComputePerDof("v", f"0.5*(k1 + {self._flow_expr} + f*mobility)")
+        self._add_velocity(f"{self._flow_expr} + {self._f}*mobility")
+        self.addComputePerDof("v", "0.5*(k1 + v)")
         self.addComputePerDof("x", "x_start + dt*v")
 
 
@@ -153,10 +229,13 @@ class InertialStokesIntegrator(_StokesIntegrator):
     Subunit masses are the System's particle masses.
     """
 
-    def __init__(self, dt, flow, viscosity, radii, scheme="exponential"):
+    def __init__(self, dt, flow, viscosity, radii, scheme="exponential", interactions=None):
         if scheme not in ("exponential", "trapezoidal"):
             raise ValueError(f"scheme must be 'exponential' or 'trapezoidal', got {scheme!r}")
-        super().__init__(dt, flow, viscosity, radii)
+        if scheme == "trapezoidal" and interactions is not None and interactions.lubrication:
+            raise ValueError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
+                             "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
+        super().__init__(dt, flow, viscosity, radii, interactions)
         self.scheme = scheme
         if scheme == "exponential":
             self._add_exponential_step()
@@ -166,8 +245,16 @@ class InertialStokesIntegrator(_StokesIntegrator):
 
     def _add_exponential_step(self):
         self.addPerDofVariable("w", 0.0)
-        self.addComputePerDof("w", f"{self._flow_expr} + f*mobility")
-        self.addComputePerDof("v", "w + (v - w)*exp(-dt/(m*mobility))")
+        self._add_conservative_forces()
+        self.addComputePerDof("w", f"{self._flow_expr} + {self._f}*mobility")
+        if self.lubricated:
+            # v' = w + (v - w) E + (1 - E) mobility F_lub(v'), E = exp(-dt/(m mobility)): the
+            # lubrication force taken at the new velocity, a linear solve with weights (1 - E) mobility.
+            self.addPerDofVariable("relax_weight", 0.0)
+            self.addComputePerDof("relax_weight", "(1 - exp(-dt/(m*mobility)))*mobility")
+            self._add_velocity_solve("w + (v - w)*exp(-dt/(m*mobility))", "relax_weight")
+        else:
+            self.addComputePerDof("v", "w + (v - w)*exp(-dt/(m*mobility))")
         self.addComputePerDof("x", "x + dt*v")
 
     def _add_trapezoidal_step(self):

@@ -119,9 +119,17 @@ class ReferenceEngine:
     name = "reference"
     platform = "numpy"
 
-    def __init__(self, layout, flow, viscosity, dt, scheme="overdamped"):
+    def __init__(self, layout, flow, viscosity, dt, scheme="overdamped", interactions=None, box=None):
         if scheme not in ("overdamped", "heun", "exponential", "trapezoidal"):
             raise ValueError(f"unknown scheme {scheme!r}")
+        self.lubricated = interactions is not None and interactions.lubrication
+        if self.lubricated and scheme == "trapezoidal":
+            raise ValueError("lubrication needs the overdamped, heun or exponential scheme")
+        self.interactions = interactions
+        self.box = None if box is None else np.asarray(box, float)
+        self.viscosity = float(viscosity)
+        self.bodies = np.asarray(layout["particle_of"])
+        self.radii = np.asarray(layout["radius"], float)
         self.scheme = scheme
         self.ff = _ForceField(
             len(layout["positions"]), layout["bonds"], layout["rest_lengths"], layout["k_bond"],
@@ -151,6 +159,25 @@ class ReferenceEngine:
                                        f"field at strain {self.strain:.6g}")
         return self.rate * self.flow.unit_velocity(x)
 
+    def coupled_velocity(self, x, free, weight):
+        """The velocity v solving (W^-1 + L(x)) v = W^-1 free (W the per-subunit ``weight``, a
+        mobility; L the lubrication resistance, F_lub = -L v), by a sparse direct solve; without
+        lubrication, ``free`` itself."""
+        if not self.lubricated:
+            return free
+        import scipy.sparse as sp
+        from scipy.sparse.linalg import spsolve
+
+        from .interactions import lubrication_matrix
+
+        L = lubrication_matrix(x, self.bodies, self.radii, self.viscosity, self.interactions, self.box)
+        if L.nnz == 0:
+            return free
+        winv = (1.0 / np.broadcast_to(weight, free.shape)).ravel()
+        W = sp.diags(winv)
+        v = spsolve((W + L).tocsc(), winv * free.ravel())
+        return v.reshape(free.shape)
+
     def set_rate(self, rate):
         if not np.isfinite(rate) or rate == 0:
             raise ValueError(f"flow rate must be finite and non-zero, got {rate}")
@@ -179,17 +206,18 @@ class ReferenceEngine:
             f = self.ff.forces(self.x)
             u = self.flow_velocity(self.x)
             if self.scheme == "overdamped":
-                self.v = u + f * self.mobility
+                self.v = self.coupled_velocity(self.x, u + f * self.mobility, self.mobility)
                 self.x = self.x + dt * self.v
             elif self.scheme == "heun":
-                k1 = u + f * self.mobility
+                k1 = self.coupled_velocity(self.x, u + f * self.mobility, self.mobility)
                 xp = self.x + dt * k1
-                k2 = self.flow_velocity(xp) + self.ff.forces(xp) * self.mobility
+                k2 = self.coupled_velocity(xp, self.flow_velocity(xp) + self.ff.forces(xp) * self.mobility, self.mobility)
                 self.v = 0.5 * (k1 + k2)
                 self.x = self.x + dt * self.v
             elif self.scheme == "exponential":
                 w = u + f * self.mobility
-                self.v = w + (self.v - w) * np.exp(-dt / (self.mass * self.mobility))
+                decay = np.exp(-dt / (self.mass * self.mobility))
+                self.v = self.coupled_velocity(self.x, w + (self.v - w) * decay, (1 - decay) * self.mobility)
                 self.x = self.x + dt * self.v
             else:
                 acc = (f - (self.v - u) / self.mobility) / self.mass

@@ -13,6 +13,7 @@ import openmm as mm
 
 from .flows import LinearFlow
 from .integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
+from .interactions import contact_statistics, lubrication_force
 from .reference import ReferenceEngine
 from .stability import TimeStepError, stable_time_step
 from .system import build_system
@@ -55,13 +56,15 @@ class OpenMMEngine:
 
     name = "openmm"
 
-    def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None):
+    def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None, interactions=None):
         radii = psys.layout["radius"]
         if scheme in ("overdamped", "heun"):
             self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii,
-                                                         scheme="euler" if scheme == "overdamped" else "heun")
+                                                         scheme="euler" if scheme == "overdamped" else "heun",
+                                                         interactions=interactions)
         else:
-            self.integrator = InertialStokesIntegrator(dt, flow, viscosity, radii, scheme=scheme)
+            self.integrator = InertialStokesIntegrator(dt, flow, viscosity, radii, scheme=scheme,
+                                                       interactions=interactions)
         if platform == "auto":
             platform = choose_platform(psys.system)
         plat, props = _platform(platform, precision)
@@ -135,10 +138,13 @@ class FibreSimulation:
         exceed it.
     rates : sequence of float
         Other flow rates this run will switch to.
+    interactions : Interactions, optional
+        Inter-particle lubrication (:mod:`openmm_fibre.interactions`); default none.
     """
 
     def __init__(self, particles, flow, viscosity, dt, scheme="overdamped", *,
-                 engine="openmm", platform="auto", precision=None, check_stability=True, rates=()):
+                 engine="openmm", platform="auto", precision=None, check_stability=True, rates=(),
+                 interactions=None):
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         if not (np.isfinite(viscosity) and viscosity > 0):
@@ -163,11 +169,23 @@ class FibreSimulation:
                     f"{6 * np.pi * viscosity * self.particles[k].radius:.4g}, mass {self.particles[k].mass:.4g}); "
                     f"use dt <= {limit:.4g}")
             self.stable_dt = limit
+        self.interactions = interactions if interactions is not None and interactions.active else None
+        if self.interactions is not None and scheme == "trapezoidal":
+            raise ValueError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
+                             "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
         self.psys = build_system(self.particles)
+        if self.interactions is not None and engine == "openmm":
+            system = self.psys.system
+            if not any(system.getForce(k).getForceGroup() == 0 for k in range(system.getNumForces())):
+                # The integrator reads conservative forces as f0, which needs a force in group 0.
+                empty = mm.CustomExternalForce("0")
+                empty.setName("NoBonds")
+                system.addForce(empty)
+            system.addForce(lubrication_force(self.layout, self.interactions, viscosity))
         if engine == "openmm":
-            self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision)
+            self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision, self.interactions)
         else:
-            self.engine = _ReferenceAdapter(self.psys.layout, flow, viscosity, dt, scheme)
+            self.engine = _ReferenceAdapter(self.psys.layout, flow, viscosity, dt, scheme, self.interactions)
 
     # delegation
     @property
@@ -207,6 +225,15 @@ class FibreSimulation:
                                 f"exceed the stability limit {self._time_limit:.4g}; use |rate| >= "
                                 f"{self.dt / self._time_limit:.4g} or a smaller dt")
         self.engine.set_rate(rate)
+
+    def contacts(self, positions=None):
+        """(contact events now: pairs of different particles closer than the contact gap,
+        smallest inter-particle gap within the lubrication cutoff or +inf); (0, inf) without
+        interactions."""
+        if self.interactions is None:
+            return 0, np.inf
+        x = self.state()[0] if positions is None else positions
+        return contact_statistics(x, self.layout["particle_of"], self.layout["radius"], self.interactions)
 
     def run_to(self, strain):
         """Step until the given strain is reached (to the nearest step)."""

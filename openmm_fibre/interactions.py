@@ -1,0 +1,180 @@
+"""How particles interact with each other: squeeze-film lubrication between subunits (thesis
+eqs. 3.10, 5.13-5.14).
+
+For two subunits i, j of *different* particles at centre distance h with gap
+g = h - a_i - a_j <= L_lub (the cutoff, ``cutoff``), the force on i is
+
+    F_i = -c(g) n (n . (v_i - v_j)),   n = (r_i - r_j) / h,   c(g) = 3 pi eta a^2 / max(g, eps_gap)
+
+(a = 2 a_i a_j / (a_i + a_j), which is a for equal subunits; eps_gap is ``contact_gap``). There is
+no force beyond the cutoff, nor between subunits of one particle. The force depends on the
+velocities, so it is the compiled plugin force ``openmm_fibre_plugin.FibreLubricationForce``
+(OpenMM's custom forces depend on positions only).
+
+**Contact.** Below eps_gap the thesis's law is no longer used; the resistance is held at its value
+at eps_gap (the thesis: "Eq. (3.10) becomes inadequate ... restricted to near contacts"). Such a
+pair is a *contact event*, counted in every frame (``contacts``), with the smallest gap reached
+(``min_gap``). At that resistance two subunits pressed together by a force F close their gap at
+F eps_gap / (3 pi eta a^2) per unit time, so overlap stays small while contacts are brief; a gap
+below ``-overlap_tolerance`` stops the run with a message (nothing written is lost).
+
+**Overdamped dynamics with lubrication** couple the velocities of all subunits in contact
+networks: zeta (v - v_inf) = f + F_lub(v) is the linear system (Z + L) v = Z v_free, with
+Z = diag(zeta), v_free = v_inf + f / zeta and L the symmetric positive semi-definite lubrication
+resistance (F_lub = -L v). The OpenMM integrators solve it every step to a relative residual
+``tolerance`` by conjugate gradients, with the plugin force as the matrix-vector product (the
+integrator sets the velocities to the CG direction and reads the force); the NumPy reference
+engine solves the same system by a sparse direct factorisation. The inertial "exponential" scheme
+treats lubrication implicitly in the same way (its drag relaxation weights replace Z).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Interactions", "lubrication_force", "lubrication_pairs", "lubrication_matrix",
+           "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
+
+# Force group of the lubrication force: the integrators read conservative forces from group 0
+# and the lubrication force from this group separately.
+LUBRICATION_GROUP = 1
+
+
+class PluginMissingError(ImportError):
+    """The compiled plugin (openmm_fibre_plugin) is not installed."""
+
+
+def plugin():
+    """The compiled plugin module, or a clear error if this installation lacks it."""
+    try:
+        import openmm_fibre_plugin
+    except ImportError as error:
+        raise PluginMissingError(
+            "the compiled openmm-fibre plugin (openmm_fibre_plugin) is not installed; reinstall the package "
+            f"with 'python3 -m pip install .' on a machine with a C++ compiler ({error})") from error
+    return openmm_fibre_plugin
+
+
+@dataclass(frozen=True)
+class Interactions:
+    """Inter-particle interaction settings (lengths in subunit radii a).
+
+    Parameters
+    ----------
+    lubrication : bool
+        Squeeze-film lubrication between subunits of different particles.
+    cutoff : float
+        L_lub, the gap h - 2a below which lubrication acts. The thesis uses 0.2 a in part II and
+        (text, Table 5.1) 2 a in part III; default 0.2.
+    contact_gap : float
+        eps_gap: below this gap the resistance is held at its value here (a contact event).
+    overlap_tolerance : float
+        A gap below -overlap_tolerance (subunits overlapping by more) stops a run.
+    tolerance : float
+        Relative residual of the velocity solve (overdamped and exponential schemes).
+    max_iterations : int
+        Conjugate-gradient iterations allowed per solve.
+    """
+
+    lubrication: bool = False
+    cutoff: float = 0.2
+    contact_gap: float = 1e-3
+    overlap_tolerance: float = 0.05
+    tolerance: float = 1e-10
+    max_iterations: int = 1000
+
+    def __post_init__(self):
+        for name in ("cutoff", "contact_gap", "overlap_tolerance", "tolerance"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"interactions {name} must be a positive number, got {value!r}")
+        if self.contact_gap >= self.cutoff:
+            raise ValueError(f"interactions contact_gap ({self.contact_gap}) must be smaller than the lubrication "
+                             f"cutoff ({self.cutoff})")
+        if self.tolerance >= 1e-2:
+            raise ValueError(f"interactions tolerance must be below 1e-2, got {self.tolerance}")
+        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
+            raise ValueError(f"interactions max_iterations must be a positive integer, got {self.max_iterations!r}")
+
+    @property
+    def active(self) -> bool:
+        return self.lubrication
+
+
+def lubrication_force(layout, interactions: Interactions, viscosity: float, *, periodic: bool = False):
+    """The plugin force for the global subunit arrays of :func:`openmm_fibre.species.combine`,
+    in force group :data:`LUBRICATION_GROUP`."""
+    P = plugin()
+    f = P.FibreLubricationForce(float(viscosity), float(interactions.cutoff), float(interactions.contact_gap))
+    for body, a in zip(layout["particle_of"], layout["radius"]):
+        f.addParticle(int(body), float(a))
+    f.setUsesPeriodicBoundaryConditions(bool(periodic))
+    f.setForceGroup(LUBRICATION_GROUP)
+    f.setName("Lubrication")
+    return f
+
+
+def _minimum_image(d, box):
+    if box is None:
+        return d
+    box = np.asarray(box, float)
+    return d - box * np.round(d / box)
+
+
+def lubrication_pairs(x, bodies, radii, cutoff, box=None):
+    """Subunit pairs of different particles with gap <= cutoff: (i, j, d, gap), d = r_i - r_j
+    (minimum image in a rectangular periodic box of edges ``box``)."""
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(x, float)
+    radii = np.asarray(radii, float)
+    reach = 2 * radii.max() + cutoff
+    if box is None:
+        tree = cKDTree(x)
+    else:
+        box = np.asarray(box, float)
+        tree = cKDTree(np.mod(x, box), boxsize=box)
+    pairs = tree.query_pairs(reach, output_type="ndarray")
+    if not len(pairs):
+        empty = np.zeros(0, int)
+        return empty, empty, np.zeros((0, 3)), np.zeros(0)
+    i, j = pairs[:, 0], pairs[:, 1]
+    keep = np.asarray(bodies)[i] != np.asarray(bodies)[j]
+    i, j = i[keep], j[keep]
+    d = _minimum_image(x[i] - x[j], box)
+    gap = np.linalg.norm(d, axis=1) - radii[i] - radii[j]
+    keep = gap <= cutoff
+    return i[keep], j[keep], d[keep], gap[keep]
+
+
+def lubrication_matrix(x, bodies, radii, viscosity, interactions: Interactions, box=None):
+    """The 3N x 3N sparse resistance L with F_lub = -L v (v flattened row-major), written
+    independently of the plugin for the reference engine and the tests."""
+    import scipy.sparse as sp
+
+    n = len(x)
+    i, j, d, gap = lubrication_pairs(x, bodies, radii, interactions.cutoff, box)
+    if not len(i):
+        return sp.csr_matrix((3 * n, 3 * n))
+    a = 2 * radii[i] * radii[j] / (radii[i] + radii[j])
+    c = 3 * np.pi * viscosity * a**2 / np.maximum(gap, interactions.contact_gap)
+    nn = d / np.linalg.norm(d, axis=1)[:, None]
+    block = c[:, None, None] * nn[:, :, None] * nn[:, None, :]        # c n n^T per pair
+    rows, cols, vals = [], [], []
+    k = np.arange(3)
+    for p, q, sign in ((i, i, 1.0), (j, j, 1.0), (i, j, -1.0), (j, i, -1.0)):
+        rows.append((3 * p[:, None, None] + k[None, :, None]).repeat(3, axis=2).ravel())
+        cols.append((3 * q[:, None, None] + k[None, None, :]).repeat(3, axis=1).ravel())
+        vals.append(sign * block.ravel())
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * n, 3 * n))
+
+
+def contact_statistics(x, bodies, radii, interactions: Interactions, box=None):
+    """(number of pairs of different particles with gap < contact_gap, smallest such gap or
+    +inf) for the positions x."""
+    i, j, d, gap = lubrication_pairs(x, bodies, radii, interactions.cutoff, box)
+    if not len(gap):
+        return 0, np.inf
+    return int(np.count_nonzero(gap < interactions.contact_gap)), float(gap.min())

@@ -1,0 +1,305 @@
+"""Suspensions: many copies of one particle species, placed at random in a periodic cell.
+
+Volume fraction
+---------------
+The thesis counts the subunit spheres (chapter 3, Figs. 3.13 and 3.18-3.22): the volume of a
+particle is
+
+    V_p = sum_i 4/3 pi a_i^3      (over its subunits i, radius a_i),
+
+and the volume fraction of a cell of edges (L_x, L_y, L_z) holding particles p is
+
+    phi = sum_p V_p / (L_x L_y L_z).
+
+Sixteen unit spheres in a cube of side 33.8 give phi = 0.001736 per fibre, so NF = 46 fibres
+make phi = 0.0798 and NF = 90 make 0.156, the pairs the thesis quotes (section 3.6). Subunits
+that overlap inside one particle (spacing below 2a) are still counted whole, as there.
+
+Placement
+---------
+:func:`random_suspension` uses sequential random insertion: each trial copy gets a uniformly
+random rotation (Haar measure on SO(3), from a uniformly random unit quaternion) about its
+centroid and a uniformly random centroid in [0, L)^3, and is kept when every one of its
+subunits is at least a_i + a_j + margin (centre to centre) from every subunit of the particles
+already placed, measured with the minimum-image convention. The returned particles are whole
+(unwrapped): a particle's centroid lies in the box, its subunits may stick out of it. Trial
+orientations are uniform; the accepted ones are too, up to the excluded-volume correlations
+that appear as the packing approaches its jamming limit.
+
+All lengths are non-dimensional, in subunit radii (thesis section 5.2.2).
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Integral, Real
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .species import Species
+
+__all__ = [
+    "SuspensionError",
+    "MAX_VOLUME_FRACTION",
+    "particle_volume",
+    "volume_fraction",
+    "random_suspension",
+    "random_rotations",
+]
+
+#: Hard limit on a requested volume fraction: the random close packing of equal spheres. No
+#: random insertion reaches it (sequential insertion of spheres jams near 0.38, of slender
+#: fibres far lower), so anything above is refused before any trial is made.
+MAX_VOLUME_FRACTION = 0.64
+
+#: Default number of random trials for one particle before the packing is declared impossible.
+DEFAULT_MAX_ATTEMPTS = 10_000
+
+# Subunits placed since the bulk KD-tree was built live in a small tree of their own; the bulk
+# tree is rebuilt once this many have gathered.
+_PENDING_LIMIT = 1024
+
+
+class SuspensionError(ValueError):
+    """A suspension that cannot be built as asked (bad request or impossible packing)."""
+
+
+# ---------------------------------------------------------------------------- volumes
+def _radii(species: Species) -> np.ndarray:
+    """Radius of every subunit (a Species has one radius; broadcast keeps per-subunit radii)."""
+    return np.broadcast_to(np.asarray(species.radius, float), (species.n_subunits,))
+
+
+def particle_volume(species: Species) -> float:
+    """Volume V_p = sum_i 4/3 pi a_i^3 of a particle's subunit spheres (in radii cubed).
+
+    Overlaps between subunits of the same particle are not subtracted (the thesis's count).
+    """
+    if not isinstance(species, Species):
+        raise SuspensionError(f"expected a Species, got {type(species).__name__}")
+    return float(np.sum(4.0 / 3.0 * np.pi * _radii(species) ** 3))
+
+
+def _cell(cell_size) -> np.ndarray:
+    try:
+        L = np.broadcast_to(np.asarray(cell_size, float), (3,)).copy()
+    except (TypeError, ValueError):
+        raise SuspensionError(f"cell_size must be 3 box edges (or one for a cube), got {cell_size!r}") from None
+    if not np.all(np.isfinite(L)) or np.any(L <= 0):
+        raise SuspensionError(f"cell_size edges must be finite and > 0, got {L.tolist()}")
+    return L
+
+
+def volume_fraction(particles, cell_size) -> float:
+    """Volume fraction phi = sum_p V_p / (L_x L_y L_z) of particles in a cell.
+
+    Parameters
+    ----------
+    particles : Species or iterable of Species
+        The particles in the cell (their positions are not used).
+    cell_size : float or array_like, shape (3,)
+        Box edges L_x, L_y, L_z in radii (one number: a cube).
+
+    Returns
+    -------
+    float
+        phi >= 0. On the result of :func:`random_suspension` this is the realised fraction.
+    """
+    L = _cell(cell_size)
+    parts = [particles] if isinstance(particles, Species) else list(particles)
+    return float(sum(particle_volume(p) for p in parts) / np.prod(L))
+
+
+# ---------------------------------------------------------------------------- rotations
+def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    """n rotation matrices, uniform on SO(3), from uniformly random unit quaternions.
+
+    A normalised 4-vector of independent normal deviates is uniform on the unit 3-sphere, and
+    the quaternion map takes that measure to the Haar measure on rotations.
+    """
+    q = rng.standard_normal((n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.empty((n, 3, 3))
+    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    R[:, 0, 1] = 2 * (x * y - w * z)
+    R[:, 0, 2] = 2 * (x * z + w * y)
+    R[:, 1, 0] = 2 * (x * y + w * z)
+    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    R[:, 1, 2] = 2 * (y * z - w * x)
+    R[:, 2, 0] = 2 * (x * z - w * y)
+    R[:, 2, 1] = 2 * (y * z + w * x)
+    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+# ---------------------------------------------------------------------------- placement
+def _max_pair_distance(r: np.ndarray) -> float:
+    """Largest centre-to-centre distance inside one particle, in row blocks to bound memory."""
+    best = 0.0
+    for s in range(0, len(r), 512):
+        d2 = np.sum((r[s:s + 512, None, :] - r[None, :, :]) ** 2, axis=-1)
+        best = max(best, float(d2.max()))
+    return math.sqrt(best)
+
+
+def _wrap(x, L):
+    w = np.mod(x, L)
+    # mod of a tiny negative number can round to L itself, which cKDTree's boxsize refuses.
+    return np.where(w >= L, 0.0, w)
+
+
+def _check_request(count, phi, margin, max_attempts, seed):
+    if (count is None) == (phi is None):
+        raise SuspensionError("give exactly one of count and volume_fraction, got "
+                              + ("both" if count is not None else "neither"))
+    if count is not None:
+        if not isinstance(count, Integral) or isinstance(count, bool) or count < 1:
+            raise SuspensionError(f"count must be an integer >= 1, got {count!r}")
+    else:
+        if not isinstance(phi, Real) or isinstance(phi, bool) or not math.isfinite(phi) or phi <= 0:
+            raise SuspensionError(f"volume_fraction must be a number > 0, got {phi!r}")
+        if phi > MAX_VOLUME_FRACTION:
+            raise SuspensionError(f"volume_fraction={phi!r} is above {MAX_VOLUME_FRACTION}, the random "
+                                  "close packing of spheres, which no random insertion can reach")
+    if not isinstance(margin, Real) or isinstance(margin, bool) or not math.isfinite(margin) or margin < 0:
+        raise SuspensionError(f"margin must be a finite number >= 0, got {margin!r}")
+    if not isinstance(max_attempts, Integral) or isinstance(max_attempts, bool) or max_attempts < 1:
+        raise SuspensionError(f"max_attempts must be an integer >= 1, got {max_attempts!r}")
+    if not isinstance(seed, Integral) or isinstance(seed, bool) or seed < 0:
+        raise SuspensionError(f"seed must be an integer >= 0, got {seed!r}")
+
+
+def random_suspension(species: Species, cell_size, *, count: int | None = None,
+                      volume_fraction: float | None = None, seed: int = 0, margin: float = 0.1,
+                      max_attempts: int = DEFAULT_MAX_ATTEMPTS) -> list[Species]:
+    """Copies of ``species`` at random positions and orientations in a periodic cell.
+
+    Sequential random insertion (see the module docstring): each particle is tried at a
+    uniformly random rotation and centroid in [0, L)^3 until no subunit of it lies closer than
+    a_i + a_j + ``margin`` (centre to centre, minimum image) to a subunit of a particle already
+    placed.
+
+    Parameters
+    ----------
+    species : Species
+        The particle to copy (its bonds, moduli and metadata are kept).
+    cell_size : float or array_like, shape (3,)
+        Periodic box edges L_x, L_y, L_z in radii (one number: a cube).
+    count : int, optional
+        Number of particles (>= 1).
+    volume_fraction : float, optional
+        Wanted phi, 0 < phi <= :data:`MAX_VOLUME_FRACTION`; the count is then
+        round(phi V_cell / V_p), at least 1. Give exactly one of ``count`` and
+        ``volume_fraction``. The realised fraction, ``volume_fraction(result, cell_size)``,
+        differs from the request by at most half a particle's volume over the cell's.
+    seed : int
+        Seed of ``numpy.random.default_rng``: the same seed gives the same suspension.
+    margin : float
+        Extra gap (>= 0, in radii) required between subunits of different particles, on top of
+        touching (a_i + a_j), so that contact forces start small.
+    max_attempts : int
+        Random trials allowed for any one particle before the packing is declared impossible.
+
+    Returns
+    -------
+    list of Species
+        ``count`` particles, each whole (unwrapped) with its centroid in [0, L)^3.
+
+    Raises
+    ------
+    SuspensionError
+        For a bad request (both or neither of count and volume_fraction, phi <= 0 or above
+        :data:`MAX_VOLUME_FRACTION`, count < 1), a particle that would touch its own periodic
+        image (largest subunit-centre distance + 2 a_max + margin above the smallest box edge),
+        or when ``max_attempts`` trials for one particle all overlap (the message gives the
+        particle, how many were placed, and the phi reached and asked for).
+    """
+    if not isinstance(species, Species):
+        raise SuspensionError(f"species must be a Species, got {type(species).__name__}")
+    _check_request(count, volume_fraction, margin, max_attempts, seed)
+    L = _cell(cell_size)
+    V_cell = float(np.prod(L))
+    V_p = particle_volume(species)
+    if count is None:
+        count = max(1, int(round(volume_fraction * V_cell / V_p)))
+        phi_asked = float(volume_fraction)
+    else:
+        count = int(count)
+        phi_asked = count * V_p / V_cell
+        if phi_asked > MAX_VOLUME_FRACTION:
+            raise SuspensionError(f"count={count} gives volume_fraction {phi_asked:.4g}, above "
+                                  f"{MAX_VOLUME_FRACTION}, the random close packing of spheres")
+
+    a = _radii(species)
+    a_max = float(a.max())
+    body = species.positions - species.centroid
+    # With extent + 2a + margin <= L_min no subunit can come within reach of any image of its
+    # own particle, whatever the orientation (so orientations need not be screened, which
+    # would bias them).
+    extent = _max_pair_distance(body) + 2.0 * a_max + margin
+    if extent > L.min():
+        raise SuspensionError(
+            f"the {species.name!r} particle spans {extent:.4g} radii (largest subunit-centre distance "
+            f"+ 2a + margin), more than the smallest box edge {L.min():.4g}: it would touch its own "
+            "periodic image; enlarge the cell")
+
+    rng = np.random.default_rng(seed)
+    n = len(body)
+    reach = 2.0 * a_max + margin                 # no pair farther apart than this can overlap
+    placed = np.empty((count * n, 3))             # wrapped positions of accepted subunits
+    placed_a = np.tile(a, count)
+    bulk = recent = None                          # KD-trees of placed[:n_bulk], placed[n_bulk:n_placed]
+    n_bulk = n_placed = 0
+    out = []
+    for k in range(count):
+        tries, batch = 0, 4
+        while True:
+            # Trials are drawn and tested in batches that double while they keep failing; the
+            # first clear trial of a batch is taken, so the result is still a function of seed.
+            b = min(batch, max_attempts - tries)
+            R = random_rotations(rng, b)
+            x = np.einsum("bij,nj->bni", R, body) + (rng.random((b, 3)) * L)[:, None, :]
+            tries += b
+            clear = _clear_trials(_wrap(x, L).reshape(-1, 3), n, a, placed_a, margin, reach,
+                                  L, (bulk, 0), (recent, n_bulk))
+            if clear.any():
+                break
+            if tries >= max_attempts:
+                raise SuspensionError(
+                    f"could not place particle {k + 1} of {count}: {max_attempts} random trials "
+                    f"all overlapped; {k} placed, volume fraction reached {k * V_p / V_cell:.4g} of "
+                    f"{phi_asked:.4g} asked for (lower it, enlarge the cell or raise max_attempts)")
+            batch = min(2 * batch, 256)
+        x = x[int(np.argmax(clear))]
+        placed[n_placed:n_placed + n] = _wrap(x, L)
+        n_placed += n
+        out.append(species.replace(positions=x))
+        if k + 1 < count:
+            # Recent additions go in a small tree rebuilt every time; they join the bulk tree
+            # in blocks, so rebuilding stays O(N log N) in all.
+            if n_placed - n_bulk >= _PENDING_LIMIT:
+                bulk, n_bulk = cKDTree(placed[:n_placed], boxsize=L), n_placed
+                recent = None
+            else:
+                recent = cKDTree(placed[n_bulk:n_placed], boxsize=L)
+    return out
+
+
+def _clear_trials(xw, n, a, placed_a, margin, reach, L, *trees) -> np.ndarray:
+    """Which trials (n consecutive subunits each, wrapped into the box) overlap no placed
+    subunit: every pair closer than a_i + a_j + margin (minimum image) rules its trial out."""
+    trials = len(xw) // n
+    bad = np.zeros(trials, bool)
+    probe = None
+    for tree, offset in trees:
+        if tree is None:
+            continue
+        if probe is None:
+            probe = cKDTree(xw, boxsize=L)
+        pairs = probe.sparse_distance_matrix(tree, reach, output_type="ndarray")
+        i, j = pairs["i"], pairs["j"] + offset
+        hit = pairs["v"] < a[i % n] + placed_a[j] + margin
+        bad[i[hit] // n] = True
+    return ~bad
