@@ -12,6 +12,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = [
+    "orientation_vector",
+    "orbit_constant",
+    "crossing_times",
+    "OrbitPeriod",
+    "orbit_period",
+    "spin_angle",
+    "axial_spin_angle",
+    "spins_per_orbit",
+    "THESIS_REYNOLDS_FACTOR",
+    "subunit_reynolds",
+    "reynolds_max",
+    "orientation_tensors",
+    "principal_frame",
+]
+
 
 def orientation_vector(x, kind="axis", ref=(0, -1)) -> np.ndarray:
     """Orientation unit vector of one particle from its subunit positions ``x`` (n, 3).
@@ -417,26 +433,48 @@ def reynolds_max(velocities, particle_of, n_particles, mass, radius, viscosity) 
 
 
 # ---------------------------------------------------------------------------- ensembles
-def orientation_tensors(P):
-    """Second- and fourth-order orientation tensors a2 = <PP>, a4 = <PPPP> (eq. 2.7).
+def orientation_tensors(orientations):
+    """Second- and fourth-order orientation tensors a2 = <pp>, a4 = <pppp> (thesis eq. 2.7).
+
+    The ensemble averages over particles that approximate the moments of the orientation
+    distribution, a_ij = <p_i p_j> and a_ijkl = <p_i p_j p_k p_l>, one pair per frame.
 
     Parameters
     ----------
-    P : array_like, shape (n, 3)
-        Unit orientation vectors of n particles (or n frames of one particle).
+    orientations : array_like, shape (frames, particles, 3) or (particles, 3)
+        Orientation vectors p of each particle at each frame; they are normalised first, so
+        only their directions count. Without a frame axis the result has none either.
 
     Returns
     -------
-    a2 : ndarray, shape (3, 3)
-        Symmetric, trace 1 for unit vectors; I/3 for an isotropic distribution.
-    a4 : ndarray, shape (3, 3, 3, 3)
-        Fully symmetric; contracting any two indices gives a2.
+    a2 : ndarray, shape (frames, 3, 3)
+        Symmetric, trace(a2) = 1; I/3 for an isotropic distribution, pp for a perfectly
+        aligned one.
+    a4 : ndarray, shape (frames, 3, 3, 3, 3)
+        Fully symmetric; contracting its last two indices gives a2 (a_ijkk = a_ij), as does
+        contracting any other pair. Isotropic: a_xxxx = 1/5, a_xxyy = 1/15.
+
+    Raises
+    ------
+    ValueError
+        For a bad shape, no particles, or a zero or non-finite vector (which has no direction).
     """
-    P = np.asarray(P, float)
-    if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
-        raise ValueError(f"P must have shape (n, 3) with n >= 1, got {P.shape}")
-    a2 = np.einsum("ni,nj->ij", P, P) / len(P)
-    a4 = np.einsum("ni,nj,nk,nl->ijkl", P, P, P, P) / len(P)
+    p = np.asarray(orientations, float)
+    if p.ndim not in (2, 3) or p.shape[-1] != 3 or p.shape[-2] == 0:
+        raise ValueError("orientations must have shape (frames, particles, 3) or (particles, 3) "
+                         f"with at least one particle, got {p.shape}")
+    norm = np.linalg.norm(p, axis=-1, keepdims=True)
+    bad = ~(np.isfinite(norm[..., 0]) & (norm[..., 0] > 0))
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"orientation vector at index {where} is {p[where].tolist()}: "
+                         "a zero or non-finite vector has no direction")
+    p = p / norm
+    n = p.shape[-2]
+    pp = p[..., :, None] * p[..., None, :]
+    a2 = pp.sum(axis=-3) / n
+    flat = pp.reshape(pp.shape[:-2] + (9,))
+    a4 = (np.swapaxes(flat, -1, -2) @ flat / n).reshape(pp.shape[:-3] + (3, 3, 3, 3))
     return a2, a4
 
 

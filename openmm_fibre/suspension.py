@@ -2,7 +2,7 @@
 
 Volume fraction
 ---------------
-The thesis counts the subunit spheres (chapter 3, Figs. 3.13 and 3.18-3.22): the volume of a
+The thesis counts the subunit spheres (section 3.3.5, Figs. 3.13 and 3.18-3.22): the volume of a
 particle is
 
     V_p = sum_i 4/3 pi a_i^3      (over its subunits i, radius a_i),
@@ -12,7 +12,7 @@ and the volume fraction of a cell of edges (L_x, L_y, L_z) holding particles p i
     phi = sum_p V_p / (L_x L_y L_z).
 
 Sixteen unit spheres in a cube of side 33.8 give phi = 0.001736 per fibre, so NF = 46 fibres
-make phi = 0.0798 and NF = 90 make 0.156, the pairs the thesis quotes (section 3.6). Subunits
+make phi = 0.0798 and NF = 90 make 0.156, the pairs the thesis quotes (section 3.5.2). Subunits
 that overlap inside one particle (spacing below 2a) are still counted whole, as there.
 
 Placement
@@ -20,11 +20,26 @@ Placement
 :func:`random_suspension` uses sequential random insertion: each trial copy gets a uniformly
 random rotation (Haar measure on SO(3), from a uniformly random unit quaternion) about its
 centroid and a uniformly random centroid in [0, L)^3, and is kept when every one of its
-subunits is at least a_i + a_j + margin (centre to centre) from every subunit of the particles
-already placed, measured with the minimum-image convention. The returned particles are whole
-(unwrapped): a particle's centroid lies in the box, its subunits may stick out of it. Trial
-orientations are uniform; the accepted ones are too, up to the excluded-volume correlations
-that appear as the packing approaches its jamming limit.
+subunits is at least a_i + a_j + margin (centre to centre; 2a + margin, as a Species has one
+radius) from every subunit of the particles already placed, measured with the minimum-image
+convention. The returned particles are whole (unwrapped): a particle's centroid lies in the
+box, its subunits may stick out of it. Trial orientations are uniform; the accepted ones are
+too, up to the excluded-volume correlations that appear as the packing approaches its jamming
+limit.
+
+Limits
+------
+* phi <= :data:`MAX_VOLUME_FRACTION` = 0.64, the random close packing of spheres.
+* A particle must not reach its own periodic image in any orientation: its extent, the largest
+  subunit-centre distance + 2a + margin, must not exceed the smallest box edge. (A particle
+  longer than half the box is allowed: the thesis's cell edge is one fibre length, section
+  3.3.5, and the minimum-image overlap test between different particles stays exact.)
+* Sequential insertion jams well below 0.64. For the thesis's fibres (16-subunit chains,
+  spacing 2, in a cube of side 33.8, margin 0.1) it places NF = 46 (phi 0.0798) in a few
+  tens of trials per fibre, but stalls near phi 0.10-0.11 with 10^4 trials per fibre and 0.125
+  with 10^5: the NF = 90 (phi 0.156) suspension cannot be made this way. Single spheres stall
+  near 0.29 with margin 0.1 (0.34 counted with the margin, towards the 0.38 jamming limit of
+  random sequential adsorption of spheres).
 
 All lengths are non-dimensional, in subunit radii (thesis section 5.2.2).
 """
@@ -178,7 +193,7 @@ def random_suspension(species: Species, cell_size, *, count: int | None = None,
 
     Sequential random insertion (see the module docstring): each particle is tried at a
     uniformly random rotation and centroid in [0, L)^3 until no subunit of it lies closer than
-    a_i + a_j + ``margin`` (centre to centre, minimum image) to a subunit of a particle already
+    2a + ``margin`` (centre to centre, minimum image) to a subunit of a particle already
     placed.
 
     Parameters
@@ -198,7 +213,7 @@ def random_suspension(species: Species, cell_size, *, count: int | None = None,
         Seed of ``numpy.random.default_rng``: the same seed gives the same suspension.
     margin : float
         Extra gap (>= 0, in radii) required between subunits of different particles, on top of
-        touching (a_i + a_j), so that contact forces start small.
+        touching (2a), so that contact forces start small.
     max_attempts : int
         Random trials allowed for any one particle before the packing is declared impossible.
 
@@ -212,7 +227,7 @@ def random_suspension(species: Species, cell_size, *, count: int | None = None,
     SuspensionError
         For a bad request (both or neither of count and volume_fraction, phi <= 0 or above
         :data:`MAX_VOLUME_FRACTION`, count < 1), a particle that would touch its own periodic
-        image (largest subunit-centre distance + 2 a_max + margin above the smallest box edge),
+        image (largest subunit-centre distance + 2a + margin above the smallest box edge),
         or when ``max_attempts`` trials for one particle all overlap (the message gives the
         particle, how many were placed, and the phi reached and asked for).
     """
@@ -247,9 +262,10 @@ def random_suspension(species: Species, cell_size, *, count: int | None = None,
 
     rng = np.random.default_rng(seed)
     n = len(body)
-    reach = 2.0 * a_max + margin                 # no pair farther apart than this can overlap
+    # Every subunit of a Species has the one radius a, so the test is d >= 2a + margin for
+    # every pair (2 a_max + margin would stay safe, if conservative, for unequal radii).
+    gap = 2.0 * a_max + margin
     placed = np.empty((count * n, 3))             # wrapped positions of accepted subunits
-    placed_a = np.tile(a, count)
     bulk = recent = None                          # KD-trees of placed[:n_bulk], placed[n_bulk:n_placed]
     n_bulk = n_placed = 0
     out = []
@@ -262,8 +278,7 @@ def random_suspension(species: Species, cell_size, *, count: int | None = None,
             R = random_rotations(rng, b)
             x = np.einsum("bij,nj->bni", R, body) + (rng.random((b, 3)) * L)[:, None, :]
             tries += b
-            clear = _clear_trials(_wrap(x, L).reshape(-1, 3), n, a, placed_a, margin, reach,
-                                  L, (bulk, 0), (recent, n_bulk))
+            clear = _clear_trials(_wrap(x, L).reshape(-1, 3), n, gap, bulk, recent)
             if clear.any():
                 break
             if tries >= max_attempts:
@@ -287,19 +302,12 @@ def random_suspension(species: Species, cell_size, *, count: int | None = None,
     return out
 
 
-def _clear_trials(xw, n, a, placed_a, margin, reach, L, *trees) -> np.ndarray:
-    """Which trials (n consecutive subunits each, wrapped into the box) overlap no placed
-    subunit: every pair closer than a_i + a_j + margin (minimum image) rules its trial out."""
-    trials = len(xw) // n
-    bad = np.zeros(trials, bool)
-    probe = None
-    for tree, offset in trees:
-        if tree is None:
-            continue
-        if probe is None:
-            probe = cKDTree(xw, boxsize=L)
-        pairs = probe.sparse_distance_matrix(tree, reach, output_type="ndarray")
-        i, j = pairs["i"], pairs["j"] + offset
-        hit = pairs["v"] < a[i % n] + placed_a[j] + margin
-        bad[i[hit] // n] = True
-    return ~bad
+def _clear_trials(xw, n, gap, *trees) -> np.ndarray:
+    """Which trials (n consecutive subunits each, wrapped into the box) keep every subunit at
+    least ``gap`` from its nearest placed subunit (periodic KD-trees: minimum image)."""
+    ok = np.ones(len(xw), bool)
+    for tree in trees:
+        if tree is not None:
+            d, _ = tree.query(xw, k=1, distance_upper_bound=gap)
+            ok &= d >= gap
+    return ok.reshape(-1, n).all(axis=1)

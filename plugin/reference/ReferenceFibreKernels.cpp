@@ -50,7 +50,20 @@ public:
         const std::vector<Vec3>& v = *data->velocities;
         std::vector<Vec3>& f = *data->forces;
         const Vec3* box = data->periodicBoxVectors;
-        computeNeighborListVoxelHash(pairs, (int) x.size(), x, noExclusions, box, periodic, maxDistance, 0.0, false);
+        // Between position updates (the integrators' velocity solves evaluate this force many
+        // times at fixed positions) the pair list is reused.
+        bool moved = (x.size() != cachedPositions.size());
+        for (size_t i = 0; !moved && i < x.size(); i++)
+            moved = (x[i] != cachedPositions[i]);
+        for (int k = 0; !moved && periodic && k < 3; k++)
+            moved = (box[k] != cachedBox[k]);
+        if (moved) {
+            computeNeighborListVoxelHash(pairs, (int) x.size(), x, noExclusions, box, periodic, maxDistance, 0.0, false);
+            cachedPositions = x;
+            if (periodic)
+                for (int k = 0; k < 3; k++)
+                    cachedBox[k] = box[k];
+        }
         double delta[ReferenceForce::LastDeltaRIndex];
         for (const AtomPair& p : pairs) {
             int i = p.first, j = p.second;
@@ -79,6 +92,8 @@ private:
     std::vector<double> radii;
     std::vector<std::set<int> > noExclusions;
     NeighborList pairs;
+    std::vector<Vec3> cachedPositions;
+    Vec3 cachedBox[3];
     double prefactor, cutoffGap, contactGap, maxDistance;
     bool periodic;
 };
