@@ -11,7 +11,7 @@ using namespace FibrePlugin;
 using namespace OpenMM;
 
 FibreLubricationForce::FibreLubricationForce(double viscosity, double cutoffGap, double contactGap)
-    : viscosity(viscosity), cutoffGap(cutoffGap), contactGap(contactGap), usePeriodic(false) {
+    : viscosity(viscosity), cutoffGap(cutoffGap), contactGap(contactGap), usePeriodic(false), gradient(9, 0.0) {
     if (!(viscosity > 0) || !std::isfinite(viscosity))
         throw OpenMMException("FibreLubricationForce: viscosity must be > 0");
     if (!(contactGap > 0) || !std::isfinite(contactGap))
@@ -40,6 +40,22 @@ void FibreLubricationForce::setParticleParameters(int index, int body, double ra
         throw OpenMMException("FibreLubricationForce: subunit radius must be > 0");
     bodies[index] = body;
     radii[index] = radius;
+}
+
+void FibreLubricationForce::setFlowGradient(const std::vector<double>& values) {
+    if (values.size() != 9)
+        throw OpenMMException("FibreLubricationForce: the flow gradient needs 9 values (row-major 3x3)");
+    for (double g : values)
+        if (!std::isfinite(g))
+            throw OpenMMException("FibreLubricationForce: the flow gradient must be finite");
+    gradient = values;
+}
+
+bool FibreLubricationForce::usesFlowGradient() const {
+    for (double g : gradient)
+        if (g != 0.0)
+            return true;
+    return false;
 }
 
 double FibreLubricationForce::getMaxInteractionDistance() const {

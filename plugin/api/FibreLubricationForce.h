@@ -7,8 +7,16 @@
 // a = 2 a_i a_j / (a_i + a_j) (= a for equal subunits), zero beyond the cutoff and between
 // subunits of the same particle ("body"). The force depends on the Context's velocities, not
 // only on positions, and has no energy.
+//
+// With a flow gradient G (setFlowGradient; G = rate * K, rate the Context parameter named by
+// FlowRate()), the Context velocities are read as velocities relative to the imposed flow at each
+// subunit's own position, w = v - G x, and the relative velocity of a pair is taken between i and
+// the (periodic) image of j actually interacting: v_i - v_j' = w_i - w_j - G (r_j' - r_i). In a
+// Lees-Edwards cell this is the sheared image's velocity, whatever the stored coordinates. With
+// G = 0 (the default) the velocities are used as they are.
 
 #include "openmm/Force.h"
+#include <string>
 #include <vector>
 
 namespace FibrePlugin {
@@ -25,6 +33,12 @@ public:
     double getContactGap() const { return contactGap; }
     // Largest centre distance at which two subunits can interact: 2 max(a) + cutoff gap.
     double getMaxInteractionDistance() const;
+    // The unit velocity gradient K, row-major, K[3*i+j] = dv_i/dx_j.
+    void setFlowGradient(const std::vector<double>& gradient);
+    const std::vector<double>& getFlowGradient() const { return gradient; }
+    bool usesFlowGradient() const;
+    // The Context parameter multiplying K (default 1).
+    static std::string FlowRate() { return "lubrication_flow_rate"; }
     void setUsesPeriodicBoundaryConditions(bool periodic) { usePeriodic = periodic; }
     bool usesPeriodicBoundaryConditions() const override { return usePeriodic; }
 protected:
@@ -34,6 +48,7 @@ private:
     bool usePeriodic;
     std::vector<int> bodies;
     std::vector<double> radii;
+    std::vector<double> gradient;
 };
 
 } // namespace FibrePlugin

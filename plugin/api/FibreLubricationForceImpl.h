@@ -17,7 +17,9 @@ public:
     const FibreLubricationForce& getOwner() const override { return owner; }
     void updateContextState(OpenMM::ContextImpl& context, bool& forcesInvalid) override {}
     double calcForcesAndEnergy(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy, int groups) override;
-    std::map<std::string, double> getDefaultParameters() override { return {}; }
+    std::map<std::string, double> getDefaultParameters() override {
+        return {{FibreLubricationForce::FlowRate(), 1.0}};
+    }
     std::vector<std::string> getKernelNames() override;
 private:
     const FibreLubricationForce& owner;

@@ -3,6 +3,8 @@
 #include "openmm/serialization/SerializationProxy.h"
 #include "openmm/serialization/SerializationNode.h"
 #include "openmm/internal/windowsExport.h"
+#include <string>
+#include <vector>
 
 using namespace FibrePlugin;
 using namespace OpenMM;
@@ -21,6 +23,9 @@ public:
         node.setDoubleProperty("cutoffGap", force.getCutoffGap());
         node.setDoubleProperty("contactGap", force.getContactGap());
         node.setBoolProperty("periodic", force.usesPeriodicBoundaryConditions());
+        SerializationNode& gradient = node.createChildNode("FlowGradient");
+        for (int k = 0; k < 9; k++)
+            gradient.setDoubleProperty("g" + std::to_string(k), force.getFlowGradient()[k]);
         SerializationNode& particles = node.createChildNode("Particles");
         for (int i = 0; i < force.getNumParticles(); i++) {
             int body;
@@ -37,6 +42,10 @@ public:
         force->setForceGroup(node.getIntProperty("forceGroup", 0));
         force->setName(node.getStringProperty("name", "FibreLubricationForce"));
         force->setUsesPeriodicBoundaryConditions(node.getBoolProperty("periodic", false));
+        std::vector<double> gradient(9);
+        for (int k = 0; k < 9; k++)
+            gradient[k] = node.getChildNode("FlowGradient").getDoubleProperty("g" + std::to_string(k));
+        force->setFlowGradient(gradient);
         for (const SerializationNode& p : node.getChildNode("Particles").getChildren())
             force->addParticle(p.getIntProperty("body"), p.getDoubleProperty("radius"));
         return force;

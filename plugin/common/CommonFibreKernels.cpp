@@ -72,6 +72,13 @@ public:
         bodyRadius.initialize<float>(cc, 2 * cc.getPaddedNumAtoms(), "fibreBodyRadius");
         bodyRadius.upload(params);
         double cutoff = force.getMaxInteractionDistance();
+        const std::vector<double>& g = force.getFlowGradient();
+        bool useGradient = force.usesFlowGradient();
+        std::string rate;
+        if (useGradient) {
+            int index = cc.registerGlobalParam(FibreLubricationForce::FlowRate());
+            rate = "fibreGlobals[" + cc.intToString(index) + "]";
+        }
         std::stringstream src;
         src << "if (atom1 != atom2 && atom1 < NUM_ATOMS && atom2 < NUM_ATOMS && r2 < " << literal(cutoff * cutoff) << ") {\n"
             << "    float2 br1 = fibreBodyRadius1, br2 = fibreBodyRadius2;\n"
@@ -79,7 +86,15 @@ public:
             << "    if (br1.x != br2.x && gap <= " << literal(force.getCutoffGap()) << ") {\n"
             << "        real a = 2*(real) br1.y*(real) br2.y/((real) br1.y + (real) br2.y);\n"
             << "        real c = " << literal(3 * M_PI * force.getViscosity()) << "*a*a/max(gap, " << literal(force.getContactGap()) << ");\n"
-            << "        real dvx = (real) (fibreVel1.x - fibreVel2.x), dvy = (real) (fibreVel1.y - fibreVel2.y), dvz = (real) (fibreVel1.z - fibreVel2.z);\n"
+            << "        real dvx = (real) (fibreVel1.x - fibreVel2.x), dvy = (real) (fibreVel1.y - fibreVel2.y), dvz = (real) (fibreVel1.z - fibreVel2.z);\n";
+        if (useGradient) {
+            // Velocities relative to the flow: subtract the flow velocity difference to the image.
+            const char* comp[3] = {"dvx", "dvy", "dvz"};
+            for (int i = 0; i < 3; i++)
+                src << "        " << comp[i] << " -= (real) " << rate << "*(" << literal(g[3 * i]) << "*delta.x + "
+                    << literal(g[3 * i + 1]) << "*delta.y + " << literal(g[3 * i + 2]) << "*delta.z);\n";
+        }
+        src
             << "        dEdR += c*(delta.x*dvx + delta.y*dvy + delta.z*dvz)*invR*invR;\n"
             << "    }\n"
             << "}\n";
@@ -91,10 +106,15 @@ public:
         nb.addParameter(ComputeParameterInfo(bodyRadius, "fibreBodyRadius", "float", 2));
         bool doubleVel = cc.getUseDoublePrecision() || cc.getUseMixedPrecision();
         nb.addParameter(ComputeParameterInfo(cc.getVelm(), "fibreVel", doubleVel ? "double" : "float", 4));
+        if (useGradient)
+            nb.addArgument(ComputeParameterInfo(cc.getGlobalParamValues(), "fibreGlobals", "real", 1));
         cc.addForce(new LubricationForceInfo(force));
     }
     double execute(ContextImpl& context, bool includeForces, bool includeEnergy) override {
-        // The interaction runs inside the shared nonbonded kernel.
+        // The interaction itself runs later, inside the shared nonbonded kernel; it reads the
+        // flow rate from the global parameter array, brought up to date here.
+        ContextSelector selector(cc);
+        cc.updateGlobalParamValues();
         return 0.0;
     }
 private:

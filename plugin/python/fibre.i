@@ -30,10 +30,20 @@ public:
     double getCutoffGap() const;
     double getContactGap() const;
     double getMaxInteractionDistance() const;
+    bool usesFlowGradient() const;
+    static std::string FlowRate();
     void setUsesPeriodicBoundaryConditions(bool periodic);
     bool usesPeriodicBoundaryConditions() const;
 
     %extend {
+        // The unit velocity gradient, row-major K[3i+j] = dv_i/dx_j (nine numbers; no NumPy typemaps needed).
+        void setFlowGradient(double k00, double k01, double k02, double k10, double k11, double k12,
+                             double k20, double k21, double k22) {
+            self->setFlowGradient({k00, k01, k02, k10, k11, k12, k20, k21, k22});
+        }
+        double getFlowGradientComponent(int k) const {
+            return self->getFlowGradient().at(k);
+        }
         static FibrePlugin::FibreLubricationForce& cast(OpenMM::Force& force) {
             return dynamic_cast<FibrePlugin::FibreLubricationForce&>(force);
         }

@@ -33,6 +33,8 @@ public:
         contactGap = force.getContactGap();
         maxDistance = force.getMaxInteractionDistance();
         periodic = force.usesPeriodicBoundaryConditions();
+        gradient = force.getFlowGradient();
+        useGradient = force.usesFlowGradient();
         noExclusions.resize(n);
         if (periodic) {
             Vec3 a, b, c;
@@ -50,6 +52,7 @@ public:
         const std::vector<Vec3>& v = *data->velocities;
         std::vector<Vec3>& f = *data->forces;
         const Vec3* box = data->periodicBoxVectors;
+        double rate = useGradient ? context.getParameter(FibreLubricationForce::FlowRate()) : 0.0;
         // Between position updates (the integrators' velocity solves evaluate this force many
         // times at fixed positions) the pair list is reused.
         bool moved = (x.size() != cachedPositions.size());
@@ -80,8 +83,14 @@ public:
             double a = 2 * radii[i] * radii[j] / (radii[i] + radii[j]);
             double c = prefactor * a * a / std::max(gap, contactGap);
             Vec3 d(delta[ReferenceForce::XIndex], delta[ReferenceForce::YIndex], delta[ReferenceForce::ZIndex]); // r_j - r_i
-            // F_i = -c n (n . (v_i - v_j)) with n = -d / r.
-            double s = c * d.dot(v[i] - v[j]) / (r * r);
+            // F_i = -c n (n . (v_i - v_j')) with n = -d / r; v_j' the velocity of the image of j
+            // at r_i + d when the velocities are relative to the flow (see the force's header).
+            Vec3 dv = v[i] - v[j];
+            if (useGradient)
+                dv -= Vec3(gradient[0] * d[0] + gradient[1] * d[1] + gradient[2] * d[2],
+                           gradient[3] * d[0] + gradient[4] * d[1] + gradient[5] * d[2],
+                           gradient[6] * d[0] + gradient[7] * d[1] + gradient[8] * d[2]) * rate;
+            double s = c * d.dot(dv) / (r * r);
             f[i] -= d * s;
             f[j] += d * s;
         }
@@ -89,7 +98,8 @@ public:
     }
 private:
     std::vector<int> bodies;
-    std::vector<double> radii;
+    std::vector<double> radii, gradient;
+    bool useGradient;
     std::vector<std::set<int> > noExclusions;
     NeighborList pairs;
     std::vector<Vec3> cachedPositions;
