@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from .interactions import LUBRICATION_GROUP
+from .interactions import LUBRICATION_GROUP, LUBRICATION_RATE
 
 
 __all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
@@ -76,6 +76,9 @@ class _StokesIntegrator(mm.CustomIntegrator):
         for name, function in flow.tabulated_functions().items():
             self.addTabulatedFunction(name, function)
         self._flow_expr = f"rate*{flow.velocity_expression()}"
+        # A linear flow's velocity, which the lubrication force subtracts (velocities relative to
+        # the flow); None for 2D fields (lubrication then reads plain velocities).
+        self._affine_expr = self._flow_expr if hasattr(flow, "unit_gradient") else None
         # With lubrication the conservative forces are group 0 and the lubrication force (a
         # function of the velocities) group LUBRICATION_GROUP, read separately.
         self._f = "f_conservative" if lubricated else "f"
@@ -97,34 +100,48 @@ class _StokesIntegrator(mm.CustomIntegrator):
         # Diagnostics: the most iterations any solve took, and how many solves hit the limit.
         self.addGlobalVariable("lub_iterations_max", 0.0)
         self.addGlobalVariable("lub_unconverged", 0.0)
-        for name in ("cg_b", "cg_x", "cg_r", "cg_p", "cg_ap", "f_conservative"):
+        for name in ("cg_b", "cg_x", "cg_r", "cg_p", "cg_ap", "cg_f_affine", "f_conservative"):
             self.addPerDofVariable(name, 0.0)
 
     def _add_velocity_solve(self, rhs, weight):
         """Per-DOF ``v`` := the solution of (W^-1 + L) v = W^-1 rhs, with W the per-DOF
         ``weight`` expression (a mobility) and L the lubrication resistance (F_lub = -L v).
 
+        For a linear flow the unknown is the velocity relative to the flow, w = v - G x (the
+        lubrication force reads the velocities that way, so that pairs across a Lees-Edwards
+        boundary see their sheared image's velocity): W^-1 w - F_lin(w) = W^-1 (rhs - G x) + F(0),
+        F_lin(w) = F(w) - F(0), F(0) the squeeze force of the affine flow alone.
+
         Conjugate gradients on this symmetric positive definite system. The matrix-vector
-        product A p = p / W - F_lub(p) sets the velocities to p and re-reads the lubrication
-        force; ``x = x + 0`` marks the positions changed, because OpenMM recomputes forces only
-        after a position (or parameter) change, not after a velocity change.
+        product sets the velocities to the CG direction and re-reads the lubrication force;
+        ``x = x + 0`` marks the positions changed, because OpenMM recomputes forces only after a
+        position (or parameter) change, not after a velocity change.
         """
         lub = f"f{LUBRICATION_GROUP}"
-        self.addComputePerDof("cg_b", rhs)
+        affine = self._affine_expr
+        if affine is not None:
+            self.addComputeGlobal(LUBRICATION_RATE, "rate")
+            self.addComputePerDof("cg_b", f"{rhs} - {affine}")
+            self.addComputePerDof("v", "0")
+            self.addComputePerDof("x", "x + 0")
+            self.addComputePerDof("cg_f_affine", lub)
+        else:
+            self.addComputePerDof("cg_b", rhs)
+            self.addComputePerDof("cg_f_affine", "0")
         self.addComputePerDof("cg_x", "cg_b")
         self.addComputePerDof("v", "cg_x")
         self.addComputePerDof("x", "x + 0")
-        # r = W^-1 b - A x = F_lub(x) for the starting guess x = b.
+        # r = b - A x = F(x) for the starting guess x = b (the free-draining velocity).
         self.addComputePerDof("cg_r", lub)
         self.addComputePerDof("cg_p", "cg_r")
         self.addComputeSum("cg_rr", "cg_r*cg_r")
-        self.addComputeSum("cg_bb", f"(cg_b/({weight}))^2")
+        self.addComputeSum("cg_bb", f"(cg_b/({weight}) + cg_f_affine)^2")
         self.addComputeGlobal("cg_iterations", "0")
         self.addComputeGlobal("cg_go", "step(cg_rr - cg_tolerance2*cg_bb - 1e-300)")
         self.beginWhileBlock("cg_go > 0.5")
         self.addComputePerDof("v", "cg_p")
         self.addComputePerDof("x", "x + 0")
-        self.addComputePerDof("cg_ap", f"cg_p/({weight}) - {lub}")
+        self.addComputePerDof("cg_ap", f"cg_p/({weight}) - ({lub} - cg_f_affine)")
         self.addComputeSum("cg_pap", "cg_p*cg_ap")
         self.addComputeGlobal("cg_alpha", "cg_rr/cg_pap")
         self.addComputePerDof("cg_x", "cg_x + cg_alpha*cg_p")
@@ -137,7 +154,7 @@ class _StokesIntegrator(mm.CustomIntegrator):
         self.endBlock()
         self.addComputeGlobal("lub_iterations_max", "max(lub_iterations_max, cg_iterations)")
         self.addComputeGlobal("lub_unconverged", "lub_unconverged + step(cg_rr - cg_tolerance2*cg_bb - 1e-300)")
-        self.addComputePerDof("v", "cg_x")
+        self.addComputePerDof("v", "cg_x" if affine is None else f"cg_x + {affine}")
 
     def _add_strain_step(self):
         self.addComputeGlobal("strain", "strain + dt*abs(rate)")

@@ -34,12 +34,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Interactions", "lubrication_force", "lubrication_pairs", "lubrication_matrix",
+__all__ = ["Interactions", "lubrication_force", "LUBRICATION_RATE", "lubrication_pairs", "lubrication_matrix",
            "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
 
 # Force group of the lubrication force: the integrators read conservative forces from group 0
 # and the lubrication force from this group separately.
 LUBRICATION_GROUP = 1
+# Context parameter of the plugin force multiplying its unit flow gradient (the integrators keep
+# it equal to their flow rate).
+LUBRICATION_RATE = "lubrication_flow_rate"
 
 
 class PluginMissingError(ImportError):
@@ -103,11 +106,14 @@ class Interactions:
         return self.lubrication
 
 
-def lubrication_force(layout, interactions: Interactions, viscosity: float, *, periodic: bool = False):
+def lubrication_force(layout, interactions: Interactions, viscosity: float, *, flow=None, periodic: bool = False):
     """The plugin force for the global subunit arrays of :func:`openmm_fibre.species.combine`,
-    in force group :data:`LUBRICATION_GROUP`."""
+    in force group :data:`LUBRICATION_GROUP`. For a linear ``flow`` it reads velocities relative
+    to that flow (its unit gradient, times the Context parameter :data:`LUBRICATION_RATE`)."""
     P = plugin()
     f = P.FibreLubricationForce(float(viscosity), float(interactions.cutoff), float(interactions.contact_gap))
+    if flow is not None and hasattr(flow, "unit_gradient"):
+        f.setFlowGradient(*[float(g) for g in np.asarray(flow.unit_gradient).ravel()])
     for body, a in zip(layout["particle_of"], layout["radius"]):
         f.addParticle(int(body), float(a))
     f.setUsesPeriodicBoundaryConditions(bool(periodic))

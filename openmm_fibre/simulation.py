@@ -181,7 +181,7 @@ class FibreSimulation:
                 empty = mm.CustomExternalForce("0")
                 empty.setName("NoBonds")
                 system.addForce(empty)
-            system.addForce(lubrication_force(self.layout, self.interactions, viscosity))
+            system.addForce(lubrication_force(self.layout, self.interactions, viscosity, flow=flow))
         if engine == "openmm":
             self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision, self.interactions)
         else:
