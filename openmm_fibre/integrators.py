@@ -68,6 +68,7 @@ class _StokesIntegrator(mm.CustomIntegrator):
         super().__init__(float(dt) / abs(flow.rate))
         self.addGlobalVariable("rate", flow.rate)
         self.addGlobalVariable("strain", 0.0)
+        self.addGlobalVariable("shear", 0.0)
         self.addGlobalVariable("strain_step", float(dt))
         self.addGlobalVariable("viscosity", float(viscosity))
         self.addPerDofVariable("mobility", 0.0)
@@ -156,8 +157,19 @@ class _StokesIntegrator(mm.CustomIntegrator):
         self.addComputeGlobal("lub_unconverged", "lub_unconverged + step(cg_rr - cg_tolerance2*cg_bb - 1e-300)")
         self.addComputePerDof("v", "cg_x" if affine is None else f"cg_x + {affine}")
 
+    def add_relative_velocity(self):
+        """Keep ``v_relative`` = v - (flow velocity at the stored x) after each step. In a periodic
+        cell it is the velocity relative to the local flow whatever image OpenCL/CUDA store a
+        subunit in; adding the flow at unwrapped positions gives continuous velocities."""
+        if self._affine_expr is None:
+            raise ValueError("relative velocities need a linear flow")
+        self.addPerDofVariable("v_relative", 0.0)
+        self.addComputePerDof("v_relative", f"v - {self._affine_expr}")
+
     def _add_strain_step(self):
         self.addComputeGlobal("strain", "strain + dt*abs(rate)")
+        # Signed: a periodic cell's box follows it (it goes back when the flow reverses).
+        self.addComputeGlobal("shear", "shear + dt*rate")
 
     # Python-side conveniences; the state itself lives in globals (survives checkpoints/XML).
     def set_rate(self, rate: float):

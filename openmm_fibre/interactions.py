@@ -122,48 +122,42 @@ def lubrication_force(layout, interactions: Interactions, viscosity: float, *, f
     return f
 
 
-def _minimum_image(d, box):
-    if box is None:
-        return d
-    box = np.asarray(box, float)
-    return d - box * np.round(d / box)
-
-
-def lubrication_pairs(x, bodies, radii, cutoff, box=None):
-    """Subunit pairs of different particles with gap <= cutoff: (i, j, d, gap), d = r_i - r_j
-    (minimum image in a rectangular periodic box of edges ``box``)."""
-    from scipy.spatial import cKDTree
-
+def lubrication_pairs(x, bodies, radii, cutoff, cell=None, shear=0.0):
+    """Subunit pairs of different particles with gap <= cutoff: (i, j, d, gap), d = r_i - r_j'
+    (j' the nearest image of j in a :class:`openmm_fibre.cell.PeriodicCell` after signed shear
+    ``shear``; j itself in free space)."""
     x = np.asarray(x, float)
     radii = np.asarray(radii, float)
     reach = 2 * radii.max() + cutoff
-    if box is None:
-        tree = cKDTree(x)
+    if cell is None:
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
+        i, j = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, int), np.zeros(0, int))
+        d = x[i] - x[j]
     else:
-        box = np.asarray(box, float)
-        tree = cKDTree(np.mod(x, box), boxsize=box)
-    pairs = tree.query_pairs(reach, output_type="ndarray")
-    if not len(pairs):
-        empty = np.zeros(0, int)
-        return empty, empty, np.zeros((0, 3)), np.zeros(0)
-    i, j = pairs[:, 0], pairs[:, 1]
+        i, j, d = cell.pairs_within(x, reach, shear)
     keep = np.asarray(bodies)[i] != np.asarray(bodies)[j]
-    i, j = i[keep], j[keep]
-    d = _minimum_image(x[i] - x[j], box)
+    i, j, d = i[keep], j[keep], d[keep]
     gap = np.linalg.norm(d, axis=1) - radii[i] - radii[j]
     keep = gap <= cutoff
     return i[keep], j[keep], d[keep], gap[keep]
 
 
-def lubrication_matrix(x, bodies, radii, viscosity, interactions: Interactions, box=None):
-    """The 3N x 3N sparse resistance L with F_lub = -L v (v flattened row-major), written
-    independently of the plugin for the reference engine and the tests."""
+def lubrication_matrix(x, bodies, radii, viscosity, interactions: Interactions, cell=None, shear=0.0, gradient=None):
+    """(L, g): the 3N x 3N sparse resistance and the 3N vector with F_lub = -L v + g (v flattened
+    row-major), written independently of the plugin for the reference engine and the tests.
+
+    g is the squeeze force of the imposed flow across periodic images: the image j' of j moves
+    at v_j + G (r_j' - r_j), G the velocity ``gradient``; g = 0 in free space."""
     import scipy.sparse as sp
 
+    x = np.asarray(x, float)
     n = len(x)
-    i, j, d, gap = lubrication_pairs(x, bodies, radii, interactions.cutoff, box)
+    i, j, d, gap = lubrication_pairs(x, bodies, radii, interactions.cutoff, cell, shear)
+    g = np.zeros(3 * n)
     if not len(i):
-        return sp.csr_matrix((3 * n, 3 * n))
+        return sp.csr_matrix((3 * n, 3 * n)), g
     a = 2 * radii[i] * radii[j] / (radii[i] + radii[j])
     c = 3 * np.pi * viscosity * a**2 / np.maximum(gap, interactions.contact_gap)
     nn = d / np.linalg.norm(d, axis=1)[:, None]
@@ -174,13 +168,20 @@ def lubrication_matrix(x, bodies, radii, viscosity, interactions: Interactions, 
         rows.append((3 * p[:, None, None] + k[None, :, None]).repeat(3, axis=2).ravel())
         cols.append((3 * q[:, None, None] + k[None, None, :]).repeat(3, axis=1).ravel())
         vals.append(sign * block.ravel())
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * n, 3 * n))
+    L = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * n, 3 * n))
+    if gradient is not None and cell is not None:
+        shift = (x[i] - x[j]) - d                                      # r_j' - r_j
+        jump = shift @ np.asarray(gradient, float).T                   # v_j' - v_j
+        fi = np.einsum("pab,pb->pa", block, jump)                      # on i: +c n n . jump
+        np.add.at(g.reshape(n, 3), i, fi)
+        np.add.at(g.reshape(n, 3), j, -fi)
+    return L, g
 
 
-def contact_statistics(x, bodies, radii, interactions: Interactions, box=None):
-    """(number of pairs of different particles with gap < contact_gap, smallest such gap or
-    +inf) for the positions x."""
-    i, j, d, gap = lubrication_pairs(x, bodies, radii, interactions.cutoff, box)
+def contact_statistics(x, bodies, radii, interactions: Interactions, cell=None, shear=0.0):
+    """(number of pairs of different particles with gap < contact_gap, smallest gap within the
+    cutoff or +inf) for the positions x."""
+    i, j, d, gap = lubrication_pairs(x, bodies, radii, interactions.cutoff, cell, shear)
     if not len(gap):
         return 0, np.inf
     return int(np.count_nonzero(gap < interactions.contact_gap)), float(gap.min())

@@ -119,14 +119,16 @@ class ReferenceEngine:
     name = "reference"
     platform = "numpy"
 
-    def __init__(self, layout, flow, viscosity, dt, scheme="overdamped", interactions=None, box=None):
+    def __init__(self, layout, flow, viscosity, dt, scheme="overdamped", interactions=None, cell=None):
         if scheme not in ("overdamped", "heun", "exponential", "trapezoidal"):
             raise ValueError(f"unknown scheme {scheme!r}")
         self.lubricated = interactions is not None and interactions.lubrication
         if self.lubricated and scheme == "trapezoidal":
             raise ValueError("lubrication needs the overdamped, heun or exponential scheme")
         self.interactions = interactions
-        self.box = None if box is None else np.asarray(box, float)
+        # A Lees-Edwards cell (openmm_fibre.cell), and the signed shear its box has followed.
+        self.cell = cell
+        self.shear = 0.0
         self.viscosity = float(viscosity)
         self.bodies = np.asarray(layout["particle_of"])
         self.radii = np.asarray(layout["radius"], float)
@@ -170,12 +172,14 @@ class ReferenceEngine:
 
         from .interactions import lubrication_matrix
 
-        L = lubrication_matrix(x, self.bodies, self.radii, self.viscosity, self.interactions, self.box)
+        gradient = self.rate * self.flow.unit_gradient if hasattr(self.flow, "unit_gradient") else None
+        L, g = lubrication_matrix(x, self.bodies, self.radii, self.viscosity, self.interactions, self.cell,
+                                  self.shear, gradient)
         if L.nnz == 0:
             return free
         winv = (1.0 / np.broadcast_to(weight, free.shape)).ravel()
         W = sp.diags(winv)
-        v = spsolve((W + L).tocsc(), winv * free.ravel())
+        v = spsolve((W + L).tocsc(), winv * free.ravel() + g)
         return v.reshape(free.shape)
 
     def set_rate(self, rate):
@@ -189,13 +193,14 @@ class ReferenceEngine:
     def checkpoint(self) -> bytes:
         buf = io.BytesIO()
         extra = {} if self._acc_prev is None else {"acc_prev": self._acc_prev, "v_prev": self._v_prev}
-        np.savez(buf, x=self.x, v=self.v, strain=self.strain, rate=self.rate, **extra)
+        np.savez(buf, x=self.x, v=self.v, strain=self.strain, rate=self.rate, shear=self.shear, **extra)
         return buf.getvalue()
 
     def restore(self, data: bytes):
         z = np.load(io.BytesIO(data))
         self.x, self.v = z["x"].copy(), z["v"].copy()
         self.strain, self.rate = float(z["strain"]), float(z["rate"])
+        self.shear = float(z["shear"]) if "shear" in z else 0.0
         self._acc_prev = z["acc_prev"].copy() if "acc_prev" in z else None
         self._v_prev = z["v_prev"].copy() if "v_prev" in z else None
 
@@ -228,3 +233,6 @@ class ReferenceEngine:
                 self._v_prev, self._acc_prev = self.v, acc
                 self.v = v_next
             self.strain += dt * abs(self.rate)
+            # The cell's box moves with the flow after each step (both evaluations of a Heun
+            # step use the box at its start, as the OpenMM engine does).
+            self.shear += dt * self.rate

@@ -13,6 +13,7 @@ import openmm as mm
 
 from .flows import LinearFlow
 from .integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
+from .cell import CellError
 from .interactions import contact_statistics, lubrication_force
 from .reference import ReferenceEngine
 from .stability import TimeStepError, stable_time_step
@@ -56,7 +57,8 @@ class OpenMMEngine:
 
     name = "openmm"
 
-    def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None, interactions=None):
+    def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None, interactions=None,
+                 cell=None):
         radii = psys.layout["radius"]
         if scheme in ("overdamped", "heun"):
             self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii,
@@ -65,22 +67,56 @@ class OpenMMEngine:
         else:
             self.integrator = InertialStokesIntegrator(dt, flow, viscosity, radii, scheme=scheme,
                                                        interactions=interactions)
+        if cell is not None:
+            self.integrator.add_relative_velocity()
         if platform == "auto":
             platform = choose_platform(psys.system)
         plat, props = _platform(platform, precision)
         self.context = mm.Context(psys.system, self.integrator, plat, props)
         self.platform = plat.getName()
+        self.cell = cell
+        self._offsets = psys.layout["offsets"]
+        self._unit_gradient = getattr(flow, "unit_gradient", None)
+        if cell is not None and scheme in ("exponential", "trapezoidal") and self.platform in ("OpenCL", "CUDA"):
+            raise CellError(f"inertial schemes in a periodic cell run on Reference or CPU only: {self.platform} wraps "
+                            "positions without the Lees-Edwards velocity jump; use scheme overdamped or heun there")
         x = psys.layout["positions"]
         self.context.setPositions(x)
         self.context.setVelocities(flow.velocity(x))
 
     def step(self, n=1):
-        self.integrator.step(int(n))
+        if self.cell is None:
+            self.integrator.step(int(n))
+            return
+        # Lees-Edwards: the box follows the flow every step (a Python loop of single steps
+        # costs about the same as step(n); the update is a few microseconds).
+        shear = self.integrator.getGlobalVariableByName("shear")
+        increment = self.integrator.getGlobalVariableByName("strain_step") * np.sign(self.rate)
+        for _ in range(int(n)):
+            self.integrator.step(1)
+            shear += increment
+            self._set_box(shear)
+
+    def _set_box(self, shear):
+        a, b, c = self.cell.box_vectors(shear)
+        b[0] = b[0] or 1e-9 * a[0]
+        self.context.setPeriodicBoxVectors(mm.Vec3(*a), mm.Vec3(*b), mm.Vec3(*c))
+
+    @property
+    def shear(self):
+        return self.integrator.getGlobalVariableByName("shear")
 
     def state(self):
         s = self.context.getState(getPositions=True, getVelocities=True)
-        return (s.getPositions(asNumpy=True).value_in_unit(mm.unit.nanometer),
-                s.getVelocities(asNumpy=True).value_in_unit(mm.unit.nanometer / mm.unit.picosecond))
+        x = s.getPositions(asNumpy=True).value_in_unit(mm.unit.nanometer)
+        v = s.getVelocities(asNumpy=True).value_in_unit(mm.unit.nanometer / mm.unit.picosecond)
+        if self.cell is not None:
+            # Whole particles, and velocities of those positions: relative velocity + local flow.
+            x = self.cell.whole(x, self._offsets, self.shear)
+            w = np.array([[u.x, u.y, u.z] for u in self.integrator.getPerDofVariableByName("v_relative")])
+            if self.strain > 0:
+                v = w + self.rate * x @ self._unit_gradient.T
+        return x, v
 
     def forces(self):
         s = self.context.getState(getForces=True)
@@ -103,11 +139,26 @@ class OpenMMEngine:
     def restore(self, data: bytes):
         self.context.loadCheckpoint(data)
         self.integrator.sync_step_size()
+        if self.cell is not None:
+            self._set_box(self.shear)
 
 
 class _ReferenceAdapter(ReferenceEngine):
     def state(self):
         return self.x.copy(), self.v.copy()
+
+
+def _check_cell(cell, flow, particles, interactions):
+    K = getattr(flow, "unit_gradient", None)
+    shear = np.zeros((3, 3))
+    shear[0, 1] = 1.0
+    if K is None or not np.array_equal(np.asarray(K), shear):
+        raise CellError(f"a periodic cell needs simple shear (flow along x, gradient along y: Lees-Edwards "
+                        f"boundaries); the flow {getattr(flow, 'name', type(flow).__name__)!r} in a periodic cell is not "
+                        "supported")
+    if interactions is not None:
+        amax = max(p.radius for p in particles)
+        cell.check_reach(2 * amax + interactions.cutoff, "lubrication")
 
 
 class FibreSimulation:
@@ -140,11 +191,14 @@ class FibreSimulation:
         Other flow rates this run will switch to.
     interactions : Interactions, optional
         Inter-particle lubrication (:mod:`openmm_fibre.interactions`); default none.
+    cell : PeriodicCell, optional
+        A periodic cell (:mod:`openmm_fibre.cell`), sheared by Lees-Edwards boundaries; it needs
+        simple shear (flow along x, gradient along y). Default: free space.
     """
 
     def __init__(self, particles, flow, viscosity, dt, scheme="overdamped", *,
                  engine="openmm", platform="auto", precision=None, check_stability=True, rates=(),
-                 interactions=None):
+                 interactions=None, cell=None):
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         if not (np.isfinite(viscosity) and viscosity > 0):
@@ -173,7 +227,10 @@ class FibreSimulation:
         if self.interactions is not None and scheme == "trapezoidal":
             raise ValueError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
                              "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
-        self.psys = build_system(self.particles)
+        self.cell = cell
+        if cell is not None:
+            _check_cell(cell, flow, self.particles, self.interactions)
+        self.psys = build_system(self.particles, cell)
         if self.interactions is not None and engine == "openmm":
             system = self.psys.system
             if not any(system.getForce(k).getForceGroup() == 0 for k in range(system.getNumForces())):
@@ -181,11 +238,13 @@ class FibreSimulation:
                 empty = mm.CustomExternalForce("0")
                 empty.setName("NoBonds")
                 system.addForce(empty)
-            system.addForce(lubrication_force(self.layout, self.interactions, viscosity, flow=flow))
+            system.addForce(lubrication_force(self.layout, self.interactions, viscosity, flow=flow,
+                                              periodic=cell is not None))
         if engine == "openmm":
-            self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision, self.interactions)
+            self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision, self.interactions,
+                                       cell)
         else:
-            self.engine = _ReferenceAdapter(self.psys.layout, flow, viscosity, dt, scheme, self.interactions)
+            self.engine = _ReferenceAdapter(self.psys.layout, flow, viscosity, dt, scheme, self.interactions, cell)
 
     # delegation
     @property
@@ -233,7 +292,8 @@ class FibreSimulation:
         if self.interactions is None:
             return 0, np.inf
         x = self.state()[0] if positions is None else positions
-        return contact_statistics(x, self.layout["particle_of"], self.layout["radius"], self.interactions)
+        return contact_statistics(x, self.layout["particle_of"], self.layout["radius"], self.interactions,
+                                  self.cell, self.engine.shear)
 
     def run_to(self, strain):
         """Step until the given strain is reached (to the nearest step)."""

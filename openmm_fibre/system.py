@@ -44,8 +44,10 @@ def build_topology(particles) -> app.Topology:
     return top
 
 
-def build_system(particles) -> ParticleSystem:
-    """An OpenMM System holding the particles' subunits (masses), bonds and bending joints."""
+def build_system(particles, cell=None) -> ParticleSystem:
+    """An OpenMM System holding the particles' subunits (masses), bonds and bending joints; in a
+    :class:`openmm_fibre.cell.PeriodicCell`, a periodic System whose bonds use the nearest image
+    (OpenCL and CUDA wrap positions internally)."""
     particles = list(particles)
     if not all(isinstance(p, Species) for p in particles):
         raise TypeError("particles must be openmm_fibre.species.Species objects")
@@ -53,9 +55,15 @@ def build_system(particles) -> ParticleSystem:
     system = mm.System()
     for m in layout["mass"]:
         system.addParticle(float(m))
-    f = bond_force(layout["bonds"], layout["rest_lengths"], layout["k_bond"])
+    periodic = cell is not None
+    if periodic:
+        a, b, c = cell.box_vectors(0.0)
+        # GPU platforms cannot turn a rectangular box triclinic later: start with a tiny tilt.
+        b[0] = b[0] or 1e-9 * a[0]
+        system.setDefaultPeriodicBoxVectors(*(mm.Vec3(*v) for v in (a, b, c)))
+    f = bond_force(layout["bonds"], layout["rest_lengths"], layout["k_bond"], periodic=periodic)
     if f.getNumBonds():
         system.addForce(f)
-    for b in bending_forces(layout["angles"], layout["rest_angles"], layout["k_angle"]):
-        system.addForce(b)
+    for bend in bending_forces(layout["angles"], layout["rest_angles"], layout["k_angle"], periodic=periodic):
+        system.addForce(bend)
     return ParticleSystem(system, build_topology(particles), particles, layout)
