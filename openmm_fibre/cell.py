@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PeriodicCell", "CellError"]
+__all__ = ["PeriodicCell", "CellError", "bond_tree"]
 
 # Interactions must reach less than this fraction of the smallest edge: with |delta| <= L_x / 2
 # the narrowest width of a cubic cell is L / sqrt(1.25) = 0.894 L, and the nearest image is
@@ -110,11 +110,39 @@ class PeriodicCell:
         keep = np.einsum("ij,ij->i", d, d) <= reach * reach
         return i[keep], j[keep], d[keep]
 
-    def whole(self, x, offsets, shear: float) -> np.ndarray:
-        """Positions with every particle made whole: each subunit moved to the image nearest its
-        particle's first subunit (``offsets`` as in :func:`openmm_fibre.species.combine`)."""
+    def whole(self, x, tree, shear: float) -> np.ndarray:
+        """Positions with every particle made whole: walking its bond tree (:func:`bond_tree`)
+        from its first subunit, each subunit is moved to the image nearest its parent, so
+        particles longer than half the cell stay whole too."""
         x = np.array(x, float)
-        for start, stop in zip(offsets[:-1], offsets[1:]):
-            ref = x[start]
-            x[start:stop] = ref + self.minimum_image(x[start:stop] - ref, shear)
+        for children, parents in tree:
+            x[children] = x[parents] + self.minimum_image(x[children] - x[parents], shear)
         return x
+
+
+def bond_tree(layout) -> list:
+    """Breadth-first levels [(children, parents), ...] of a spanning tree of every particle's
+    bonds, rooted at its first subunit; subunits without a bonded path hang from the root."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import breadth_first_order
+
+    n = len(layout["positions"])
+    bonds = np.asarray(layout["bonds"]).reshape(-1, 2)
+    graph = sp.coo_matrix((np.ones(len(bonds)), (bonds[:, 0], bonds[:, 1])), shape=(n, n)).tocsr()
+    parent = np.full(n, -1)
+    depth = np.zeros(n, int)
+    offsets = layout["offsets"]
+    for start, stop in zip(offsets[:-1], offsets[1:]):
+        order, pred = breadth_first_order(graph, int(start), directed=False, return_predecessors=True)
+        for i in order[1:]:
+            parent[i] = pred[i]
+            depth[i] = depth[pred[i]] + 1
+        rest = np.setdiff1d(np.arange(start, stop), order)
+        parent[rest] = start
+        depth[rest] = 1
+    levels = []
+    for d in range(1, depth.max() + 1 if n else 1):
+        children = np.flatnonzero(depth == d)
+        if len(children):
+            levels.append((children, parent[children]))
+    return levels

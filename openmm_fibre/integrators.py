@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from .interactions import LUBRICATION_GROUP, LUBRICATION_RATE
+from .interactions import LUBRICATION_GROUP, LUBRICATION_PASS, LUBRICATION_RATE
 
 
 __all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
@@ -101,7 +101,7 @@ class _StokesIntegrator(mm.CustomIntegrator):
         # Diagnostics: the most iterations any solve took, and how many solves hit the limit.
         self.addGlobalVariable("lub_iterations_max", 0.0)
         self.addGlobalVariable("lub_unconverged", 0.0)
-        for name in ("cg_b", "cg_x", "cg_r", "cg_p", "cg_ap", "cg_f_affine", "f_conservative"):
+        for name in ("cg_b", "cg_x", "cg_r", "cg_ap", "cg_f_affine", "f_conservative"):
             self.addPerDofVariable(name, 0.0)
 
     def _add_velocity_solve(self, rhs, weight):
@@ -114,41 +114,42 @@ class _StokesIntegrator(mm.CustomIntegrator):
         F_lin(w) = F(w) - F(0), F(0) the squeeze force of the affine flow alone.
 
         Conjugate gradients on this symmetric positive definite system. The matrix-vector
-        product sets the velocities to the CG direction and re-reads the lubrication force;
-        ``x = x + 0`` marks the positions changed, because OpenMM recomputes forces only after a
-        position (or parameter) change, not after a velocity change.
+        product keeps the CG direction in the velocities and re-reads the lubrication force after
+        flipping the force's unused Context parameter :data:`LUBRICATION_PASS`, because OpenMM
+        recomputes forces only after a position or parameter change, not after a velocity change.
         """
         lub = f"f{LUBRICATION_GROUP}"
         affine = self._affine_expr
+        refresh = f"1 - {LUBRICATION_PASS}"   # flipping it makes OpenMM recompute the force
         if affine is not None:
             self.addComputeGlobal(LUBRICATION_RATE, "rate")
             self.addComputePerDof("cg_b", f"{rhs} - {affine}")
             self.addComputePerDof("v", "0")
-            self.addComputePerDof("x", "x + 0")
+            self.addComputeGlobal(LUBRICATION_PASS, refresh)
             self.addComputePerDof("cg_f_affine", lub)
         else:
             self.addComputePerDof("cg_b", rhs)
             self.addComputePerDof("cg_f_affine", "0")
         self.addComputePerDof("cg_x", "cg_b")
         self.addComputePerDof("v", "cg_x")
-        self.addComputePerDof("x", "x + 0")
-        # r = b - A x = F(x) for the starting guess x = b (the free-draining velocity).
+        self.addComputeGlobal(LUBRICATION_PASS, refresh)
+        # r = b - A x = F(x) for the starting guess x = b (the free-draining velocity). The
+        # velocities v hold the CG search direction from here on (the force reads them).
         self.addComputePerDof("cg_r", lub)
-        self.addComputePerDof("cg_p", "cg_r")
+        self.addComputePerDof("v", "cg_r")
         self.addComputeSum("cg_rr", "cg_r*cg_r")
         self.addComputeSum("cg_bb", f"(cg_b/({weight}) + cg_f_affine)^2")
         self.addComputeGlobal("cg_iterations", "0")
         self.addComputeGlobal("cg_go", "step(cg_rr - cg_tolerance2*cg_bb - 1e-300)")
         self.beginWhileBlock("cg_go > 0.5")
-        self.addComputePerDof("v", "cg_p")
-        self.addComputePerDof("x", "x + 0")
-        self.addComputePerDof("cg_ap", f"cg_p/({weight}) - ({lub} - cg_f_affine)")
-        self.addComputeSum("cg_pap", "cg_p*cg_ap")
+        self.addComputeGlobal(LUBRICATION_PASS, refresh)
+        self.addComputePerDof("cg_ap", f"v/({weight}) - ({lub} - cg_f_affine)")
+        self.addComputeSum("cg_pap", "v*cg_ap")
         self.addComputeGlobal("cg_alpha", "cg_rr/cg_pap")
-        self.addComputePerDof("cg_x", "cg_x + cg_alpha*cg_p")
+        self.addComputePerDof("cg_x", "cg_x + cg_alpha*v")
         self.addComputePerDof("cg_r", "cg_r - cg_alpha*cg_ap")
         self.addComputeSum("cg_rr_new", "cg_r*cg_r")
-        self.addComputePerDof("cg_p", "cg_r + (cg_rr_new/cg_rr)*cg_p")
+        self.addComputePerDof("v", "cg_r + (cg_rr_new/cg_rr)*v")
         self.addComputeGlobal("cg_rr", "cg_rr_new")
         self.addComputeGlobal("cg_iterations", "cg_iterations + 1")
         self.addComputeGlobal("cg_go", "step(cg_rr - cg_tolerance2*cg_bb - 1e-300)*step(cg_max_iterations - cg_iterations - 0.5)")

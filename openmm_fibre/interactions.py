@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Interactions", "lubrication_force", "LUBRICATION_RATE", "lubrication_pairs", "lubrication_matrix",
+__all__ = ["Interactions", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "lubrication_pairs", "lubrication_matrix",
            "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
 
 # Force group of the lubrication force: the integrators read conservative forces from group 0
@@ -43,6 +43,9 @@ LUBRICATION_GROUP = 1
 # Context parameter of the plugin force multiplying its unit flow gradient (the integrators keep
 # it equal to their flow rate).
 LUBRICATION_RATE = "lubrication_flow_rate"
+# Context parameter of the plugin force that it does not read; flipping it makes OpenMM recompute
+# forces at unchanged positions (after the integrator changed the velocities).
+LUBRICATION_PASS = "lubrication_solve_pass"
 
 
 class PluginMissingError(ImportError):

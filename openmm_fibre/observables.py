@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .analysis import orbit_constant, orientation_vector, subunit_reynolds
+from .analysis import orbit_constant, orientation_tensors, orientation_vector, subunit_reynolds
 
-__all__ = ["FrameObservables", "OBSERVABLE_SHAPES"]
+__all__ = ["FrameObservables", "OBSERVABLE_SHAPES", "SUSPENSION_SHAPES"]
 
 # name -> per-frame shape suffix after (particles,)
 OBSERVABLE_SHAPES = {
@@ -17,6 +17,17 @@ OBSERVABLE_SHAPES = {
     "reynolds_max": (),
     "tracer": (3,),
     "bond_strain_max": (),
+}
+
+# name -> per-frame shape of quantities of the whole suspension (not per particle): orientation
+# tensors a2, a4 over all particles (eq. 2.7), contact events (pairs of different particles with a
+# gap below the contact gap) and the smallest gap between different particles (inf if none is
+# within the lubrication cutoff, or without interactions).
+SUSPENSION_SHAPES = {
+    "a2": (3, 3),
+    "a4": (3, 3, 3, 3),
+    "contacts": (),
+    "min_gap": (),
 }
 
 
@@ -41,7 +52,9 @@ class FrameObservables:
         self.mass = layout["mass"]
         self.radius = layout["radius"]
 
-    def __call__(self, x, v) -> dict:
+    def __call__(self, x, v, contacts=(0, np.inf)) -> dict:
+        """Observables of one frame; ``contacts`` = (contact events, smallest gap) as
+        :meth:`FibreSimulation.contacts` measures them."""
         P = len(self.particles)
         out = {k: np.zeros((P,) + s) for k, s in OBSERVABLE_SHAPES.items()}
         re = subunit_reynolds(np.linalg.norm(v, axis=1), self.mass, self.radius, self.viscosity)
@@ -56,4 +69,7 @@ class FrameObservables:
             r = np.linalg.norm(x[self.bj] - x[self.bi], axis=1)
             strain = np.abs(r - self.r0) / self.r0
             np.maximum.at(out["bond_strain_max"], self.bond_particle, strain)
+        out["a2"], out["a4"] = orientation_tensors(out["orientation"])
+        out["contacts"] = np.asarray(float(contacts[0]))
+        out["min_gap"] = np.asarray(float(contacts[1]))
         return out

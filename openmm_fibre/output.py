@@ -22,7 +22,7 @@ import numpy as np
 import openmm.app as app
 import openmm.unit as unit
 
-from .observables import OBSERVABLE_SHAPES
+from .observables import OBSERVABLE_SHAPES, SUSPENSION_SHAPES
 
 __all__ = ["write_topology", "TrajectoryWriter", "ObservablesWriter", "save_checkpoint", "load_checkpoint",
            "read_observables"]
@@ -103,8 +103,9 @@ class TrajectoryWriter:
 class ObservablesWriter:
     """observables.h5: datasets ``strain`` [frames] and per-particle ``center_of_mass``,
     ``orientation`` [frames, particles, 3], ``orbit_constant``, ``reynolds_max``,
-    ``bond_strain_max`` [frames, particles], ``tracer`` [frames, particles, 3]; attributes with the
-    configuration, package version, engine, platform and scheme."""
+    ``bond_strain_max`` [frames, particles], ``tracer`` [frames, particles, 3]; of the whole
+    suspension ``a2`` [frames, 3, 3], ``a4`` [frames, 3, 3, 3, 3], ``contacts``, ``min_gap``
+    [frames]; attributes with the configuration, package version, engine, platform and scheme."""
 
     def __init__(self, path, n_particles, attrs=None, keep_frames=None):
         self.path = Path(path)
@@ -117,11 +118,14 @@ class ObservablesWriter:
                     shape = (0, n_particles) + tail
                     f.create_dataset(name, shape=shape, maxshape=(None,) + shape[1:], dtype="f8",
                                      chunks=(64,) + shape[1:])
+                for name, tail in SUSPENSION_SHAPES.items():
+                    f.create_dataset(name, shape=(0,) + tail, maxshape=(None,) + tail, dtype="f8",
+                                     chunks=(64,) + tail)
                 for k, v in (attrs or {}).items():
                     f.attrs[k] = v
         else:
             with h5py.File(self.path, "a") as f:
-                for name in ("strain",) + tuple(OBSERVABLE_SHAPES):
+                for name in ("strain",) + tuple(OBSERVABLE_SHAPES) + tuple(SUSPENSION_SHAPES):
                     if name not in f or f[name].shape[0] < keep_frames:
                         raise ValueError(f"{self.path}: dataset {name!r} is missing or shorter than the "
                                          f"{keep_frames} frames its checkpoint expects")
@@ -138,7 +142,7 @@ class ObservablesWriter:
             n1 = n0 + len(self.pending)
             f["strain"].resize(n1, axis=0)
             f["strain"][n0:n1] = [s for s, _ in self.pending]
-            for name in OBSERVABLE_SHAPES:
+            for name in tuple(OBSERVABLE_SHAPES) + tuple(SUSPENSION_SHAPES):
                 f[name].resize(n1, axis=0)
                 f[name][n0:n1] = np.stack([o[name] for _, o in self.pending])
         self.pending = []

@@ -105,7 +105,38 @@ def plot_run(folder) -> list[Path]:
     plt.close(fig)
     if d["attrs"].get("flow_kind") == "field":
         paths += _plot_field_run(folder, d, show, label)
+    if "a2" in d and n > 1:
+        paths += _plot_suspension(folder, d)
     return paths
+
+
+def _plot_suspension(folder, d):
+    """The suspension's orientation tensor a2 (eq. 2.7) against strain, and, with interactions,
+    the contact events and the closest gap between particles."""
+    s, a2 = d["strain"], d["a2"]
+    interacting = "interactions" in d["attrs"]
+    fig, axes = plt.subplots(2 if interacting else 1, 1, sharex=True, figsize=(8, 6 if interacting else 3.5),
+                             squeeze=False)
+    ax = axes[0, 0]
+    for (i, j) in ((0, 0), (1, 1), (2, 2), (0, 1)):
+        ax.plot(s, a2[:, i, j], lw=0.9, label=f"$a_{{{'xyz'[i]}{'xyz'[j]}}}$")
+    ax.set_ylabel("orientation tensor $a_2$")
+    ax.set_title(f"Suspension of {d['orientation'].shape[1]} particles")
+    ax.legend(fontsize=8, ncol=4)
+    if interacting:
+        ax = axes[1, 0]
+        gap = np.where(np.isfinite(d["min_gap"]), d["min_gap"], np.nan)
+        ax.plot(s, gap, lw=0.9, color="k", label="closest gap between particles")
+        ax.set_ylabel("closest gap (a)")
+        ax2 = ax.twinx()
+        ax2.step(s, d["contacts"], where="post", color="tab:red", lw=0.8)
+        ax2.set_ylabel("contact events", color="tab:red")
+    axes[-1, 0].set_xlabel("strain $\\gamma$")
+    fig.tight_layout()
+    path = folder / "suspension.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return [path]
 
 
 def _plot_field_run(folder, d, show, label):

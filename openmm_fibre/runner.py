@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -15,6 +16,7 @@ from .output import (ObservablesWriter, TrajectoryWriter, load_checkpoint, save_
 from .progress import Progress
 from .scenario import Scenario
 from .simulation import FibreSimulation
+from .suspension import volume_fraction
 
 __all__ = ["run_scenario", "RunResult", "SimulationBlowUp", "RunError"]
 
@@ -64,6 +66,15 @@ def _check_frame(obs, x, offsets, sizes, strain, particles):
                                    f"escaped to {far:.3g} from its centre (particle size {sizes[k]:.3g})")
 
 
+def _check_overlap(obs, sim):
+    """Stop when subunits of different particles overlap by more than the stated tolerance."""
+    inter = sim.interactions
+    if inter is not None and obs["min_gap"] < -inter.overlap_tolerance:
+        raise SimulationBlowUp(f"run stopped at strain {sim.strain:.6g}: subunits of two particles overlap by "
+                               f"{-float(obs['min_gap']):.3g} (more than overlap_tolerance {inter.overlap_tolerance:g}); "
+                               "use a smaller dt or a larger contact_gap")
+
+
 def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resume=False, overwrite=False,
                  progress=True, plots=True, max_frames=None) -> RunResult:
     """Run a scenario, writing its files into ``output``.
@@ -99,7 +110,8 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
 
     sim = FibreSimulation(scenario.particles, scenario.flow, scenario.viscosity, scenario.dt, scenario.scheme,
                           engine=engine, platform=platform, precision=scenario.precision,
-                          rates=[r for _, r in scenario.schedule])
+                          rates=[r for _, r in scenario.schedule], interactions=scenario.interactions,
+                          cell=scenario.cell)
     if overwrite and not resume:
         # A stale checkpoint beside a new scenario.toml must never be resumed.
         for name in FILES:
@@ -130,6 +142,11 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     else:
         attrs["flow_kind"] = "linear"
         attrs["flow_unit_gradient"] = scenario.flow.unit_gradient
+    if sim.interactions is not None:
+        attrs["interactions"] = json.dumps(dataclasses.asdict(sim.interactions))
+    if scenario.cell is not None:
+        attrs["cell_size"] = list(scenario.cell.size)
+        attrs["volume_fraction"] = volume_fraction(scenario.particles, scenario.cell.size)
 
     if resume:
         try:
@@ -151,7 +168,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         paths["scenario.toml"].write_text(scenario.text)
         traj = TrajectoryWriter(paths["trajectory.dcd"], sim.topology, scenario.interval)
         obsw = ObservablesWriter(paths["observables.h5"], len(scenario.particles), attrs)
-        obs0 = observe(x, v)
+        obs0 = observe(x, v, sim.contacts(x))
         traj.write(x)
         obsw.add(sim.strain, obs0)
         frame = 0
@@ -220,9 +237,10 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
                 state = sim.state()
                 _check_finite(state[0], offsets, sim.strain, scenario.particles)
             x, v = state
-            obs = observe(x, v)
+            obs = observe(x, v, sim.contacts(x))
             if not ended:
                 _check_frame(obs, x, offsets, sizes, sim.strain, scenario.particles)
+                _check_overlap(obs, sim)
             traj.write(x)
             obsw.add(sim.strain, obs)
             if ended:

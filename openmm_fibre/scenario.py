@@ -50,6 +50,8 @@ class Scenario:
     precision: str | None = None
     text: str = ""
     source: str = "<string>"
+    interactions: object = None  # openmm_fibre.interactions.Interactions, or None
+    cell: object = None  # openmm_fibre.cell.PeriodicCell, or None (free space)
 
     @property
     def steps_per_frame(self) -> int:
@@ -351,10 +353,13 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
     if any(b[0] <= a[0] for a, b in zip(schedule, schedule[1:])):
         raise ft.err("schedule", "entries must be in strictly increasing strain")
 
+    cell = _cell(top, src, kind)
+    interactions = _interactions(top, src)
+    suspension = top.take("suspension", dict, None)
     plist = top.take("particles", "list", [])
     top.finish()
-    if not plist:
-        raise ScenarioError(f"{src}: [[particles]]: at least one particle is required")
+    if not plist and suspension is None:
+        raise ScenarioError(f"{src}: [[particles]]: at least one particle (or a [suspension]) is required")
     particles = []
     for k, entry in enumerate(plist):
         where = f"[[particles]] #{k + 1}"
@@ -385,10 +390,96 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
                 raise ScenarioError(f"{src}: {where}: starts outside the flow field's mesh ({int(out.sum())} subunit(s); "
                                     f"subunit {i} at field coordinates ({xy[0]:.6g}, {xy[1]:.6g}))")
         particles.append(sp)
+    if suspension is not None:
+        particles += _suspension(suspension, src, base, cell, subunit_mass)
+    if interactions is not None and interactions.lubrication and scheme == "trapezoidal":
+        raise ScenarioError(f'{src}: [integrator] scheme: lubrication needs scheme "exponential" (inertial) or '
+                            '"euler"/"heun" (overdamped); the explicit trapezoidal scheme is unstable near contact')
+    if interactions is not None and cell is not None:
+        from .cell import CellError
+
+        try:
+            cell.check_reach(2 * max(p.radius for p in particles) + interactions.cutoff, "[interactions] lubrication")
+        except CellError as e:
+            raise ScenarioError(f"{src}: {e}") from None
 
     return Scenario(viscosity=viscosity, flow=flow, scheme=scheme, dt=dt, strain=strain, interval=interval,
                     checkpoint_interval=checkpoint_interval, particles=particles, schedule=schedule,
-                    engine=engine, platform=platform, precision=precision, text=text, source=src)
+                    engine=engine, platform=platform, precision=precision, text=text, source=src,
+                    interactions=interactions, cell=cell)
+
+
+def _cell(top: "_Table", src: str, flow_kind: str):
+    """[cell] size = [Lx, Ly, Lz]: a periodic cell, sheared by Lees-Edwards boundaries."""
+    raw = top.take("cell", dict, None)
+    if raw is None:
+        return None
+    from .cell import PeriodicCell
+
+    t = _Table(raw, "[cell]", src)
+    size = t.take("size", "vec3")
+    t.finish()
+    if any(v <= 0 for v in size):
+        raise t.err("size", f"must be three positive edges [Lx, Ly, Lz], got {size}")
+    if flow_kind != "shear":
+        raise t.err("size", f'a periodic cell needs [flow] kind = "shear" (Lees-Edwards boundaries); kind = '
+                    f'"{flow_kind}" in a periodic cell is not supported')
+    return PeriodicCell(tuple(size))
+
+
+def _interactions(top: "_Table", src: str):
+    """[interactions]: lubrication settings (the Oseen wake is not available yet)."""
+    raw = top.take("interactions", dict, None)
+    if raw is None:
+        return None
+    from .interactions import Interactions
+
+    t = _Table(raw, "[interactions]", src)
+    defaults = Interactions()
+    lubrication = t.take("lubrication", bool, True)
+    cutoff = t.take("lubrication_cutoff", float, defaults.cutoff, lo=0, lo_open=True)
+    contact_gap = t.take("contact_gap", float, defaults.contact_gap, lo=0, lo_open=True)
+    overlap = t.take("overlap_tolerance", float, defaults.overlap_tolerance, lo=0, lo_open=True)
+    tolerance = t.take("solver_tolerance", float, defaults.tolerance, lo=0, lo_open=True, hi=1e-3)
+    max_iterations = t.take("solver_max_iterations", int, defaults.max_iterations, lo=1)
+    if t.take("wake", bool, False):
+        raise t.err("wake", "the Oseen wake is not available in this version (lubrication is); set wake = false")
+    for key in ("wake_layers", "wake_self"):
+        if key in t.data:
+            raise t.err(key, "belongs to the Oseen wake, which is not available in this version")
+    t.finish()
+    if contact_gap >= cutoff:
+        raise t.err("contact_gap", f"must be smaller than lubrication_cutoff ({cutoff}), got {contact_gap}")
+    return Interactions(lubrication=lubrication, cutoff=cutoff, contact_gap=contact_gap, overlap_tolerance=overlap,
+                        tolerance=tolerance, max_iterations=max_iterations)
+
+
+def _suspension(raw, src: str, base: Path, cell, subunit_mass):
+    """[suspension]: copies of one species at random positions and orientations in the cell."""
+    from .suspension import SuspensionError, random_suspension
+
+    if cell is None:
+        raise ScenarioError(f"{src}: [suspension]: needs a periodic [cell] (size = [Lx, Ly, Lz])")
+    t = _Table(raw, "[suspension]", src)
+    count = t.take("count", int, None, lo=1)
+    phi = t.take("volume_fraction", float, None, lo=0, lo_open=True)
+    seed = t.take("seed", int, 0, lo=0)
+    margin = t.take("margin", float, 0.1, lo=0)
+    if (count is None) == (phi is None):
+        raise t.err("count", "give either count or volume_fraction")
+    for key in ("orientation", "position", "field_position"):
+        if key in t.data:
+            raise t.err(key, "is random in a suspension (set seed)")
+    entry = {k: v for k, v in raw.items() if k not in t.used}
+    if "species" not in entry:
+        raise t.err("species", "is required")
+    sp = build_particle(entry, "[suspension]", src, base)
+    if subunit_mass is not None and "mass" not in entry:
+        sp = sp.with_mass(subunit_mass)
+    try:
+        return random_suspension(sp, cell.size, count=count, volume_fraction=phi, seed=seed, margin=margin)
+    except SuspensionError as e:
+        raise ScenarioError(f"{src}: [suspension]: {e}") from None
 
 
 def load_scenario(path) -> Scenario:

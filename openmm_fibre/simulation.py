@@ -13,7 +13,7 @@ import openmm as mm
 
 from .flows import LinearFlow
 from .integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
-from .cell import CellError
+from .cell import CellError, bond_tree
 from .interactions import contact_statistics, lubrication_force
 from .reference import ReferenceEngine
 from .stability import TimeStepError, stable_time_step
@@ -22,6 +22,8 @@ from .system import build_system
 __all__ = ["FibreSimulation", "OpenMMEngine", "ENGINES", "PLATFORMS"]
 
 ENGINES = ("openmm", "reference")
+# The loosest relative residual of the lubrication velocity solve on single/mixed precision platforms.
+SINGLE_TOLERANCE = 1e-5
 PLATFORMS = ("auto", "Reference", "CPU", "OpenCL", "CUDA")
 
 
@@ -72,10 +74,15 @@ class OpenMMEngine:
         if platform == "auto":
             platform = choose_platform(psys.system)
         plat, props = _platform(platform, precision)
+        if interactions is not None and props.get("Precision", "double") != "double":
+            # Single and mixed precision compute the lubrication force in float: its residual
+            # cannot fall below about 1e-7 relative, so the solve stops at SINGLE_TOLERANCE.
+            tol = max(interactions.tolerance, SINGLE_TOLERANCE)
+            self.integrator.setGlobalVariableByName("cg_tolerance2", tol * tol)
         self.context = mm.Context(psys.system, self.integrator, plat, props)
         self.platform = plat.getName()
         self.cell = cell
-        self._offsets = psys.layout["offsets"]
+        self._tree = bond_tree(psys.layout) if cell is not None else None
         self._unit_gradient = getattr(flow, "unit_gradient", None)
         if cell is not None and scheme in ("exponential", "trapezoidal") and self.platform in ("OpenCL", "CUDA"):
             raise CellError(f"inertial schemes in a periodic cell run on Reference or CPU only: {self.platform} wraps "
@@ -112,7 +119,7 @@ class OpenMMEngine:
         v = s.getVelocities(asNumpy=True).value_in_unit(mm.unit.nanometer / mm.unit.picosecond)
         if self.cell is not None:
             # Whole particles, and velocities of those positions: relative velocity + local flow.
-            x = self.cell.whole(x, self._offsets, self.shear)
+            x = self.cell.whole(x, self._tree, self.shear)
             w = np.array([[u.x, u.y, u.z] for u in self.integrator.getPerDofVariableByName("v_relative")])
             if self.strain > 0:
                 v = w + self.rate * x @ self._unit_gradient.T

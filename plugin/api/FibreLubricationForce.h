@@ -39,6 +39,10 @@ public:
     bool usesFlowGradient() const;
     // The Context parameter multiplying K (default 1).
     static std::string FlowRate() { return "lubrication_flow_rate"; }
+    // A Context parameter the force does not read: an integrator that changes the velocities
+    // and needs this force again at the same positions flips it, which makes OpenMM recompute
+    // forces (they are cached until positions or parameters change).
+    static std::string SolvePass() { return "lubrication_solve_pass"; }
     void setUsesPeriodicBoundaryConditions(bool periodic) { usePeriodic = periodic; }
     bool usesPeriodicBoundaryConditions() const override { return usePeriodic; }
 protected:

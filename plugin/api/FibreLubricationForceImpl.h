@@ -18,7 +18,7 @@ public:
     void updateContextState(OpenMM::ContextImpl& context, bool& forcesInvalid) override {}
     double calcForcesAndEnergy(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy, int groups) override;
     std::map<std::string, double> getDefaultParameters() override {
-        return {{FibreLubricationForce::FlowRate(), 1.0}};
+        return {{FibreLubricationForce::FlowRate(), 1.0}, {FibreLubricationForce::SolvePass(), 0.0}};
     }
     std::vector<std::string> getKernelNames() override;
 private:

@@ -31,7 +31,6 @@ public:
     double getContactGap() const;
     double getMaxInteractionDistance() const;
     bool usesFlowGradient() const;
-    static std::string FlowRate();
     void setUsesPeriodicBoundaryConditions(bool periodic);
     bool usesPeriodicBoundaryConditions() const;
 
