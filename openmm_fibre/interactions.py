@@ -48,6 +48,9 @@ LUBRICATION_RATE = "lubrication_flow_rate"
 LUBRICATION_PASS = "lubrication_solve_pass"
 
 
+FORMS = ("thesis", "shifted")
+
+
 class PluginMissingError(ImportError):
     """The compiled plugin (openmm_fibre_plugin) is not installed."""
 
@@ -78,6 +81,12 @@ class Interactions:
         eps_gap: below this gap the resistance is held at its value here (a contact event).
     overlap_tolerance : float
         A gap below -overlap_tolerance (subunits overlapping by more) stops a run.
+    form : {"thesis", "shifted"}
+        "thesis": c = 3 pi eta a^2 / max(g, eps_gap) up to the cutoff and zero beyond, so the
+        resistance jumps at the cutoff. "shifted": c = 3 pi eta a^2 (1 / max(g, eps_gap) - 1 / L_lub),
+        continuous (zero) at the cutoff, the same leading 1/g singularity. The jump makes every
+        explicit step across the cutoff first-order accurate, which breaks time reversal by
+        O(dt) per crossing (docs/VALIDATION.md); the shifted form keeps second order.
     tolerance : float
         Relative residual of the velocity solve (overdamped and exponential schemes).
     max_iterations : int
@@ -88,6 +97,7 @@ class Interactions:
     cutoff: float = 0.2
     contact_gap: float = 1e-3
     overlap_tolerance: float = 0.05
+    form: str = "thesis"
     tolerance: float = 1e-10
     max_iterations: int = 1000
 
@@ -99,6 +109,8 @@ class Interactions:
         if self.contact_gap >= self.cutoff:
             raise ValueError(f"interactions contact_gap ({self.contact_gap}) must be smaller than the lubrication "
                              f"cutoff ({self.cutoff})")
+        if self.form not in FORMS:
+            raise ValueError(f"interactions form must be one of {FORMS}, got {self.form!r}")
         if self.tolerance >= 1e-2:
             raise ValueError(f"interactions tolerance must be below 1e-2, got {self.tolerance}")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
@@ -120,6 +132,7 @@ def lubrication_force(layout, interactions: Interactions, viscosity: float, *, f
     for body, a in zip(layout["particle_of"], layout["radius"]):
         f.addParticle(int(body), float(a))
     f.setUsesPeriodicBoundaryConditions(bool(periodic))
+    f.setShifted(interactions.form == "shifted")
     f.setForceGroup(LUBRICATION_GROUP)
     f.setName("Lubrication")
     return f
@@ -162,7 +175,8 @@ def lubrication_matrix(x, bodies, radii, viscosity, interactions: Interactions, 
     if not len(i):
         return sp.csr_matrix((3 * n, 3 * n)), g
     a = 2 * radii[i] * radii[j] / (radii[i] + radii[j])
-    c = 3 * np.pi * viscosity * a**2 / np.maximum(gap, interactions.contact_gap)
+    shift = 1.0 / interactions.cutoff if interactions.form == "shifted" else 0.0
+    c = 3 * np.pi * viscosity * a**2 * (1.0 / np.maximum(gap, interactions.contact_gap) - shift)
     nn = d / np.linalg.norm(d, axis=1)[:, None]
     block = c[:, None, None] * nn[:, :, None] * nn[:, None, :]        # c n n^T per pair
     rows, cols, vals = [], [], []

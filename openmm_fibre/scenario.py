@@ -440,6 +440,9 @@ def _interactions(top: "_Table", src: str):
     cutoff = t.take("lubrication_cutoff", float, defaults.cutoff, lo=0, lo_open=True)
     contact_gap = t.take("contact_gap", float, defaults.contact_gap, lo=0, lo_open=True)
     overlap = t.take("overlap_tolerance", float, defaults.overlap_tolerance, lo=0, lo_open=True)
+    from .interactions import FORMS
+
+    form = t.take("lubrication_form", str, defaults.form, choices=FORMS)
     tolerance = t.take("solver_tolerance", float, defaults.tolerance, lo=0, lo_open=True, hi=1e-3)
     max_iterations = t.take("solver_max_iterations", int, defaults.max_iterations, lo=1)
     if t.take("wake", bool, False):
@@ -451,7 +454,7 @@ def _interactions(top: "_Table", src: str):
     if contact_gap >= cutoff:
         raise t.err("contact_gap", f"must be smaller than lubrication_cutoff ({cutoff}), got {contact_gap}")
     return Interactions(lubrication=lubrication, cutoff=cutoff, contact_gap=contact_gap, overlap_tolerance=overlap,
-                        tolerance=tolerance, max_iterations=max_iterations)
+                        form=form, tolerance=tolerance, max_iterations=max_iterations)
 
 
 def _suspension(raw, src: str, base: Path, cell, subunit_mass):

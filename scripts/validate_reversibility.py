@@ -1,22 +1,25 @@
 """Time reversal of a sheared suspension with lubrication (Stokes reversibility, thesis section 3.3.3).
 
-Twenty 4-subunit rods (chains, spacing 2, bending joints, E = G = E_bend) are placed at random
-(seed 1) in a Lees-Edwards cell of side 16 (phi = 0.082), with lubrication (L_lub = 2a, the
-thesis's part III value, eps_gap = 1e-3), sheared to strain 10 at rate +1 and back to 0 at rate
--1 (overdamped Heun, dt 0.9 of the stability limit). In Stokes flow rigid particles that never
-touch return exactly to their start; each run reports the largest subunit displacement between
-start and return, the contact events (gaps below eps_gap) and the closest approach.
+Twenty particles are placed at random (seed 1) in a Lees-Edwards cell, sheared to strain 10 at
+rate +1 and back to 0 at rate -1 (overdamped Heun, dt a stated fraction of the stability limit),
+with lubrication (eps_gap = 1e-3). In Stokes flow, rigid particles that never touch return
+exactly to their start; each case reports the largest subunit displacement between start and
+return, the contact events (gaps below eps_gap summed over 20 frames per leg) and the closest gap.
 
-The rods are elastic, and an elastic particle's shape lags its load by the relaxation time
-zeta / k, which does not reverse with the flow: the return error of free (non-interacting)
-rods falls as 1/E. The same run without lubrication separates that from the interactions.
+Three things break reversibility in this model, and the cases separate them:
+
+* elasticity: a flexible particle's shape lags its load by zeta / k (and by c / k once the
+  lubrication resistance c dominates), which does not reverse with the flow: error ~ 1/E;
+* the thesis's sharp cutoff: the resistance jumps from 0 to 3 pi eta a^2 / L_lub when a gap
+  crosses L_lub, so every explicit step across it is first-order accurate: error ~ dt per
+  crossing. The "shifted" form (zero at the cutoff) removes it;
+* contacts (gaps below eps_gap), irreversible by construction, as in the thesis.
 
 Writes docs/validation/reversibility.md, reversibility.json and docs/figures/reversibility.png.
 
 Usage::
 
-    python3 scripts/validate_reversibility.py                 # E = 5e3, 5e4, 2e5: about 25 min on 2 cores
-    python3 scripts/validate_reversibility.py --moduli 5000   # one modulus, about 2 min
+    python3 scripts/validate_reversibility.py     # 9 cases, about 4 min on 2 cores
 """
 
 from __future__ import annotations
@@ -41,28 +44,41 @@ if str(ROOT) not in sys.path:
 from openmm_fibre import builders  # noqa: E402
 from openmm_fibre.cell import PeriodicCell  # noqa: E402
 from openmm_fibre.flows import SimpleShear  # noqa: E402
-from openmm_fibre.interactions import Interactions  # noqa: E402
+from openmm_fibre.interactions import Interactions, contact_statistics  # noqa: E402
 from openmm_fibre.simulation import FibreSimulation  # noqa: E402
 from openmm_fibre.stability import stable_time_step  # noqa: E402
 from openmm_fibre.suspension import random_suspension, volume_fraction  # noqa: E402
 
-SIDE = 16.0
 STRAIN = 10.0
-N_RODS = 20
+N_PARTICLES = 20
+
+# (label, subunits per chain, cell side, L_lub, form, E, dt fraction of the stability limit, lubrication)
+CASES = [
+    ("dumbbells", 2, 14.0, 0.5, "shifted", 5e3, 0.9, True),
+    ("dumbbells", 2, 14.0, 0.5, "shifted", 5e4, 0.9, True),
+    ("dumbbells", 2, 14.0, 0.5, "shifted", 5e3, 0.9, False),
+    ("dumbbells", 2, 14.0, 0.5, "thesis", 5e3, 0.9, True),
+    ("dumbbells", 2, 14.0, 0.5, "thesis", 5e3, 0.45, True),
+    ("dumbbells", 2, 14.0, 0.5, "thesis", 5e3, 0.225, True),
+    ("4-subunit rods", 4, 16.0, 2.0, "thesis", 5e3, 0.9, True),
+    ("4-subunit rods", 4, 16.0, 2.0, "thesis", 5e3, 0.9, False),
+    ("4-subunit rods", 4, 16.0, 2.0, "thesis", 2e4, 0.9, True),
+]
 
 
-def suspension(E):
-    rod = builders.chain(n=4, E=E, bending_E=E)
-    cell = PeriodicCell((SIDE, SIDE, SIDE))
-    return random_suspension(rod, cell.size, count=N_RODS, seed=1, margin=0.2), cell
+def suspension(n, side, E):
+    rod = builders.chain(n=n, E=E, bending_E=E)
+    cell = PeriodicCell((side, side, side))
+    return random_suspension(rod, cell.size, count=N_PARTICLES, seed=1, margin=0.2), cell
 
 
-def reversal(E, lubrication=True, strain=STRAIN, frames=20, platform="Reference"):
+def reversal(label, n, side, cutoff, form, E, dt_fraction, lubrication, strain=STRAIN, frames=20,
+             platform="Reference"):
     """Shear forward and back; returns a dict of the measurements."""
-    rods, cell = suspension(E)
-    inter = Interactions(lubrication=lubrication, cutoff=2.0, contact_gap=1e-3)
+    rods, cell = suspension(n, side, E)
+    inter = Interactions(lubrication=True, cutoff=cutoff, contact_gap=1e-3, form=form)
     limit, _ = stable_time_step(rods, 1.0, "heun", 1.0)
-    dt = 0.9 * limit
+    dt = dt_fraction * limit
     sim = FibreSimulation(rods, SimpleShear(), 1.0, dt, "heun", interactions=inter if lubrication else None,
                           cell=cell, platform=platform, rates=(-1.0,))
     x0 = sim.state()[0]
@@ -74,14 +90,14 @@ def reversal(E, lubrication=True, strain=STRAIN, frames=20, platform="Reference"
         for k in range(frames):
             sim.run_to(start + strain * (k + 1) / frames)
             if lubrication:
-                n, g = sim.contacts()
-                contacts, min_gap = contacts + n, min(min_gap, g)
+                n_c, g = contact_statistics(sim.state()[0], sim.layout["particle_of"], sim.layout["radius"], inter,
+                                            cell, sim.engine.shear)
+                contacts, min_gap = contacts + n_c, min(min_gap, g)
     x1 = sim.state()[0]
     error = np.abs(cell.minimum_image(x1 - x0, sim.engine.shear)).max()
-    return {"E": E, "lubrication": lubrication, "dt": dt, "steps": int(round(2 * strain / dt)),
+    return {"label": label, "n": n, "side": side, "cutoff": cutoff, "form": form, "E": E, "dt_fraction": dt_fraction,
+            "lubrication": lubrication, "dt": dt, "steps": int(round(2 * strain / dt)),
             "return_error": float(error), "contact_events": int(contacts), "min_gap": float(min_gap),
-            "cg_iterations_max": float(sim.engine.integrator.getGlobalVariableByName("lub_iterations_max"))
-            if lubrication else 0.0,
             "phi": volume_fraction(rods, cell.size), "seconds": time.time() - t0}
 
 
@@ -91,51 +107,76 @@ def _run(args):
 
 def report(results, out_md, out_json, out_png):
     out_json.write_text(json.dumps(results, indent=1))
+    order = {c[:8]: k for k, c in enumerate(CASES)}
+    results = sorted(results, key=lambda r: order[(r["label"], r["n"], r["side"], r["cutoff"], r["form"], r["E"],
+                                                   r["dt_fraction"], r["lubrication"])])
     lines = ["## Time reversal with lubrication (scripts/validate_reversibility.py)", "",
-             f"{N_RODS} four-subunit rods, random (seed 1) in a Lees-Edwards cell of side {SIDE:g} "
-             f"(phi = {results[0]['phi']:.3f}), lubrication L_lub = 2a, eps_gap = 1e-3, eta = 1; sheared to "
-             f"strain {STRAIN:g} and back (overdamped Heun, dt = 0.9 of the stability limit).", "",
-             "| E = G | lubrication | dt | steps | return error (a) | contact events | closest gap | CG iterations (max) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for r in sorted(results, key=lambda r: (r["E"], r["lubrication"])):
+             f"{N_PARTICLES} chains (spacing 2, bending joints of the same modulus) at random (seed 1) in a "
+             f"Lees-Edwards cell, eta = 1, eps_gap = 1e-3; sheared to strain {STRAIN:g} at rate +1 and back at "
+             "rate -1 with overdamped Heun. Return error: the largest subunit displacement between start and "
+             "return. Contact events: gaps below eps_gap, summed over 20 frames per leg.", "",
+             "| particles | cell side (phi) | L_lub | form | E = G | dt / limit | lubrication | steps | return error (a) | contact events | closest gap |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
         gap = "-" if not r["lubrication"] else f"{r['min_gap']:.3g}"
-        lines.append(f"| {r['E']:g} | {'on' if r['lubrication'] else 'off'} | {r['dt']:.3g} | {r['steps']} | "
-                     f"{r['return_error']:.3g} | {r['contact_events'] if r['lubrication'] else '-'} | {gap} | "
-                     f"{r['cg_iterations_max']:.0f} |")
-    lub = sorted([r for r in results if r["lubrication"]], key=lambda r: r["E"])
-    if len(lub) >= 2:
-        slope = np.polyfit(np.log([r["E"] for r in lub]), np.log([r["return_error"] for r in lub]), 1)[0]
-        lines += ["", f"The return error with lubrication falls as E^{slope:.2f} (1/E expected from the elastic lag); "
-                  "it is the rods' flexibility, not the interactions or the integrator, that breaks reversibility."]
+        lines.append(f"| {r['label']} | {r['side']:g} ({r['phi']:.3f}) | {r['cutoff']:g} | {r['form']} | {r['E']:g} | "
+                     f"{r['dt_fraction']:g} | {'on' if r['lubrication'] else 'off'} | {r['steps']} | "
+                     f"{r['return_error']:.3g} | {r['contact_events'] if r['lubrication'] else '-'} | {gap} |")
+    pick = lambda **kw: [r for r in results if all(r[k] == v for k, v in kw.items())]  # noqa: E731
+    shifted = sorted(pick(label="dumbbells", form="shifted", lubrication=True), key=lambda r: r["E"])
+    thesis = sorted(pick(label="dumbbells", form="thesis", lubrication=True), key=lambda r: r["dt_fraction"])
+    lines.append("")
+    if len(shifted) == 2:
+        ratio = shifted[0]["return_error"] / shifted[1]["return_error"]
+        lines.append(f"- Shifted form, no contacts: ten times stiffer dumbbells return {ratio:.2f} times closer "
+                     f"({shifted[0]['return_error']:.2g} -> {shifted[1]['return_error']:.2g} a): the remaining error "
+                     "is the particles' elasticity (1/E), and at E = 5e4 it is within 1e-3 a.")
+    if len(thesis) >= 2:
+        errs = ", ".join(f"{r['return_error']:.3g}" for r in thesis)
+        fractions = ", ".join(f"{r['dt_fraction']:g}" for r in thesis)
+        slope = np.polyfit(np.log([r["dt"] for r in thesis]), np.log([r["return_error"] for r in thesis]), 1)[0]
+        lines.append(f"- Thesis form (resistance jumping at the cutoff): {errs} a at dt / limit = "
+                     f"{fractions}: the error falls as dt^{slope:.2f}, "
+                     "the first-order error of steps across the jump.")
+    rods = pick(label="4-subunit rods", lubrication=True)
+    if rods:
+        lines.append("- Denser 4-subunit rods with L_lub = 2a: gaps close below eps_gap (contact events), and the "
+                     "lubrication resistance c >> zeta slows the rods' elastic relaxation (time c / k): the return "
+                     "error is O(0.1-1) a, falling with E. Reversibility holds only without contacts and for "
+                     "stiff particles, as the thesis says of its contact treatment.")
     lines += ["", "Reproduce: `python3 scripts/validate_reversibility.py`", ""]
     out_md.write_text("\n".join(lines))
-    fig, ax = plt.subplots(figsize=(5, 4))
-    for flag, mark in ((True, "o-"), (False, "s--")):
-        rs = sorted([r for r in results if r["lubrication"] == flag], key=lambda r: r["E"])
-        if rs:
-            ax.loglog([r["E"] for r in rs], [r["return_error"] for r in rs], mark,
-                      label="lubrication" if flag else "no interactions")
-    ax.axhline(1e-3, color="grey", lw=0.8, ls=":")
-    ax.set_xlabel("E = G (E_sim)")
-    ax.set_ylabel("return error after strain 10 and back (a)")
-    ax.legend()
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(9, 3.8))
+    if shifted:
+        ax.loglog([r["E"] for r in shifted], [r["return_error"] for r in shifted], "o-", label="dumbbells, shifted")
+        e = np.array([r["E"] for r in shifted])
+        ax.loglog(e, shifted[0]["return_error"] * shifted[0]["E"] / e, "k:", lw=0.8, label="1/E")
+    ax.axhline(1e-3, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("E = G")
+    ax.set_ylabel("return error (a)")
+    ax.legend(fontsize=8)
+    if thesis:
+        ax2.loglog([r["dt"] for r in thesis], [r["return_error"] for r in thesis], "s-", label="dumbbells, thesis form")
+    ax2.axhline(1e-3, color="grey", lw=0.8, ls="--")
+    ax2.set_xlabel("dt (strain)")
+    ax2.legend(fontsize=8)
+    fig.suptitle(f"Strain {STRAIN:g} and back, {N_PARTICLES} particles with lubrication")
     fig.tight_layout()
     fig.savefig(out_png, dpi=120)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--moduli", type=float, nargs="+", default=[5e3, 5e4, 2e5])
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
-    cases = [(E, lub) for E in args.moduli for lub in (True, False)]
-    # The slowest (stiffest, lubricated) first, so the pool stays busy.
-    cases.sort(key=lambda c: -c[0] * (2 if c[1] else 1))
+    # The slowest (stiffest, smallest dt) first, so the pool stays busy.
+    cases = sorted(CASES, key=lambda c: -c[5] / c[6])
     with mp.Pool(args.jobs) as pool:
         results = []
         for r in pool.imap_unordered(_run, cases):
-            print(f"E = {r['E']:g} lubrication {r['lubrication']}: return error {r['return_error']:.3g}, "
-                  f"contacts {r['contact_events']}, {r['seconds']:.0f} s", flush=True)
+            print(f"{r['label']} {r['form']} E = {r['E']:g} dt/limit {r['dt_fraction']:g} lubrication "
+                  f"{r['lubrication']}: return error {r['return_error']:.3g}, contacts {r['contact_events']}, "
+                  f"{r['seconds']:.0f} s", flush=True)
             results.append(r)
     (ROOT / "docs" / "validation").mkdir(parents=True, exist_ok=True)
     (ROOT / "docs" / "figures").mkdir(parents=True, exist_ok=True)

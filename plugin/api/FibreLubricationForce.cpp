@@ -11,7 +11,7 @@ using namespace FibrePlugin;
 using namespace OpenMM;
 
 FibreLubricationForce::FibreLubricationForce(double viscosity, double cutoffGap, double contactGap)
-    : viscosity(viscosity), cutoffGap(cutoffGap), contactGap(contactGap), usePeriodic(false), gradient(9, 0.0) {
+    : viscosity(viscosity), cutoffGap(cutoffGap), contactGap(contactGap), usePeriodic(false), shifted(false), gradient(9, 0.0) {
     if (!(viscosity > 0) || !std::isfinite(viscosity))
         throw OpenMMException("FibreLubricationForce: viscosity must be > 0");
     if (!(contactGap > 0) || !std::isfinite(contactGap))

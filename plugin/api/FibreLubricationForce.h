@@ -31,6 +31,10 @@ public:
     double getViscosity() const { return viscosity; }
     double getCutoffGap() const { return cutoffGap; }
     double getContactGap() const { return contactGap; }
+    // Shifted form: c(h) = 3 pi eta a^2 (1 / max(h, contact_gap) - 1 / cutoff_gap), continuous
+    // (zero) at the cutoff instead of jumping there; the leading 1/h term is unchanged.
+    void setShifted(bool value) { shifted = value; }
+    bool getShifted() const { return shifted; }
     // Largest centre distance at which two subunits can interact: 2 max(a) + cutoff gap.
     double getMaxInteractionDistance() const;
     // The unit velocity gradient K, row-major, K[3*i+j] = dv_i/dx_j.
@@ -49,7 +53,7 @@ protected:
     OpenMM::ForceImpl* createImpl() const override;
 private:
     double viscosity, cutoffGap, contactGap;
-    bool usePeriodic;
+    bool usePeriodic, shifted;
     std::vector<int> bodies;
     std::vector<double> radii;
     std::vector<double> gradient;

@@ -23,6 +23,7 @@ public:
         node.setDoubleProperty("cutoffGap", force.getCutoffGap());
         node.setDoubleProperty("contactGap", force.getContactGap());
         node.setBoolProperty("periodic", force.usesPeriodicBoundaryConditions());
+        node.setBoolProperty("shifted", force.getShifted());
         SerializationNode& gradient = node.createChildNode("FlowGradient");
         for (int k = 0; k < 9; k++)
             gradient.setDoubleProperty("g" + std::to_string(k), force.getFlowGradient()[k]);
@@ -42,6 +43,7 @@ public:
         force->setForceGroup(node.getIntProperty("forceGroup", 0));
         force->setName(node.getStringProperty("name", "FibreLubricationForce"));
         force->setUsesPeriodicBoundaryConditions(node.getBoolProperty("periodic", false));
+        force->setShifted(node.getBoolProperty("shifted", false));
         std::vector<double> gradient(9);
         for (int k = 0; k < 9; k++)
             gradient[k] = node.getChildNode("FlowGradient").getDoubleProperty("g" + std::to_string(k));

@@ -85,7 +85,8 @@ public:
             << "    real gap = r - (real) br1.y - (real) br2.y;\n"
             << "    if (br1.x != br2.x && gap <= " << literal(force.getCutoffGap()) << ") {\n"
             << "        real a = 2*(real) br1.y*(real) br2.y/((real) br1.y + (real) br2.y);\n"
-            << "        real c = " << literal(3 * M_PI * force.getViscosity()) << "*a*a/max(gap, " << literal(force.getContactGap()) << ");\n"
+            << "        real c = " << literal(3 * M_PI * force.getViscosity()) << "*a*a*(1/max(gap, " << literal(force.getContactGap())
+            << ") - " << literal(force.getShifted() ? 1 / force.getCutoffGap() : 0.0) << ");\n"
             << "        real dvx = (real) (fibreVel1.x - fibreVel2.x), dvy = (real) (fibreVel1.y - fibreVel2.y), dvz = (real) (fibreVel1.z - fibreVel2.z);\n";
         if (useGradient) {
             // Velocities relative to the flow: subtract the flow velocity difference to the image.

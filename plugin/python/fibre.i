@@ -30,6 +30,8 @@ public:
     double getCutoffGap() const;
     double getContactGap() const;
     double getMaxInteractionDistance() const;
+    void setShifted(bool value);
+    bool getShifted() const;
     bool usesFlowGradient() const;
     void setUsesPeriodicBoundaryConditions(bool periodic);
     bool usesPeriodicBoundaryConditions() const;

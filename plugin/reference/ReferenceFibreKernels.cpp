@@ -30,6 +30,7 @@ public:
             force.getParticleParameters(i, bodies[i], radii[i]);
         prefactor = 3 * M_PI * force.getViscosity();
         cutoffGap = force.getCutoffGap();
+        shift = force.getShifted() ? 1 / cutoffGap : 0.0;
         contactGap = force.getContactGap();
         maxDistance = force.getMaxInteractionDistance();
         periodic = force.usesPeriodicBoundaryConditions();
@@ -81,7 +82,7 @@ public:
             if (gap > cutoffGap)
                 continue;
             double a = 2 * radii[i] * radii[j] / (radii[i] + radii[j]);
-            double c = prefactor * a * a / std::max(gap, contactGap);
+            double c = prefactor * a * a * (1 / std::max(gap, contactGap) - shift);
             Vec3 d(delta[ReferenceForce::XIndex], delta[ReferenceForce::YIndex], delta[ReferenceForce::ZIndex]); // r_j - r_i
             // F_i = -c n (n . (v_i - v_j')) with n = -d / r; v_j' the velocity of the image of j
             // at r_i + d when the velocities are relative to the flow (see the force's header).
@@ -104,7 +105,7 @@ private:
     NeighborList pairs;
     std::vector<Vec3> cachedPositions;
     Vec3 cachedBox[3];
-    double prefactor, cutoffGap, contactGap, maxDistance;
+    double prefactor, cutoffGap, contactGap, maxDistance, shift;
     bool periodic;
 };
 

@@ -1,0 +1,346 @@
+"""Lubrication between particles and Lees-Edwards cells, checked against independent results:
+the two-body equation of motion solved by scipy, the squeeze-force formula written out in NumPy,
+explicit periodic images in free space, and time reversal of Stokes flow."""
+
+import copy
+
+import numpy as np
+import openmm as mm
+import pytest
+from scipy.integrate import solve_ivp
+
+from openmm_fibre import builders
+from openmm_fibre.cell import PeriodicCell
+from openmm_fibre.flows import PlanarExtension, SimpleShear
+from openmm_fibre.interactions import Interactions, contact_statistics, lubrication_force, lubrication_matrix
+from openmm_fibre.runner import run_scenario
+from openmm_fibre.scenario import ScenarioError, parse_scenario
+from openmm_fibre.simulation import FibreSimulation
+from openmm_fibre.species import Species, combine
+from openmm_fibre.stability import stable_time_step
+from openmm_fibre.suspension import random_suspension
+
+PLATFORMS = [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())]
+needs_opencl = pytest.mark.skipif("OpenCL" not in PLATFORMS, reason="no OpenCL platform (install PoCL)")
+
+ETA, L_LUB, EPS = 2.0, 0.5, 1e-3
+H0, STRAIN = 2.6, 0.6
+
+
+def sphere(mass=0.01):
+    return Species("sphere", np.zeros((1, 3)), np.zeros((0, 2), int), np.zeros(0), np.zeros(0), mass=mass)
+
+
+def squeeze(h):
+    gap = h - 2.0
+    return 3 * np.pi * ETA / max(gap, EPS) if gap <= L_LUB else 0.0
+
+
+def exact_gap(scheme, mass):
+    """Centre distance h(strain) of two spheres on the compression axis of planar extension,
+    solved here from the two-body equations: overdamped  dh/dt = -h zeta / (zeta + 2 c(h));
+    inertial  dh/dt = w,  m dw/dt = -zeta (w + h) - 2 c(h) w,  w(0) = -h(0)."""
+    zeta = 6 * np.pi * ETA
+    if scheme in ("overdamped", "heun"):
+        sol = solve_ivp(lambda t, y: [-y[0] * zeta / (zeta + 2 * squeeze(y[0]))], (0, STRAIN), [H0],
+                        rtol=1e-11, atol=1e-13, dense_output=True, max_step=1e-3)
+    else:
+        sol = solve_ivp(lambda t, y: [y[1], (-zeta * (y[1] + y[0]) - 2 * squeeze(y[0]) * y[1]) / mass],
+                        (0, STRAIN), [H0, -H0], rtol=1e-11, atol=1e-13, dense_output=True, max_step=1e-4,
+                        method="Radau")
+    return lambda s: sol.sol(s)[0]
+
+
+TWO_BODY = [("reference", None, "overdamped"), ("reference", None, "heun"), ("reference", None, "exponential"),
+            ("openmm", "Reference", "overdamped"), ("openmm", "Reference", "heun"),
+            ("openmm", "Reference", "exponential"), ("openmm", "CPU", "overdamped"),
+            pytest.param("openmm", "OpenCL", "heun", marks=needs_opencl),
+            pytest.param("openmm", "OpenCL", "exponential", marks=needs_opencl)]
+
+
+@pytest.mark.parametrize("engine,platform,scheme", TWO_BODY)
+def test_two_spheres_squeezed_on_the_compression_axis_follow_the_two_body_equation(engine, platform, scheme):
+    mass = 0.01
+    exact = exact_gap(scheme, mass)
+    parts = [sphere(mass).centred_at([0, H0 / 2, 0]), sphere(mass).centred_at([0, -H0 / 2, 0])]
+    kw = {"engine": engine, "interactions": Interactions(lubrication=True, cutoff=L_LUB, contact_gap=EPS)}
+    if platform:
+        kw.update(platform=platform, precision="double" if platform == "OpenCL" else None)
+    dt = 2e-4 if scheme == "heun" else 1e-4
+    sim = FibreSimulation(parts, PlanarExtension(), ETA, dt, scheme, **kw)
+    worst = 0.0
+    for k in range(6):
+        sim.run_to(STRAIN * (k + 1) / 6)
+        x = sim.state()[0]
+        h, he = x[0, 1] - x[1, 1], exact(sim.strain)
+        worst = max(worst, abs(h - he) / (he - 2.0))
+    assert 0.1 < he - 2.0 < 0.2    # the gap closed from 0.6 to 0.19 under lubrication (no contact)
+    assert worst < 1e-3            # relative to the gap
+
+
+def _plugin_context(x, v, bodies, platform, precision=None, cell=None, shear=0.0, gradient=None, form="thesis"):
+    n = len(x)
+    layout = {"particle_of": np.asarray(bodies), "radius": np.ones(n)}
+    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, form=form)
+    flow = None
+    if gradient is not None:
+        flow = SimpleShear()
+    system = mm.System()
+    for _ in range(n):
+        system.addParticle(1.0)
+    if cell is not None:
+        a, b, c = cell.box_vectors(shear)
+        system.setDefaultPeriodicBoxVectors(*(mm.Vec3(*r) for r in (a, b, c)))
+    system.addForce(lubrication_force(layout, inter, ETA, flow=flow, periodic=cell is not None))
+    system = mm.XmlSerializer.deserialize(mm.XmlSerializer.serialize(copy.deepcopy(system)))
+    props = {"Precision": precision} if precision else {}
+    ctx = mm.Context(system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName(platform), props)
+    ctx.setPositions(x)
+    ctx.setVelocities(v)
+    if gradient is not None:
+        ctx.setParameter("lubrication_flow_rate", gradient)
+    return ctx, inter
+
+
+def _forces(ctx):
+    return ctx.getState(getForces=True).getForces(asNumpy=True).value_in_unit(mm.unit.kilojoule_per_mole / mm.unit.nanometer)
+
+
+@pytest.mark.parametrize("platform", ["Reference", "CPU", pytest.param("OpenCL", marks=needs_opencl)])
+def test_squeeze_force_acts_within_the_cutoff_only_and_never_inside_a_particle(platform):
+    # Pairs along x with gaps just inside and just outside L_lub, one pair of a single particle at
+    # a small gap, and one pair below the contact gap (resistance held at its value there).
+    gaps = [L_LUB * (1 - 1e-6), L_LUB * (1 + 1e-6), 0.05, 0.001]
+    bodies = [0, 1, 2, 3, 4, 4, 5, 6]
+    x = np.array([[0, 10 * k, 0] for k in range(4) for _ in range(2)], float)
+    for k, g in enumerate(gaps):
+        x[2 * k + 1, 0] = 2.0 + g
+    v = np.zeros_like(x)
+    v[1::2, 0] = -0.7                      # every second sphere approaches its partner
+    ctx, _ = _plugin_context(x, v, bodies, platform, "double" if platform == "OpenCL" else None)
+    F = _forces(ctx)
+    expected = np.zeros_like(x)
+    for k, (g, same) in enumerate(zip(gaps, [False, False, True, False])):
+        if g <= L_LUB and not same:
+            c = 3 * np.pi * ETA / max(g, 0.01)
+            expected[2 * k + 1, 0] = -c * (-0.7)      # resists the approach
+            expected[2 * k, 0] = c * (-0.7)
+    assert np.allclose(F, expected, rtol=1e-10, atol=1e-12)
+    assert F[2, 0] == 0 and F[4, 0] == 0 and F[5, 0] == 0
+
+
+def _random_dense(n=90, seed=4):
+    rng = np.random.default_rng(seed)
+    cell = PeriodicCell((8.0, 9.0, 8.5))
+    x = rng.uniform(0, 1, (n, 3)) * cell.edges
+    v = rng.normal(size=(n, 3))
+    return cell, x, v, np.arange(n) // 3
+
+
+@pytest.mark.parametrize("form", ["thesis", "shifted"])
+def test_plugin_force_equals_the_numpy_formula_on_every_platform_in_a_sheared_cell(form):
+    """Lees-Edwards images (tilted box), velocities relative to shear: plugin forces on Reference,
+    CPU and OpenCL against lubrication_matrix's F = -L v + g, written independently in NumPy."""
+    cell, x, w, bodies = _random_dense()
+    shear, rate = 0.37, -0.8
+    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, form=form)
+    G = rate * SimpleShear().unit_gradient
+    # The plugin reads w as velocities relative to the flow; in NumPy's terms v = w + G x.
+    v = w + x @ G.T
+    L, g = lubrication_matrix(x, bodies, np.ones(len(x)), ETA, inter, cell, shear, G)
+    expected = (-(L @ v.ravel()) + g).reshape(-1, 3)
+    assert np.count_nonzero(np.abs(expected).sum(axis=1)) > 30
+    scale = np.abs(expected).max()
+    runs = [("Reference", None, 1e-10), ("CPU", None, 1e-10)]
+    if "OpenCL" in PLATFORMS:
+        runs += [("OpenCL", "double", 1e-10), ("OpenCL", "single", 1e-5)]
+    for platform, precision, tol in runs:
+        ctx, _ = _plugin_context(x, w, bodies, platform, precision, cell, shear, gradient=rate, form=form)
+        err = np.abs(_forces(ctx) - expected).max() / scale
+        assert err < tol, (platform, precision, err)
+
+
+def _run_pair(parts, cell, engine, platform, inter, frames=10):
+    kw = {"engine": engine, "interactions": inter, "cell": cell}
+    if platform:
+        kw.update(platform=platform, precision="double" if platform == "OpenCL" else None)
+    sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "overdamped", **kw)
+    out = []
+    for k in range(frames):
+        sim.run_to(0.2 * (k + 1))
+        x, v = sim.state()
+        out.append((x, v, sim.engine.shear))
+    return out
+
+
+LE_RUNS = [("reference", None), ("openmm", "Reference"), ("openmm", "CPU"),
+           pytest.param("openmm", "OpenCL", marks=needs_opencl)]
+
+
+@pytest.mark.parametrize("engine,platform", LE_RUNS)
+def test_pair_forces_across_the_sheared_boundary_equal_those_with_the_explicit_image(engine, platform):
+    side = 14.0
+    cell = PeriodicCell((side, side, side))
+    rod = builders.chain(n=3, E=500, bending_E=500)
+    a = rod.oriented([1, 0, 0]).centred_at([4.0, side - 1.1, 7.0])
+    b = rod.oriented([0, 0, 1]).centred_at([7.0, 0.8, 7.2])        # its image b + (0, L, 0) lies just above a
+    inter = Interactions(lubrication=True, cutoff=1.0)
+    in_cell = _run_pair([a, b], cell, engine, platform, inter)
+    explicit = _run_pair([a, b.translated([0, side, 0])], None, "reference", None, inter)
+    alone = _run_pair([a, b.translated([0, side, 0])], None, "reference", None, None)
+    moved = max(np.abs(e[0] - f[0]).max() for e, f in zip(explicit, alone))
+    assert moved > 0.3                               # lubrication changed the motion substantially
+    for (x, v, shear), (xe, ve, _) in zip(in_cell, explicit):
+        assert np.abs(cell.minimum_image(x - xe, shear)).max() < 1e-8
+        # velocities relative to the local flow agree (continuous across the boundary)
+        assert np.abs((v - x @ SimpleShear().unit_gradient.T) - (ve - xe @ SimpleShear().unit_gradient.T)).max() < 1e-7
+
+
+@pytest.mark.parametrize("engine,platform", LE_RUNS)
+def test_a_lone_particle_straddling_the_sheared_boundary_moves_as_in_free_space(engine, platform):
+    cell = PeriodicCell((12.0, 12.0, 12.0))
+    rod = builders.chain(n=3, E=500, bending_E=500).oriented([1, 1, 0]).centred_at([3.0, 11.5, 6.0])
+    in_cell = _run_pair([rod], cell, engine, platform, None, frames=15)
+    free = _run_pair([rod], None, "reference", None, None, frames=15)
+    for (x, v, _), (xf, vf, _) in zip(in_cell, free):
+        assert np.abs(x - xf).max() < 1e-8 and np.abs(v - vf).max() < 1e-7
+
+
+def _reversal(E, strain=10.0):
+    """20 dumbbells in a Lees-Edwards cell with the shifted (continuous) lubrication law, sheared
+    to ``strain`` and back: (return error, contact events, closest gap)."""
+    cell = PeriodicCell((14.0, 14.0, 14.0))
+    rods = random_suspension(builders.chain(n=2, E=E), cell.size, count=20, seed=1, margin=0.2)
+    inter = Interactions(lubrication=True, cutoff=0.5, contact_gap=1e-3, form="shifted")
+    dt = 0.9 * stable_time_step(rods, 1.0, "heun", 1.0)[0]
+    sim = FibreSimulation(rods, SimpleShear(), 1.0, dt, "heun", interactions=inter, cell=cell,
+                          platform="Reference", rates=(-1.0,))
+    x0 = sim.state()[0]
+    contacts, gap = 0, np.inf
+    for rate in (1.0, -1.0):
+        sim.set_rate(rate)
+        start = sim.strain
+        for k in range(10):
+            sim.run_to(start + strain * (k + 1) / 10)
+            n, g = sim.contacts()
+            contacts, gap = contacts + n, min(gap, g)
+    error = np.abs(cell.minimum_image(sim.state()[0] - x0, sim.engine.shear)).max()
+    return error, contacts, gap
+
+
+def test_time_reversal_error_is_the_particles_elasticity():
+    """Strain 10 and back: without contacts the return error of the dumbbells is their elastic lag,
+    proportional to 1/E (a stiffer pair halves it); E = 5e4 meets 1e-3 a (slow test below)."""
+    e1, n1, g1 = _reversal(5000.0)
+    e2, n2, g2 = _reversal(10000.0)
+    assert n1 == n2 == 0 and min(g1, g2) < 0.1          # close approaches, but no contact events
+    assert 1.8 < e1 / e2 < 2.2
+    assert e1 * 5000.0 / 5e4 < 1e-3
+
+
+@pytest.mark.slow
+def test_time_reversal_of_twenty_stiff_dumbbells_within_1e_3():
+    error, contacts, gap = _reversal(5e4)
+    assert contacts == 0 and gap < 0.1
+    assert error < 1e-3
+
+
+SUSPENSION = """
+[fluid]
+viscosity = 1.0
+[flow]
+kind = "shear"
+[integrator]
+kind = "overdamped"
+dt = 0.001
+strain = {strain}
+[output]
+interval = 0.05
+checkpoint_interval = 0.05
+[cell]
+size = [33.8, 33.8, 33.8]
+[interactions]
+lubrication = true
+lubrication_cutoff = 0.2
+contact_gap = 0.001
+[suspension]
+species = "chain"
+n = 16
+E = 5000.0
+volume_fraction = 0.08
+seed = 1
+[engine]
+platform = "CPU"
+"""
+
+
+def test_a_random_suspension_at_phi_008_runs_and_writes_orientation_tensors(tmp_path):
+    import h5py
+
+    sc = parse_scenario(SUSPENSION.format(strain=0.1))
+    assert len(sc.particles) == 46
+    run_scenario(sc, tmp_path, progress=False, plots=True)
+    with h5py.File(tmp_path / "observables.h5") as f:
+        a2, a4, P = f["a2"][()], f["a4"][()], f["orientation"][()]
+        assert a2.shape == (3, 3, 3) and a4.shape == (3, 3, 3, 3, 3)
+        assert np.allclose(np.trace(a2, axis1=1, axis2=2), 1.0)
+        p = P[-1] / np.linalg.norm(P[-1], axis=1)[:, None]
+        assert np.allclose(a2[-1], p.T @ p / len(p))
+        assert np.allclose(np.einsum("fijkk->fij", a4), a2)
+        assert f["contacts"].shape == (3,) and np.all(f["min_gap"][()] > -0.05)
+        assert abs(f.attrs["volume_fraction"] - 0.08) < 0.002
+    assert (tmp_path / "suspension.png").is_file()
+
+
+def test_a_suspension_run_resumes_to_the_same_state(tmp_path):
+    sc = parse_scenario(SUSPENSION.format(strain=0.15).replace('platform = "CPU"', 'platform = "Reference"'))
+    run_scenario(sc, tmp_path / "whole", progress=False, plots=False)
+    run_scenario(sc, tmp_path / "cut", progress=False, plots=False, max_frames=1)
+    run_scenario(sc, tmp_path / "cut", resume=True, progress=False, plots=False)
+    import h5py
+
+    with h5py.File(tmp_path / "whole" / "observables.h5") as a, h5py.File(tmp_path / "cut" / "observables.h5") as b:
+        assert np.array_equal(a["center_of_mass"][()], b["center_of_mass"][()])
+
+
+BASE = """
+[fluid]
+viscosity = 1.0
+[flow]
+kind = "{kind}"
+[integrator]
+kind = "overdamped"
+dt = 0.001
+strain = 0.01
+"""
+
+
+@pytest.mark.parametrize("extra,message", [
+    ('[cell]\nsize = [20, 20, 20]\n[interactions]\nwake = true\n[[particles]]\nspecies = "chain"\nn = 2',
+     "wake"),
+    ('[interactions]\nlubrication_cutoff = 0.2\ncontact_gap = 0.3\n[[particles]]\nspecies = "chain"\nn = 2',
+     "contact_gap"),
+    ('[suspension]\nspecies = "chain"\nn = 4\ncount = 3', "needs a periodic [cell]"),
+    ('[cell]\nsize = [10, 10, 10]\n[suspension]\nspecies = "chain"\nn = 16\nvolume_fraction = 0.3', "[suspension]"),
+    ('[cell]\nsize = [10, 10, 10]\n[suspension]\nspecies = "chain"\nn = 4\ncount = 2\nvolume_fraction = 0.1',
+     "either count or volume_fraction"),
+    ('[cell]\nsize = [6, 6, 6]\n[interactions]\nlubrication_cutoff = 2.0\n[[particles]]\nspecies = "chain"\nn = 2',
+     "cell edge"),
+])
+def test_bad_interaction_and_suspension_keys_are_refused_with_one_message(extra, message):
+    with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        parse_scenario(BASE.format(kind="shear") + extra)
+
+
+def test_a_periodic_cell_needs_shear():
+    with pytest.raises(ScenarioError, match="needs \\[flow\\] kind = \"shear\""):
+        parse_scenario(BASE.format(kind="planar_extension") + '[cell]\nsize = [20, 20, 20]\n[[particles]]\n'
+                       'species = "chain"\nn = 2')
+
+
+def test_contact_statistics_counts_pairs_below_the_contact_gap():
+    parts = [sphere().centred_at([0, 0, 0]), sphere().centred_at([2.0005, 0, 0]), sphere().centred_at([0, 2.1, 0])]
+    lay = combine(parts)
+    inter = Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3)
+    n, gap = contact_statistics(lay["positions"], lay["particle_of"], lay["radius"], inter)
+    assert n == 1 and abs(gap - 0.0005) < 1e-12
