@@ -344,3 +344,12 @@ def test_contact_statistics_counts_pairs_below_the_contact_gap():
     inter = Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3)
     n, gap = contact_statistics(lay["positions"], lay["particle_of"], lay["radius"], inter)
     assert n == 1 and abs(gap - 0.0005) < 1e-12
+
+
+def test_the_plugin_kernels_loaded_for_every_platform_present():
+    import openmm_fibre_plugin as plugin
+
+    assert "libFibrePluginReference.so" in plugin.LOADED
+    if "OpenCL" in PLATFORMS:
+        # CI installs PoCL and the OpenCL headers: the GPU kernel code must be built and loaded.
+        assert "libFibrePluginOpenCL.so" in plugin.LOADED, plugin.FAILED
