@@ -2,6 +2,7 @@
 #define FIBRE_KERNELS_H_
 
 #include "FibreLubricationForce.h"
+#include "FibreWakeForce.h"
 #include "openmm/KernelImpl.h"
 #include "openmm/System.h"
 #include "openmm/Platform.h"
@@ -16,6 +17,15 @@ public:
     CalcFibreLubricationForceKernel(std::string name, const OpenMM::Platform& platform) : OpenMM::KernelImpl(name, platform) {}
     virtual void initialize(const OpenMM::System& system, const FibreLubricationForce& force) = 0;
     // Adds the lubrication forces for the current positions and velocities; returns 0 (no energy).
+    virtual double execute(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy) = 0;
+};
+
+// The kernel each platform implements for FibreWakeForce.
+class CalcFibreWakeForceKernel : public OpenMM::KernelImpl {
+public:
+    static std::string Name() { return "CalcFibreWakeForce"; }
+    CalcFibreWakeForceKernel(std::string name, const OpenMM::Platform& platform) : OpenMM::KernelImpl(name, platform) {}
+    virtual void initialize(const OpenMM::System& system, const FibreWakeForce& force) = 0;
     virtual double execute(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy) = 0;
 };
 

@@ -2,6 +2,7 @@
 #define FIBRE_LUBRICATION_FORCE_IMPL_H_
 
 #include "FibreLubricationForce.h"
+#include "FibreWakeForce.h"
 #include "openmm/internal/ForceImpl.h"
 #include "openmm/Kernel.h"
 #include <map>
@@ -23,6 +24,22 @@ public:
     std::vector<std::string> getKernelNames() override;
 private:
     const FibreLubricationForce& owner;
+    OpenMM::Kernel kernel;
+};
+
+class FibreWakeForceImpl : public OpenMM::ForceImpl {
+public:
+    explicit FibreWakeForceImpl(const FibreWakeForce& owner) : owner(owner) {}
+    void initialize(OpenMM::ContextImpl& context) override;
+    const FibreWakeForce& getOwner() const override { return owner; }
+    void updateContextState(OpenMM::ContextImpl& context, bool& forcesInvalid) override {}
+    double calcForcesAndEnergy(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy, int groups) override;
+    std::map<std::string, double> getDefaultParameters() override {
+        return {{FibreWakeForce::SolvePass(), 0.0}};
+    }
+    std::vector<std::string> getKernelNames() override;
+private:
+    const FibreWakeForce& owner;
     OpenMM::Kernel kernel;
 };
 

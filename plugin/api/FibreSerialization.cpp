@@ -1,5 +1,6 @@
 // XML serialization of FibreLubricationForce (System XML, copy.deepcopy, checkpoints of Systems).
 #include "FibreLubricationForce.h"
+#include "FibreWakeForce.h"
 #include "openmm/serialization/SerializationProxy.h"
 #include "openmm/serialization/SerializationNode.h"
 #include "openmm/internal/windowsExport.h"
@@ -54,10 +55,46 @@ public:
     }
 };
 
+class FibreWakeForceProxy : public SerializationProxy {
+public:
+    FibreWakeForceProxy() : SerializationProxy("FibreWakeForce") {}
+    void serialize(const void* object, SerializationNode& node) const override {
+        node.setIntProperty("version", 1);
+        const FibreWakeForce& force = *reinterpret_cast<const FibreWakeForce*>(object);
+        node.setIntProperty("forceGroup", force.getForceGroup());
+        node.setStringProperty("name", force.getName());
+        node.setDoubleProperty("viscosity", force.getViscosity());
+        node.setIntProperty("layers", force.getLayers());
+        node.setBoolProperty("excludeSameBody", force.getExcludeSameBody());
+        node.setBoolProperty("periodic", force.usesPeriodicBoundaryConditions());
+        SerializationNode& particles = node.createChildNode("Particles");
+        for (int i = 0; i < force.getNumParticles(); i++) {
+            int body;
+            double radius;
+            force.getParticleParameters(i, body, radius);
+            particles.createChildNode("Particle").setIntProperty("body", body).setDoubleProperty("radius", radius);
+        }
+    }
+    void* deserialize(const SerializationNode& node) const override {
+        if (node.getIntProperty("version") != 1)
+            throw OpenMMException("Unsupported version number for FibreWakeForce");
+        FibreWakeForce* force = new FibreWakeForce(node.getDoubleProperty("viscosity"));
+        force->setForceGroup(node.getIntProperty("forceGroup", 0));
+        force->setName(node.getStringProperty("name", "FibreWakeForce"));
+        force->setLayers(node.getIntProperty("layers", 1));
+        force->setExcludeSameBody(node.getBoolProperty("excludeSameBody", false));
+        force->setUsesPeriodicBoundaryConditions(node.getBoolProperty("periodic", false));
+        for (const SerializationNode& p : node.getChildNode("Particles").getChildren())
+            force->addParticle(p.getIntProperty("body"), p.getDoubleProperty("radius"));
+        return force;
+    }
+};
+
 } // namespace
 
 extern "C" OPENMM_EXPORT void registerFibreSerializationProxies() {
     SerializationProxy::registerProxy(typeid(FibreLubricationForce), new FibreLubricationForceProxy());
+    SerializationProxy::registerProxy(typeid(FibreWakeForce), new FibreWakeForceProxy());
 }
 
 // Runs when the library is loaded (the Python package loads it before any System is serialized).

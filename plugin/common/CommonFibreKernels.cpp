@@ -12,6 +12,10 @@
 #include "openmm/common/ComputeParameterInfo.h"
 #include "openmm/common/NonbondedUtilities.h"
 #include "openmm/common/ContextSelector.h"
+#include "openmm/common/ComputeKernel.h"
+#include "openmm/common/ComputeProgram.h"
+#include "openmm/common/ComputeVectorTypes.h"
+#include <map>
 #include "openmm/opencl/OpenCLContext.h"
 #include "openmm/opencl/OpenCLPlatform.h"
 #include "openmm/KernelFactory.h"
@@ -123,6 +127,133 @@ private:
     ComputeArray bodyRadius;
 };
 
+class WakeForceInfo : public ComputeForceInfo {
+public:
+    explicit WakeForceInfo(const FibreWakeForce& force) : force(force) {}
+    bool areParticlesIdentical(int p1, int p2) override {
+        int b1, b2;
+        double a1, a2;
+        force.getParticleParameters(p1, b1, a1);
+        force.getParticleParameters(p2, b2, a2);
+        return b1 == b2 && a1 == a2;
+    }
+private:
+    const FibreWakeForce& force;
+};
+
+// Per subunit: (body, radius) as float2; the drag 6 pi eta a is formed in the kernel's precision.
+// One work item per subunit i sums over all j and the image lattice; each writes only its own
+// force, so no atomics are needed.
+const char* wakeSource = R"(
+KERNEL void computeWake(GLOBAL const real4* RESTRICT posq, GLOBAL const mixed4* RESTRICT velm,
+        GLOBAL mm_long* RESTRICT forceBuffers, GLOBAL const float2* RESTRICT bodyRadius,
+        real4 boxA, real4 boxB, real4 boxC) {
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
+        real4 pi = posq[i];
+        float2 bi = bodyRadius[i];
+        real vx = 0, vy = 0, vz = 0;
+        for (int j = 0; j < NUM_ATOMS; j++) {
+            real4 pj = posq[j];
+            mixed4 qj = velm[j];
+            real qx = (real) qj.x, qy = (real) qj.y, qz = (real) qj.z;
+            real dx = pi.x - pj.x, dy = pi.y - pj.y, dz = pi.z - pj.z;
+#if PERIODIC
+            real s = round(dz/boxC.z);
+            dx -= s*boxC.x; dy -= s*boxC.y; dz -= s*boxC.z;
+            s = round(dy/boxB.y);
+            dx -= s*boxB.x; dy -= s*boxB.y;
+            s = round(dx/boxA.x);
+            dx -= s*boxA.x;
+#endif
+            bool sameBody = (bodyRadius[j].x == bi.x);
+            for (int a = -LAYERS; a <= LAYERS; a++)
+                for (int b = -LAYERS; b <= LAYERS; b++)
+                    for (int c = -LAYERS; c <= LAYERS; c++) {
+                        bool primary = (a == 0 && b == 0 && c == 0);
+                        if (primary && (i == j || (EXCLUDE && sameBody)))
+                            continue;
+                        real ex = dx + a*boxA.x + b*boxB.x + c*boxC.x;
+                        real ey = dy + b*boxB.y + c*boxC.y;
+                        real ez = dz + c*boxC.z;
+                        real r2 = ex*ex + ey*ey + ez*ez;
+                        if (r2 == 0)
+                            continue;
+                        real invR = RSQRT(r2);
+                        real dq = (ex*qx + ey*qy + ez*qz)*invR*invR;
+                        real w = OSEEN*invR;
+                        vx += w*(qx + ex*dq);
+                        vy += w*(qy + ey*dq);
+                        vz += w*(qz + ez*dq);
+                    }
+        }
+        real zeta = DRAG*(real) bi.y;
+        forceBuffers[i] += (mm_long) (zeta*vx*0x100000000);
+        forceBuffers[i+PADDED_NUM_ATOMS] += (mm_long) (zeta*vy*0x100000000);
+        forceBuffers[i+2*PADDED_NUM_ATOMS] += (mm_long) (zeta*vz*0x100000000);
+    }
+}
+)";
+
+class CommonCalcFibreWakeForceKernel : public CalcFibreWakeForceKernel {
+public:
+    CommonCalcFibreWakeForceKernel(std::string name, const Platform& platform, ComputeContext& cc)
+        : CalcFibreWakeForceKernel(name, platform), cc(cc) {}
+    void initialize(const System& system, const FibreWakeForce& force) override {
+        ContextSelector selector(cc);
+        int n = force.getNumParticles();
+        std::vector<float> params(2 * cc.getPaddedNumAtoms(), 0.0f);
+        for (int i = 0; i < cc.getPaddedNumAtoms(); i++)
+            params[2 * i] = (float) (-1 - i);
+        for (int i = 0; i < n; i++) {
+            int body;
+            double radius;
+            force.getParticleParameters(i, body, radius);
+            params[2 * i] = (float) body;
+            params[2 * i + 1] = (float) radius;
+        }
+        bodyZeta.initialize<float>(cc, 2 * cc.getPaddedNumAtoms(), "fibreWakeBodyZeta");
+        bodyZeta.upload(params);
+        periodic = force.usesPeriodicBoundaryConditions();
+        std::map<std::string, std::string> defines;
+        defines["NUM_ATOMS"] = cc.intToString(cc.getNumAtoms());
+        defines["PADDED_NUM_ATOMS"] = cc.intToString(cc.getPaddedNumAtoms());
+        defines["PERIODIC"] = periodic ? "1" : "0";
+        defines["LAYERS"] = cc.intToString(periodic ? force.getLayers() : 0);
+        defines["EXCLUDE"] = force.getExcludeSameBody() ? "1" : "0";
+        defines["OSEEN"] = literal(1.0 / (8 * M_PI * force.getViscosity()));
+        defines["DRAG"] = literal(6 * M_PI * force.getViscosity());
+        ComputeProgram program = cc.compileProgram(wakeSource, defines);
+        kernel = program->createKernel("computeWake");
+        kernel->addArg(cc.getPosq());
+        kernel->addArg(cc.getVelm());
+        kernel->addArg(cc.getLongForceBuffer());
+        kernel->addArg(bodyZeta);
+        for (int k = 0; k < 3; k++)
+            kernel->addArg();
+        cc.addForce(new WakeForceInfo(force));
+    }
+    double execute(ContextImpl& context, bool includeForces, bool includeEnergy) override {
+        if (!includeForces)
+            return 0.0;
+        ContextSelector selector(cc);
+        Vec3 box[3];
+        cc.getPeriodicBoxVectors(box[0], box[1], box[2]);
+        for (int k = 0; k < 3; k++) {
+            if (cc.getUseDoublePrecision())
+                kernel->setArg(4 + k, mm_double4(box[k][0], box[k][1], box[k][2], 0));
+            else
+                kernel->setArg(4 + k, mm_float4((float) box[k][0], (float) box[k][1], (float) box[k][2], 0));
+        }
+        kernel->execute(cc.getNumAtoms());
+        return 0.0;
+    }
+private:
+    ComputeContext& cc;
+    ComputeArray bodyZeta;
+    ComputeKernel kernel;
+    bool periodic;
+};
+
 class OpenCLFibreKernelFactory : public KernelFactory {
 public:
     KernelImpl* createKernelImpl(std::string name, const Platform& platform, ContextImpl& context) const override {
@@ -130,6 +261,8 @@ public:
         ComputeContext& cc = *data.contexts[0];
         if (name == CalcFibreLubricationForceKernel::Name())
             return new CommonCalcFibreLubricationForceKernel(name, platform, cc);
+        if (name == CalcFibreWakeForceKernel::Name())
+            return new CommonCalcFibreWakeForceKernel(name, platform, cc);
         throw OpenMMException("openmm-fibre: unknown kernel " + name);
     }
 };
@@ -142,6 +275,7 @@ extern "C" OPENMM_EXPORT void registerKernelFactories() {
     try {
         Platform& platform = Platform::getPlatformByName("OpenCL");
         platform.registerKernelFactory(CalcFibreLubricationForceKernel::Name(), new OpenCLFibreKernelFactory());
+        platform.registerKernelFactory(CalcFibreWakeForceKernel::Name(), new OpenCLFibreKernelFactory());
     }
     catch (std::exception&) {
         // No OpenCL platform here.

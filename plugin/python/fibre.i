@@ -12,6 +12,7 @@
 #include "openmm/RPMDIntegrator.h"
 #include "openmm/RPMDMonteCarloBarostat.h"
 #include "FibreLubricationForce.h"
+#include "FibreWakeForce.h"
 %}
 
 %apply int& OUTPUT { int& body };
@@ -50,6 +51,31 @@ public:
         }
         static bool isinstance(OpenMM::Force& force) {
             return (dynamic_cast<FibrePlugin::FibreLubricationForce*>(&force) != NULL);
+        }
+    }
+};
+
+
+class FibreWakeForce : public OpenMM::Force {
+public:
+    FibreWakeForce(double viscosity);
+    int addParticle(int body, double radius);
+    int getNumParticles() const;
+    void getParticleParameters(int index, int& body, double& radius) const;
+    double getViscosity() const;
+    void setLayers(int value);
+    int getLayers() const;
+    void setExcludeSameBody(bool value);
+    bool getExcludeSameBody() const;
+    void setUsesPeriodicBoundaryConditions(bool periodic);
+    bool usesPeriodicBoundaryConditions() const;
+
+    %extend {
+        static FibrePlugin::FibreWakeForce& cast(OpenMM::Force& force) {
+            return dynamic_cast<FibrePlugin::FibreWakeForce&>(force);
+        }
+        static bool isinstance(OpenMM::Force& force) {
+            return (dynamic_cast<FibrePlugin::FibreWakeForce*>(&force) != NULL);
         }
     }
 };

@@ -109,11 +109,75 @@ private:
     bool periodic;
 };
 
+class ReferenceCalcFibreWakeForceKernel : public CalcFibreWakeForceKernel {
+public:
+    ReferenceCalcFibreWakeForceKernel(std::string name, const Platform& platform) : CalcFibreWakeForceKernel(name, platform) {}
+    void initialize(const System& system, const FibreWakeForce& force) override {
+        int n = force.getNumParticles();
+        bodies.resize(n);
+        zeta.resize(n);
+        for (int i = 0; i < n; i++) {
+            double radius;
+            force.getParticleParameters(i, bodies[i], radius);
+            zeta[i] = 6 * M_PI * force.getViscosity() * radius;
+        }
+        oseen = 1.0 / (8 * M_PI * force.getViscosity());
+        periodic = force.usesPeriodicBoundaryConditions();
+        layers = periodic ? force.getLayers() : 0;
+        exclude = force.getExcludeSameBody();
+    }
+    double execute(ContextImpl& context, bool includeForces, bool includeEnergy) override {
+        if (!includeForces)
+            return 0.0;
+        ReferencePlatform::PlatformData* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
+        const std::vector<Vec3>& x = *data->positions;
+        const std::vector<Vec3>& q = *data->velocities;          // the point-force strengths
+        std::vector<Vec3>& f = *data->forces;
+        const Vec3* box = data->periodicBoxVectors;
+        int n = (int) x.size();
+        for (int i = 0; i < n; i++) {
+            Vec3 v;
+            for (int j = 0; j < n; j++) {
+                Vec3 d0 = x[i] - x[j];
+                if (periodic) {
+                    // the copy of j nearest to i, then the (2L + 1)^3 lattice around it
+                    d0 -= box[2] * std::round(d0[2] / box[2][2]);
+                    d0 -= box[1] * std::round(d0[1] / box[1][1]);
+                    d0 -= box[0] * std::round(d0[0] / box[0][0]);
+                }
+                for (int a = -layers; a <= layers; a++)
+                    for (int b = -layers; b <= layers; b++)
+                        for (int c = -layers; c <= layers; c++) {
+                            bool primary = (a == 0 && b == 0 && c == 0);
+                            if (primary && (i == j || (exclude && bodies[i] == bodies[j])))
+                                continue;
+                            Vec3 d = d0 + box[0] * a + box[1] * b + box[2] * c;
+                            double r2 = d.dot(d);
+                            if (r2 == 0)
+                                continue;
+                            double r = std::sqrt(r2);
+                            v += (q[j] + d * (d.dot(q[j]) / r2)) * (oseen / r);
+                        }
+            }
+            f[i] += v * zeta[i];
+        }
+        return 0.0;
+    }
+private:
+    std::vector<int> bodies;
+    std::vector<double> zeta;
+    double oseen;
+    bool periodic, exclude;
+    int layers;
+};
+
 class ReferenceFibreKernelFactory : public KernelFactory {
 public:
     KernelImpl* createKernelImpl(std::string name, const Platform& platform, ContextImpl& context) const override {
         if (name == CalcFibreLubricationForceKernel::Name())
             return new ReferenceCalcFibreLubricationForceKernel(name, platform);
+        if (name == CalcFibreWakeForceKernel::Name())
+            return new ReferenceCalcFibreWakeForceKernel(name, platform);
         throw OpenMMException("openmm-fibre: unknown kernel " + name);
     }
 };
@@ -127,6 +191,7 @@ extern "C" OPENMM_EXPORT void registerKernelFactories() {
         try {
             Platform& platform = Platform::getPlatformByName(name);
             platform.registerKernelFactory(CalcFibreLubricationForceKernel::Name(), new ReferenceFibreKernelFactory());
+            platform.registerKernelFactory(CalcFibreWakeForceKernel::Name(), new ReferenceFibreKernelFactory());
         }
         catch (std::exception&) {
             // That platform is not present.
