@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from .interactions import LUBRICATION_GROUP, LUBRICATION_PASS, LUBRICATION_RATE
+from .interactions import LUBRICATION_GROUP, LUBRICATION_PASS, LUBRICATION_RATE, WAKE_GROUP, WAKE_PASS
 
 
 __all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
@@ -82,16 +82,44 @@ class _StokesIntegrator(mm.CustomIntegrator):
         self._affine_expr = self._flow_expr if hasattr(flow, "unit_gradient") else None
         # With lubrication the conservative forces are group 0 and the lubrication force (a
         # function of the velocities) group LUBRICATION_GROUP, read separately.
-        self._f = "f_conservative" if lubricated else "f"
+        self.waked = interactions is not None and interactions.wake
         self.lubricated = lubricated
+        # With interactions the conservative forces are group 0, the lubrication force group
+        # LUBRICATION_GROUP and the wake WAKE_GROUP, each read separately.
+        self._f = "f_conservative" if (lubricated or self.waked) else "f"
+        if lubricated or self.waked:
+            self.addPerDofVariable("f_conservative", 0.0)
         if lubricated:
             self._add_solver_variables(interactions)
+        # The velocity of the fluid at each subunit: the imposed flow, plus the wake.
+        self._inflow = f"({self._flow_expr} + wake_velocity)" if self.waked else self._flow_expr
+        if self.waked:
+            for name in ("wake_q", "wake_velocity", "v_keep"):
+                self.addPerDofVariable(name, 0.0)
+            self.addGlobalVariable("wake_sign", 1.0 if interactions.wake_sign == "physical" else -1.0)
 
     def _add_conservative_forces(self):
         # Copied into a variable first: OpenMM 8.6 leaves fN unbound inside expressions that
         # also use vector functions ("No value specified for variable f0").
-        if self.lubricated:
+        if self.lubricated or self.waked:
             self.addComputePerDof("f_conservative", "f0")
+
+    def _add_wake_velocity(self):
+        """wake_velocity := the Oseen wake of the previous step's point forces wake_q (the wake
+        force reads them from the velocity array; the velocities are restored after)."""
+        if not self.waked:
+            return
+        self.addComputePerDof("v_keep", "v")
+        self.addComputePerDof("v", "wake_q")
+        self.addComputeGlobal(WAKE_PASS, f"1 - {WAKE_PASS}")
+        self.addComputePerDof("wake_velocity", f"f{WAKE_GROUP}*mobility")
+        self.addComputePerDof("v", "v_keep")
+
+    def _add_wake_strength(self, velocity):
+        """wake_q := the point force each subunit exerts on the fluid at the start of this step,
+        zeta (velocity - v_inf) (times -1 for the thesis's sign), the next step's wake source."""
+        if self.waked:
+            self.addComputePerDof("wake_q", f"wake_sign*({velocity} - {self._inflow})/mobility")
 
     def _add_solver_variables(self, interactions):
         for name in ("cg_rr", "cg_bb", "cg_pap", "cg_alpha", "cg_rr_new", "cg_go", "cg_iterations"):
@@ -101,7 +129,7 @@ class _StokesIntegrator(mm.CustomIntegrator):
         # Diagnostics: the most iterations any solve took, and how many solves hit the limit.
         self.addGlobalVariable("lub_iterations_max", 0.0)
         self.addGlobalVariable("lub_unconverged", 0.0)
-        for name in ("cg_b", "cg_x", "cg_r", "cg_ap", "cg_f_affine", "f_conservative"):
+        for name in ("cg_b", "cg_x", "cg_r", "cg_ap", "cg_f_affine"):
             self.addPerDofVariable(name, 0.0)
 
     def _add_velocity_solve(self, rhs, weight):
@@ -216,8 +244,10 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
             raise ValueError(f"overdamped scheme must be 'euler' or 'heun', got {scheme!r}")
         super().__init__(dt, flow, viscosity, radii, interactions)
         self.scheme = "overdamped" if scheme == "euler" else "heun"
+        self._add_wake_velocity()
         if scheme == "euler":
-            self._add_velocity(f"{self._flow_expr} + {self._f}*mobility")
+            self._add_velocity(f"{self._inflow} + {self._f}*mobility")
+            self._add_wake_strength("v")
             self.addComputePerDof("x", "x + dt*v")
         else:
             self._add_heun_step()
@@ -237,10 +267,12 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         self.addPerDofVariable("x_start", 0.0)
         self.addPerDofVariable("k1", 0.0)
         self.addComputePerDof("x_start", "x")
-        self._add_velocity(f"{self._flow_expr} + {self._f}*mobility")
+        self._add_velocity(f"{self._inflow} + {self._f}*mobility")
         self.addComputePerDof("k1", "v")
+        self._add_wake_strength("k1")
         self.addComputePerDof("x", "x_start + dt*k1")
-        self._add_velocity(f"{self._flow_expr} + {self._f}*mobility")
+        # The wake velocity stays the one of the step's start (it is lagged by a step anyway).
+        self._add_velocity(f"{self._inflow} + {self._f}*mobility")
         self.addComputePerDof("v", "0.5*(k1 + v)")
         self.addComputePerDof("x", "x_start + dt*v")
 
@@ -267,6 +299,7 @@ class InertialStokesIntegrator(_StokesIntegrator):
                              "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
         super().__init__(dt, flow, viscosity, radii, interactions)
         self.scheme = scheme
+        self._add_wake_velocity()
         if scheme == "exponential":
             self._add_exponential_step()
         else:
@@ -276,7 +309,7 @@ class InertialStokesIntegrator(_StokesIntegrator):
     def _add_exponential_step(self):
         self.addPerDofVariable("w", 0.0)
         self._add_conservative_forces()
-        self.addComputePerDof("w", f"{self._flow_expr} + {self._f}*mobility")
+        self.addComputePerDof("w", f"{self._inflow} + {self._f}*mobility")
         if self.lubricated:
             # v' = w + (v - w) E + (1 - E) mobility F_lub(v'), E = exp(-dt/(m mobility)): the
             # lubrication force taken at the new velocity, a linear solve with weights (1 - E) mobility.
@@ -285,13 +318,16 @@ class InertialStokesIntegrator(_StokesIntegrator):
             self._add_velocity_solve("w + (v - w)*exp(-dt/(m*mobility))", "relax_weight")
         else:
             self.addComputePerDof("v", "w + (v - w)*exp(-dt/(m*mobility))")
+        self._add_wake_strength("v")
         self.addComputePerDof("x", "x + dt*v")
 
     def _add_trapezoidal_step(self):
         for name in ("acc", "acc_prev", "v_prev", "v_next"):
             self.addPerDofVariable(name, 0.0)
         self.addGlobalVariable("started", 0.0)
-        self.addComputePerDof("acc", f"(f - (v - {self._flow_expr})/mobility)/m")
+        self._add_conservative_forces()
+        self.addComputePerDof("acc", f"({self._f} - (v - {self._inflow})/mobility)/m")
+        self._add_wake_strength("v")
         # The first step has no previous level: start from a_{-1} = a_0, V_{-1} = V_0.
         self.beginIfBlock("started = 0")
         self.addComputePerDof("acc_prev", "acc")

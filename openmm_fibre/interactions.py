@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Interactions", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "lubrication_pairs", "lubrication_matrix",
+__all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "lubrication_pairs", "lubrication_matrix",
            "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
 
 # Force group of the lubrication force: the integrators read conservative forces from group 0
@@ -46,9 +46,14 @@ LUBRICATION_RATE = "lubrication_flow_rate"
 # Context parameter of the plugin force that it does not read; flipping it makes OpenMM recompute
 # forces at unchanged positions (after the integrator changed the velocities).
 LUBRICATION_PASS = "lubrication_solve_pass"
+# Force group and recompute trigger of the wake force (it reads point-force strengths from the
+# velocity array, loaded there by the integrator).
+WAKE_GROUP = 2
+WAKE_PASS = "wake_solve_pass"
 
 
 FORMS = ("thesis", "shifted")
+WAKE_SIGNS = ("physical", "thesis")
 
 
 class PluginMissingError(ImportError):
@@ -87,6 +92,20 @@ class Interactions:
         continuous (zero) at the cutoff, the same leading 1/g singularity. The jump makes every
         explicit step across the cutoff first-order accurate, which breaks time reversal by
         O(dt) per crossing (docs/VALIDATION.md); the shifted form keeps second order.
+    wake : bool
+        The Oseen wake (eqs. 5.6-5.8): the imposed flow at each subunit gains
+        V'_n = sum_m Omega(r_n - r_m) . q_m, Omega = (I + r r / r^2) / (8 pi eta r), from the
+        point forces q_m of the previous step, as the thesis does.
+    wake_sign : {"physical", "thesis"}
+        "physical": q is the force a subunit exerts on the fluid, zeta (v - v_inf), the strength
+        of a Stokeslet. "thesis": q is the drag force on the subunit, -zeta (v - v_inf), as eqs.
+        3.8 and 5.8 write it (the opposite sign).
+    wake_layers : int
+        In a periodic cell, each subunit sees (2L + 1)^3 copies of every subunit around the copy
+        nearest to it (the thesis: one layer, a 3 x 3 x 3 lattice, section 3.3.5).
+    wake_same_particle : bool
+        Include the wake of the subunits of a subunit's own particle (the thesis sums over all
+        other spheres, eq. 3.8: included by default).
     tolerance : float
         Relative residual of the velocity solve (overdamped and exponential schemes).
     max_iterations : int
@@ -98,6 +117,10 @@ class Interactions:
     contact_gap: float = 1e-3
     overlap_tolerance: float = 0.05
     form: str = "thesis"
+    wake: bool = False
+    wake_sign: str = "physical"
+    wake_layers: int = 1
+    wake_same_particle: bool = True
     tolerance: float = 1e-10
     max_iterations: int = 1000
 
@@ -111,6 +134,10 @@ class Interactions:
                              f"cutoff ({self.cutoff})")
         if self.form not in FORMS:
             raise ValueError(f"interactions form must be one of {FORMS}, got {self.form!r}")
+        if self.wake_sign not in WAKE_SIGNS:
+            raise ValueError(f"interactions wake_sign must be one of {WAKE_SIGNS}, got {self.wake_sign!r}")
+        if int(self.wake_layers) != self.wake_layers or not 0 <= self.wake_layers <= 10:
+            raise ValueError(f"interactions wake_layers must be an integer in 0..10, got {self.wake_layers!r}")
         if self.tolerance >= 1e-2:
             raise ValueError(f"interactions tolerance must be below 1e-2, got {self.tolerance}")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
@@ -118,7 +145,7 @@ class Interactions:
 
     @property
     def active(self) -> bool:
-        return self.lubrication
+        return self.lubrication or self.wake
 
 
 def lubrication_force(layout, interactions: Interactions, viscosity: float, *, flow=None, periodic: bool = False):
@@ -136,6 +163,52 @@ def lubrication_force(layout, interactions: Interactions, viscosity: float, *, f
     f.setForceGroup(LUBRICATION_GROUP)
     f.setName("Lubrication")
     return f
+
+
+def wake_force(layout, interactions: Interactions, viscosity: float, *, periodic: bool = False):
+    """The plugin's Oseen wake force (drag of the wake velocity, zeta V') for the global subunit
+    arrays, in force group :data:`WAKE_GROUP`."""
+    P = plugin()
+    f = P.FibreWakeForce(float(viscosity))
+    for body, a in zip(layout["particle_of"], layout["radius"]):
+        f.addParticle(int(body), float(a))
+    f.setLayers(int(interactions.wake_layers))
+    f.setExcludeSameBody(not interactions.wake_same_particle)
+    f.setUsesPeriodicBoundaryConditions(bool(periodic))
+    f.setForceGroup(WAKE_GROUP)
+    f.setName("OseenWake")
+    return f
+
+
+def oseen_velocity(x, q, viscosity, bodies, interactions: Interactions, cell=None, shear=0.0):
+    """V'_n = sum over m and images of Omega(r_n - r_m') . q_m (see :class:`Interactions`),
+    written independently of the plugin for the reference engine and the tests."""
+    x = np.asarray(x, float)
+    q = np.asarray(q, float)
+    n = len(x)
+    d0 = x[:, None, :] - x[None, :, :]
+    if cell is not None:
+        d0 = cell.minimum_image(d0, shear)
+        box = cell.box_vectors(shear)
+        L = int(interactions.wake_layers)
+        shifts = [a * box[0] + b * box[1] + c * box[2]
+                  for a in range(-L, L + 1) for b in range(-L, L + 1) for c in range(-L, L + 1)]
+    else:
+        shifts = [np.zeros(3)]
+    primary_skip = np.eye(n, dtype=bool)
+    if not interactions.wake_same_particle:
+        bodies = np.asarray(bodies)
+        primary_skip |= bodies[:, None] == bodies[None, :]
+    v = np.zeros((n, 3))
+    for s in shifts:
+        d = d0 + s
+        r2 = np.einsum("ijk,ijk->ij", d, d)
+        skip = primary_skip if not np.any(s) else (r2 == 0)
+        r2 = np.where(skip, 1.0, r2)
+        w = np.where(skip, 0.0, 1.0 / (8 * np.pi * viscosity * np.sqrt(r2)))
+        dq = np.einsum("ijk,jk->ij", d, q) / r2
+        v += np.einsum("ij,jk->ik", w, q) + np.einsum("ij,ijk->ik", w * dq, d)
+    return v
 
 
 def lubrication_pairs(x, bodies, radii, cutoff, cell=None, shear=0.0):

@@ -123,6 +123,7 @@ class ReferenceEngine:
         if scheme not in ("overdamped", "heun", "exponential", "trapezoidal"):
             raise ValueError(f"unknown scheme {scheme!r}")
         self.lubricated = interactions is not None and interactions.lubrication
+        self.waked = interactions is not None and interactions.wake
         if self.lubricated and scheme == "trapezoidal":
             raise ValueError("lubrication needs the overdamped, heun or exponential scheme")
         self.interactions = interactions
@@ -146,6 +147,8 @@ class ReferenceEngine:
         self.x = np.array(layout["positions"], float)
         self.strain = 0.0
         self.v = self.flow_velocity(self.x)
+        # The wake's point forces of the previous step (zero before the first).
+        self.wake_q = np.zeros_like(self.x)
         self._acc_prev = None
         self._v_prev = None
 
@@ -193,7 +196,8 @@ class ReferenceEngine:
     def checkpoint(self) -> bytes:
         buf = io.BytesIO()
         extra = {} if self._acc_prev is None else {"acc_prev": self._acc_prev, "v_prev": self._v_prev}
-        np.savez(buf, x=self.x, v=self.v, strain=self.strain, rate=self.rate, shear=self.shear, **extra)
+        np.savez(buf, x=self.x, v=self.v, strain=self.strain, rate=self.rate, shear=self.shear, wake_q=self.wake_q,
+                 **extra)
         return buf.getvalue()
 
     def restore(self, data: bytes):
@@ -201,31 +205,44 @@ class ReferenceEngine:
         self.x, self.v = z["x"].copy(), z["v"].copy()
         self.strain, self.rate = float(z["strain"]), float(z["rate"])
         self.shear = float(z["shear"]) if "shear" in z else 0.0
+        self.wake_q = z["wake_q"].copy() if "wake_q" in z else np.zeros_like(self.x)
         self._acc_prev = z["acc_prev"].copy() if "acc_prev" in z else None
         self._v_prev = z["v_prev"].copy() if "v_prev" in z else None
 
     # -- dynamics ------------------------------------------------------------
     def step(self, n=1):
         dt = self.strain_step / abs(self.rate)
+        sign = 1.0 if self.interactions is None or self.interactions.wake_sign == "physical" else -1.0
         for _ in range(int(n)):
             f = self.ff.forces(self.x)
-            u = self.flow_velocity(self.x)
+            wake = 0.0
+            if self.waked:
+                from .interactions import oseen_velocity
+
+                wake = oseen_velocity(self.x, self.wake_q, self.viscosity, self.bodies, self.interactions, self.cell,
+                                      self.shear)
+            u = self.flow_velocity(self.x) + wake
             if self.scheme == "overdamped":
                 self.v = self.coupled_velocity(self.x, u + f * self.mobility, self.mobility)
+                self.wake_q = sign * (self.v - u) / self.mobility
                 self.x = self.x + dt * self.v
             elif self.scheme == "heun":
                 k1 = self.coupled_velocity(self.x, u + f * self.mobility, self.mobility)
+                self.wake_q = sign * (k1 - u) / self.mobility
                 xp = self.x + dt * k1
-                k2 = self.coupled_velocity(xp, self.flow_velocity(xp) + self.ff.forces(xp) * self.mobility, self.mobility)
+                k2 = self.coupled_velocity(xp, self.flow_velocity(xp) + wake + self.ff.forces(xp) * self.mobility,
+                                           self.mobility)
                 self.v = 0.5 * (k1 + k2)
                 self.x = self.x + dt * self.v
             elif self.scheme == "exponential":
                 w = u + f * self.mobility
                 decay = np.exp(-dt / (self.mass * self.mobility))
                 self.v = self.coupled_velocity(self.x, w + (self.v - w) * decay, (1 - decay) * self.mobility)
+                self.wake_q = sign * (self.v - u) / self.mobility
                 self.x = self.x + dt * self.v
             else:
                 acc = (f - (self.v - u) / self.mobility) / self.mass
+                self.wake_q = sign * (self.v - u) / self.mobility
                 if self._acc_prev is None:
                     self._acc_prev, self._v_prev = acc, self.v
                 v_next = self.v + 0.5 * dt * (self._acc_prev + acc)

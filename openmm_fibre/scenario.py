@@ -392,6 +392,9 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
         particles.append(sp)
     if suspension is not None:
         particles += _suspension(suspension, src, base, cell, subunit_mass)
+    if interactions is not None and interactions.wake and scheme in ("exponential", "trapezoidal"):
+        raise ScenarioError(f'{src}: [interactions] wake: the Oseen wake needs [integrator] kind = "overdamped" '
+                            "(with inertia its lagged iteration diverges)")
     if interactions is not None and interactions.lubrication and scheme == "trapezoidal":
         raise ScenarioError(f'{src}: [integrator] scheme: lubrication needs scheme "exponential" (inertial) or '
                             '"euler"/"heun" (overdamped); the explicit trapezoidal scheme is unstable near contact')
@@ -428,7 +431,7 @@ def _cell(top: "_Table", src: str, flow_kind: str):
 
 
 def _interactions(top: "_Table", src: str):
-    """[interactions]: lubrication settings (the Oseen wake is not available yet)."""
+    """[interactions]: lubrication and Oseen wake settings."""
     raw = top.take("interactions", dict, None)
     if raw is None:
         return None
@@ -445,16 +448,18 @@ def _interactions(top: "_Table", src: str):
     form = t.take("lubrication_form", str, defaults.form, choices=FORMS)
     tolerance = t.take("solver_tolerance", float, defaults.tolerance, lo=0, lo_open=True, hi=1e-3)
     max_iterations = t.take("solver_max_iterations", int, defaults.max_iterations, lo=1)
-    if t.take("wake", bool, False):
-        raise t.err("wake", "the Oseen wake is not available in this version (lubrication is); set wake = false")
-    for key in ("wake_layers", "wake_self"):
-        if key in t.data:
-            raise t.err(key, "belongs to the Oseen wake, which is not available in this version")
+    from .interactions import WAKE_SIGNS
+
+    wake = t.take("wake", bool, False)
+    wake_sign = t.take("wake_sign", str, defaults.wake_sign, choices=WAKE_SIGNS)
+    wake_layers = t.take("wake_layers", int, defaults.wake_layers, lo=0, hi=10)
+    wake_same = t.take("wake_same_particle", bool, defaults.wake_same_particle)
     t.finish()
     if contact_gap >= cutoff:
         raise t.err("contact_gap", f"must be smaller than lubrication_cutoff ({cutoff}), got {contact_gap}")
     return Interactions(lubrication=lubrication, cutoff=cutoff, contact_gap=contact_gap, overlap_tolerance=overlap,
-                        form=form, tolerance=tolerance, max_iterations=max_iterations)
+                        form=form, wake=wake, wake_sign=wake_sign, wake_layers=wake_layers,
+                        wake_same_particle=wake_same, tolerance=tolerance, max_iterations=max_iterations)
 
 
 def _suspension(raw, src: str, base: Path, cell, subunit_mass):

@@ -14,7 +14,7 @@ import openmm as mm
 from .flows import LinearFlow
 from .integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
 from .cell import CellError, bond_tree
-from .interactions import contact_statistics, lubrication_force
+from .interactions import contact_statistics, lubrication_force, wake_force
 from .reference import ReferenceEngine
 from .stability import TimeStepError, stable_time_step
 from .system import build_system
@@ -24,6 +24,8 @@ __all__ = ["FibreSimulation", "OpenMMEngine", "ENGINES", "PLATFORMS"]
 ENGINES = ("openmm", "reference")
 # The loosest relative residual of the lubrication velocity solve on single/mixed precision platforms.
 SINGLE_TOLERANCE = 1e-5
+# The fraction of the free-draining stability limit allowed with the (one step lagged) Oseen wake.
+WAKE_STABILITY_FACTOR = 0.5
 PLATFORMS = ("auto", "Reference", "CPU", "OpenCL", "CUDA")
 
 
@@ -163,7 +165,7 @@ def _check_cell(cell, flow, particles, interactions):
         raise CellError(f"a periodic cell needs simple shear (flow along x, gradient along y: Lees-Edwards "
                         f"boundaries); the flow {getattr(flow, 'name', type(flow).__name__)!r} in a periodic cell is not "
                         "supported")
-    if interactions is not None:
+    if interactions is not None and interactions.lubrication:
         amax = max(p.radius for p in particles)
         cell.check_reach(2 * amax + interactions.cutoff, "lubrication")
 
@@ -218,20 +220,32 @@ class FibreSimulation:
         self.dt = float(dt)
         self.scheme = scheme
         self._time_limit = np.inf
+        waked = interactions is not None and interactions.wake
+        if waked and scheme in ("exponential", "trapezoidal"):
+            raise ValueError(
+                "the Oseen wake runs with the overdamped schemes (euler, heun) only: with inertia the point force "
+                "zeta (v - v_inf) feeds the lagged wake back on itself with a gain of the summed Oseen couplings "
+                "(above 1 for most spaceframes), and the iteration diverges")
         if check_stability:
             slowest = min([abs(flow.rate)] + [abs(float(r)) for r in rates])
             limit, k = stable_time_step(self.particles, viscosity, scheme, slowest)
+            if waked:
+                # The wake lags a step behind the forces it comes from: for a mode whose wake
+                # coupling is g times its self-mobility the limit becomes 2 / (1 + g) of Euler's
+                # (|g| <= 1 for spheres that do not overlap), so half the limit is safe.
+                limit *= WAKE_STABILITY_FACTOR
             self._time_limit = limit / slowest
             if dt > limit:
                 at = "" if slowest == abs(flow.rate) else f" at the slowest flow rate {slowest:.4g}"
+                wake = " with the Oseen wake (half the free-draining limit)" if waked else ""
                 raise TimeStepError(
-                    f"dt = {dt:.4g} strain is above the stability limit {limit:.4g}{at} of the {scheme} scheme "
+                    f"dt = {dt:.4g} strain is above the stability limit {limit:.4g}{at} of the {scheme} scheme{wake} "
                     f"for particle {k} ({self.particles[k].name}: stiffness, drag 6*pi*eta*a = "
                     f"{6 * np.pi * viscosity * self.particles[k].radius:.4g}, mass {self.particles[k].mass:.4g}); "
                     f"use dt <= {limit:.4g}")
             self.stable_dt = limit
         self.interactions = interactions if interactions is not None and interactions.active else None
-        if self.interactions is not None and scheme == "trapezoidal":
+        if self.interactions is not None and self.interactions.lubrication and scheme == "trapezoidal":
             raise ValueError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
                              "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
         self.cell = cell
@@ -245,8 +259,11 @@ class FibreSimulation:
                 empty = mm.CustomExternalForce("0")
                 empty.setName("NoBonds")
                 system.addForce(empty)
-            system.addForce(lubrication_force(self.layout, self.interactions, viscosity, flow=flow,
-                                              periodic=cell is not None))
+            if self.interactions.lubrication:
+                system.addForce(lubrication_force(self.layout, self.interactions, viscosity, flow=flow,
+                                                  periodic=cell is not None))
+            if self.interactions.wake:
+                system.addForce(wake_force(self.layout, self.interactions, viscosity, periodic=cell is not None))
         if engine == "openmm":
             self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision, self.interactions,
                                        cell)

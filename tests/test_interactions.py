@@ -316,8 +316,9 @@ strain = 0.01
 
 
 @pytest.mark.parametrize("extra,message", [
-    ('[cell]\nsize = [20, 20, 20]\n[interactions]\nwake = true\n[[particles]]\nspecies = "chain"\nn = 2',
-     "wake"),
+    ('[cell]\nsize = [20, 20, 20]\n[interactions]\nwake = true\nwake_layers = 11\n[[particles]]\nspecies = "chain"\nn = 2',
+     "wake_layers"),
+    ('[interactions]\nwake = true\nwake_sign = "backwards"\n[[particles]]\nspecies = "chain"\nn = 2', "wake_sign"),
     ('[interactions]\nlubrication_cutoff = 0.2\ncontact_gap = 0.3\n[[particles]]\nspecies = "chain"\nn = 2',
      "contact_gap"),
     ('[suspension]\nspecies = "chain"\nn = 4\ncount = 3', "needs a periodic [cell]"),
@@ -330,6 +331,12 @@ strain = 0.01
 def test_bad_interaction_and_suspension_keys_are_refused_with_one_message(extra, message):
     with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
         parse_scenario(BASE.format(kind="shear") + extra)
+
+
+def test_the_wake_with_inertia_is_refused():
+    text = BASE.format(kind="shear").replace('kind = "overdamped"', 'kind = "inertial"')
+    with pytest.raises(ScenarioError, match="wake"):
+        parse_scenario(text + '[interactions]\nlubrication = false\nwake = true\n[[particles]]\nspecies = "chain"\nn = 2')
 
 
 def test_a_periodic_cell_needs_shear():
@@ -353,3 +360,78 @@ def test_the_plugin_kernels_loaded_for_every_platform_present():
     if "OpenCL" in PLATFORMS:
         # CI installs PoCL and the OpenCL headers: the GPU kernel code must be built and loaded.
         assert "libFibrePluginOpenCL.so" in plugin.LOADED, plugin.FAILED
+
+
+# --- The Oseen wake -------------------------------------------------------------------------------
+
+def _wake_context(x, q, bodies, platform, precision, inter, cell=None, shear=0.0):
+    from openmm_fibre.interactions import wake_force
+
+    layout = {"particle_of": np.asarray(bodies), "radius": np.ones(len(x))}
+    system = mm.System()
+    for _ in range(len(x)):
+        system.addParticle(1.0)
+    if cell is not None:
+        system.setDefaultPeriodicBoxVectors(*(mm.Vec3(*r) for r in cell.box_vectors(shear)))
+    system.addForce(wake_force(layout, inter, ETA, periodic=cell is not None))
+    system = mm.XmlSerializer.deserialize(mm.XmlSerializer.serialize(system))
+    props = {"Precision": precision} if precision else {}
+    ctx = mm.Context(system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName(platform), props)
+    ctx.setPositions(x)
+    ctx.setVelocities(q)
+    return ctx
+
+
+@pytest.mark.parametrize("periodic,layers,same", [(False, 0, True), (False, 0, False), (True, 1, True), (True, 2, False)])
+def test_wake_force_equals_the_oseen_sum_written_in_numpy(periodic, layers, same):
+    from openmm_fibre.interactions import oseen_velocity
+
+    rng = np.random.default_rng(5)
+    cell = PeriodicCell((9.0, 10.0, 9.5)) if periodic else None
+    x = rng.uniform(0, 9, (36, 3))
+    q = rng.normal(size=(36, 3))
+    bodies = np.arange(36) // 4
+    inter = Interactions(wake=True, wake_layers=layers, wake_same_particle=same)
+    expected = 6 * np.pi * ETA * oseen_velocity(x, q, ETA, bodies, inter, cell, 0.31)
+    runs = [("Reference", None, 1e-12), ("CPU", None, 1e-12)]
+    if "OpenCL" in PLATFORMS:
+        runs += [("OpenCL", "double", 1e-10), ("OpenCL", "single", 1e-5)]
+    for platform, precision, tol in runs:
+        F = _forces(_wake_context(x, q, bodies, platform, precision, inter, cell, 0.31))
+        assert np.abs(F - expected).max() / np.abs(expected).max() < tol, (platform, precision)
+
+
+def _relaxing_dumbbell(sign, engine, platform, dt=1e-4, strain=0.4):
+    # Two subunits on the vorticity axis (no flow there), bond stretched from 4 to 5: the gap
+    # relaxes, faster or slower as the wake of the other subunit helps or hinders.
+    E = 20.0
+    db = Species("dumbbell", np.array([[0, 0, -2.5], [0, 0, 2.5]]), np.array([[0, 1]]), np.array([E]),
+                 np.zeros(1), rest_lengths=np.array([4.0]))
+    inter = Interactions(wake=True, wake_sign=sign) if sign else None
+    kw = {"engine": engine, "interactions": inter}
+    if platform:
+        kw.update(platform=platform, precision="double" if platform == "OpenCL" else None)
+    sim = FibreSimulation([db], SimpleShear(), ETA, dt, "overdamped", **kw)
+    out = []
+    for k in range(4):
+        sim.run_to(strain * (k + 1) / 4)
+        x = sim.state()[0]
+        out.append((sim.strain, x[1, 2] - x[0, 2]))
+    return out, np.pi * E / 2
+
+
+@pytest.mark.parametrize("sign", [None, "physical", "thesis"])
+@pytest.mark.parametrize("engine,platform", [("reference", None), ("openmm", "Reference"),
+                                             pytest.param("openmm", "OpenCL", marks=needs_opencl)])
+def test_a_stretched_dumbbell_relaxes_at_the_rate_the_oseen_tensor_gives(sign, engine, platform):
+    """dr/dt = -2 k (r - r0) (1/zeta - s / (4 pi eta r)) along the line of centres (the Oseen
+    tensor's longitudinal part is 2 / (8 pi eta r)); s = +1 physical, -1 thesis sign, 0 free."""
+    out, k = _relaxing_dumbbell(sign, engine, platform)
+    s = {None: 0.0, "physical": 1.0, "thesis": -1.0}[sign]
+    zeta = 6 * np.pi * ETA
+    sol = solve_ivp(lambda t, r: -2 * k * (r - 4.0) * (1 / zeta - s / (4 * np.pi * ETA * r)), (0, 0.4), [5.0],
+                    rtol=1e-11, atol=1e-13, dense_output=True)
+    for strain, r in out:
+        exact = sol.sol(strain)[0]
+        assert abs(r - exact) / (exact - 4.0) < 2e-3, (strain, r, exact)
+    assert out[-1][1] - 4.0 < 0.7           # relaxed well below the initial stretch of 1
