@@ -1,0 +1,189 @@
+"""The Oseen wake and the Jeffery periods of the Table 5.2 rods (thesis section 5.3.1, Fig. 5.9).
+
+The thesis reports that its rods' orbit periods with the long-range hydrodynamic interaction
+(eqs. 5.6-5.8, the wake of a rod's own subunits, from the previous step's forces) are on average
+15.1 % longer than without. Each rod here (square section, corners (+-3, +-3), level height 6,
+E = G = 8000, eta = 5, started in the xz plane 60 degrees from z) runs alone in simple shear three
+times: free-draining, with the wake in the physical sign convention (Stokeslet strength = the
+force a subunit exerts on the fluid) and in the thesis's literal sign (eqs. 3.8, 5.8: the drag
+force on the subunit). The wake runs need the overdamped scheme (with inertia its lagged
+iteration diverges), so all three runs here are overdamped Euler (the thesis's m = 0.1 gives
+Re_max < 0.01, the creeping limit), at dt = 0.45 of the free-draining stability limit.
+
+A second series puts one rod (8 levels) in a periodic cubic cell of side 48 (Lees-Edwards shear)
+with 0, 1, 2 and 3 layers of image cells in the wake sum (the thesis uses one: a 3 x 3 x 3
+lattice), to show how the period moves with the images.
+
+Only rods up to MAX_LEVELS levels run by default: the cost of a period grows as levels^3 (an
+O(N^2) wake sum over a period that grows with the aspect ratio), and rods of 18 levels and more
+already bend at E = 8000 free-draining (docs/VALIDATION.md, rods).
+
+Writes docs/validation/wake.md, wake.json and docs/figures/wake_periods.png.
+
+Usage::
+
+    python3 scripts/validate_wake.py                   # rods of 2..20 levels and the image series, ~40 min on 2 cores
+    python3 scripts/validate_wake.py --max-levels 8    # a quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from openmm_fibre.analysis import orbit_period, orientation_vector  # noqa: E402
+from openmm_fibre.builders import square_rod  # noqa: E402
+from openmm_fibre.cell import PeriodicCell  # noqa: E402
+from openmm_fibre.flows import SimpleShear  # noqa: E402
+from openmm_fibre.interactions import Interactions  # noqa: E402
+from openmm_fibre.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.stability import stable_time_step  # noqa: E402
+from openmm_fibre.theory import jeffery_period  # noqa: E402
+
+LEVELS = (2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 16, 18, 20, 25, 30, 35, 40, 70, 100, 140, 180)
+MAX_LEVELS = 20
+VISCOSITY, E_SIM = 5.0, 8000.0
+START = np.array([math.sin(math.pi / 3), 0.0, math.cos(math.pi / 3)])
+THESIS_WAKE_FACTOR = 1.151
+CELL_SIDE, CELL_LEVELS = 48.0, 8
+VARIANTS = ("free", "physical", "thesis")
+
+
+def free_draining_aspect(levels):
+    return 6.0 * math.sqrt((levels * levels - 1.0) / 12.0) / 3.0
+
+
+def rod(levels):
+    return square_rod(levels=levels, E=E_SIM, G=E_SIM, mass=0.1).oriented(START)
+
+
+def run(levels, variant, layers=None):
+    """One rod; returns its measured period. ``layers``: in the periodic cell with that many image
+    layers (physical sign), else in free space."""
+    r = rod(levels)
+    cell = None
+    if layers is not None:
+        cell = PeriodicCell((CELL_SIDE,) * 3)
+        r = r.centred_at([CELL_SIDE / 2] * 3)
+    inter = None
+    if variant != "free":
+        inter = Interactions(wake=True, wake_sign=variant, wake_layers=layers or 0)
+    dt = 0.45 * stable_time_step([r], VISCOSITY, "overdamped", 1.0)[0]
+    ae = free_draining_aspect(levels) if levels > 2 else 1.0
+    strain = 1.6 * jeffery_period(max(ae, 1.05), 1.0) * (1.3 if variant != "free" else 1.0)
+    sim = FibreSimulation([r], SimpleShear(), VISCOSITY, dt, "overdamped", interactions=inter, cell=cell,
+                          platform="Reference")
+    kind = "end_to_end" if levels == 2 else r.orientation_kind
+    S, P = [], []
+    t0 = time.time()
+    interval = strain / 400
+    while sim.strain < strain:
+        x = sim.state()[0]
+        S.append(sim.strain)
+        P.append(orientation_vector(x, kind, r.orientation_ref))
+        sim.run_to(sim.strain + interval)
+    try:
+        period = orbit_period(np.array(S), np.array(P)).period
+    except ValueError:
+        period = float("nan")
+    return {"levels": levels, "variant": variant, "layers": layers, "dt": dt, "strain": float(S[-1]),
+            "period": float(period), "seconds": time.time() - t0}
+
+
+def _run(args):
+    return run(*args)
+
+
+def report(rows, out_md, out_json, out_png):
+    out_json.write_text(json.dumps(rows, indent=1))
+    table = {}
+    for r in rows:
+        if r["layers"] is None:
+            table.setdefault(r["levels"], {})[r["variant"]] = r["period"]
+    lines = ["## The Oseen wake and the Table 5.2 rod periods (scripts/validate_wake.py)", "",
+             "Each rod alone in simple shear (eta = 5, E = G = 8000, overdamped Euler at 0.45 of the stability "
+             "limit), period T from the zero crossings of P_y. Wake: the rod's own subunits, from the previous "
+             "step's point forces. Physical sign: Stokeslet strength = force on the fluid, zeta (v - v_inf); thesis "
+             "sign: the drag force on the subunit (eqs. 3.8, 5.8).", "",
+             "| levels | free-draining T | T, wake (physical) | ratio | T, wake (thesis sign) | ratio |",
+             "|---|---|---|---|---|---|"]
+    ratios = {"physical": [], "thesis": []}
+    for lv in sorted(table):
+        t = table[lv]
+        cells = [f"{lv}", f"{t.get('free', float('nan')):.3f}"]
+        for v in ("physical", "thesis"):
+            ratio = t.get(v, float("nan")) / t.get("free", float("nan"))
+            if np.isfinite(ratio):
+                ratios[v].append(ratio)
+            cells += [f"{t.get(v, float('nan')):.3f}", f"{ratio:.4f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    missing = [lv for lv in LEVELS if lv not in table]
+    lines.append("")
+    for v in ("physical", "thesis"):
+        if ratios[v]:
+            lines.append(f"- {v} sign: the wake changes the period by {100 * (np.mean(ratios[v]) - 1):+.1f} % on average "
+                         f"(range {100 * (min(ratios[v]) - 1):+.1f} ... {100 * (max(ratios[v]) - 1):+.1f} %); the thesis: "
+                         f"+{100 * (THESIS_WAKE_FACTOR - 1):.1f} % on average.")
+    if missing:
+        lines.append(f"- Not run (cost): the rods of {', '.join(map(str, missing))} levels.")
+    cell_rows = sorted([r for r in rows if r["layers"] is not None], key=lambda r: (r["variant"] != "free", r["layers"]))
+    if cell_rows:
+        lines += ["", f"One rod of {CELL_LEVELS} levels in a periodic cubic cell of side {CELL_SIDE:g} (Lees-Edwards), "
+                  "wake with the physical sign summed over (2L + 1)^3 image cells around each subunit's nearest copy:", "",
+                  "| image layers L | period T |", "|---|---|"]
+        free = table.get(CELL_LEVELS, {}).get("free", float("nan"))
+        lines.append(f"| no wake (free space) | {free:.3f} |")
+        for r in cell_rows:
+            if r["variant"] != "free":
+                lines.append(f"| {r['layers']} | {r['period']:.3f} |")
+    lines += ["", "Reproduce: `python3 scripts/validate_wake.py`", ""]
+    out_md.write_text("\n".join(lines))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    lv = sorted(table)
+    for v, mark in (("free", "o"), ("physical", "s"), ("thesis", "^")):
+        ax.plot([free_draining_aspect(x) for x in lv], [table[x].get(v, np.nan) for x in lv], mark + "-",
+                label={"free": "free-draining", "physical": "wake, physical sign", "thesis": "wake, thesis sign"}[v])
+    ax.set_xlabel("free-draining aspect ratio")
+    ax.set_ylabel("Jeffery period (strain)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=120)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--max-levels", type=int, default=MAX_LEVELS)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args(argv)
+    cases = [(lv, v) for lv in LEVELS if lv <= args.max_levels for v in VARIANTS]
+    cases += [(CELL_LEVELS, "physical", L) for L in (0, 1, 2, 3)]
+    cases.sort(key=lambda c: -(c[0] ** 3) * (1 if c[1] == "free" else 3) * (1 + (2 * (c[2] if len(c) > 2 else 0) + 1) ** 3 / 8))
+    rows = []
+    with mp.Pool(args.jobs) as pool:
+        for r in pool.imap_unordered(_run, cases):
+            print(f"levels {r['levels']:3d} {r['variant']:8s} layers {r['layers']}: T = {r['period']:.3f} "
+                  f"({r['seconds']:.0f} s)", flush=True)
+            rows.append(r)
+    (ROOT / "docs" / "validation").mkdir(parents=True, exist_ok=True)
+    (ROOT / "docs" / "figures").mkdir(parents=True, exist_ok=True)
+    report(rows, ROOT / "docs/validation/wake.md", ROOT / "docs/validation/wake.json", ROOT / "docs/figures/wake_periods.png")
+    print((ROOT / "docs/validation/wake.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
