@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import openmm as mm
 
+from _sections import write_section  # noqa: E402
 from openmm_fibre.builders import BUILDERS
 from openmm_fibre.fieldflow import FieldFlow
 from openmm_fibre.fieldio import read_field
@@ -39,8 +40,6 @@ ROOT = Path(__file__).resolve().parent.parent
 FIELD = ROOT / "systems" / "fields" / "couette.vtu"
 SCALE = 269.0
 DT = 1e-4
-MARK = "<!-- section: field-sampling -->"
-END = "<!-- end section -->"
 
 
 def particle_sets(rng):
@@ -122,7 +121,7 @@ def main(argv=None):
             a, b = best[(set_name, label, "shear")], best[(set_name, label, "field")]
             cost = (1.0 / b - 1.0 / a) / n * 1e9
             rows.append((set_name, n, label, a, b, cost, b / base, best[(set_name, label, "field", "setup")]))
-    L = [MARK, "", "## Sampling a 2D field (thesis ch. 6-7)", ""]
+    L = ["", "## Sampling a 2D field (thesis ch. 6-7)", ""]
     L.append("Written by `python3 scripts/benchmark_field.py` "
              f"({os.cpu_count()} cores, {pyplatform.processor() or pyplatform.machine()}, OpenMM {mm.__version__}; "
              f"load average {os.getloadavg()[0]:.2f} at the end; whole benchmark {total / 60:.1f} min). "
@@ -149,17 +148,8 @@ def main(argv=None):
              "evaluates it vectorised. Negative or tiny costs mean the sampling is lost in the noise of the "
              "rest of the step.")
     L.append("")
-    L.append(END)
-    section = "\n".join(L) + "\n"
     path = Path(args.out)
-    text = path.read_text() if path.is_file() else "# Performance\n"
-    if MARK in text:
-        a = text.index(MARK)
-        b = text.index(END, a) + len(END)
-        text = text[:a] + section.rstrip("\n") + text[b:]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    path.write_text(text)
+    write_section(path, "field-sampling", "\n".join(L))
     print(f"wrote {path}")
 
 
