@@ -9,22 +9,23 @@ measured and the command that reproduces them); this script only concatenates th
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
-ORDER = ["rods", "plate", "hinch", "couette", "y4", "diverging"]
+ORDER = ["rods", "plate", "hinch", "couette", "y4", "diverging", "wake", "reversibility", "suspension"]
 
 HEADER = """# Validation against the thesis
 
 Every number below is produced by a script in `scripts/`; each section names its command.
 Regenerate this file with `python3 scripts/build_validation_doc.py` after running them.
 
-The core engine has **no hydrodynamic interaction between subunits** (the Oseen wake, thesis eqs.
-5.7-5.8, and lubrication, 5.13-5.14, belong to the next milestone). Its results therefore compare
+The chapter 5-7 sections run **without hydrodynamic interaction between subunits**: they compare
 with the thesis's *free-draining* runs, "without long-range hydrodynamic interaction" (the open
-circles of Figs. 5.9 and 5.12). Results that need the wake: the thesis's default (filled-circle)
-periods of Fig. 5.9, on average 15.1 % longer than free-draining, and the refined shape factor
-lambda_corr = 0.7124 fitted to them (Fig. 5.10); the slightly better spin prediction at low aspect
-ratio of Fig. 5.12; the CPU cost comparison of Fig. 5.13. Everything else in chapter 5 (orbits,
-spin, the Hinch thread, plate orbits and their Reynolds-number drift, the other shapes) the thesis
-itself computed or argued to be essentially unchanged without the wake.
+circles of Figs. 5.9 and 5.12). The Oseen wake (eqs. 5.6-5.8) and lubrication (5.13-5.14) are
+separate options; the last sections measure them: the Table 5.2 rod periods with the wake in both
+sign conventions and with periodic images, time reversal of sheared suspensions with
+lubrication, and a random phi = 0.08 suspension sheared in a Lees-Edwards cell. The lubrication
+force itself is checked by the test suite against the two-body equation of motion solved
+independently (`tests/test_interactions.py`, to 1e-3 of the gap on both engines and every
+scheme), and the wake against the relaxation of a stretched dumbbell, whose rate the Oseen tensor
+gives in closed form.
 
 Conventions used throughout: shear flow along x, gradient along y, vorticity along z, rate 1;
 time in strain. Re = rho |v| a / eta with rho = m / (4/3 pi a^3); the thesis's tabulated Re_max
