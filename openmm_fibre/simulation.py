@@ -16,7 +16,7 @@ from .integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
 from .cell import CellError, bond_tree
 from .interactions import contact_statistics, lubrication_force, wake_force
 from .reference import ReferenceEngine
-from .stability import TimeStepError, stable_time_step
+from .stability import TimeStepError, stable_time_step, wake_factor
 from .system import build_system
 
 __all__ = ["FibreSimulation", "OpenMMEngine", "ENGINES", "PLATFORMS"]
@@ -24,8 +24,6 @@ __all__ = ["FibreSimulation", "OpenMMEngine", "ENGINES", "PLATFORMS"]
 ENGINES = ("openmm", "reference")
 # The loosest relative residual of the lubrication velocity solve on single/mixed precision platforms.
 SINGLE_TOLERANCE = 1e-5
-# The fraction of the free-draining stability limit allowed with the (one step lagged) Oseen wake.
-WAKE_STABILITY_FACTOR = 0.5
 PLATFORMS = ("auto", "Reference", "CPU", "OpenCL", "CUDA")
 
 
@@ -230,14 +228,13 @@ class FibreSimulation:
             slowest = min([abs(flow.rate)] + [abs(float(r)) for r in rates])
             limit, k = stable_time_step(self.particles, viscosity, scheme, slowest)
             if waked:
-                # The wake lags a step behind the forces it comes from: for a mode whose wake
-                # coupling is g times its self-mobility the limit becomes 2 / (1 + g) of Euler's
-                # (|g| <= 1 for spheres that do not overlap), so half the limit is safe.
-                limit *= WAKE_STABILITY_FACTOR
+                # The wake lags a step behind the forces it comes from (stability.wake_factor:
+                # a sufficient bound from each particle's own Oseen couplings).
+                limit *= min(wake_factor(p, interactions.wake_sign) for p in self.particles)
             self._time_limit = limit / slowest
             if dt > limit:
                 at = "" if slowest == abs(flow.rate) else f" at the slowest flow rate {slowest:.4g}"
-                wake = " with the Oseen wake (half the free-draining limit)" if waked else ""
+                wake = " with the Oseen wake (stability.wake_factor)" if waked else ""
                 raise TimeStepError(
                     f"dt = {dt:.4g} strain is above the stability limit {limit:.4g}{at} of the {scheme} scheme{wake} "
                     f"for particle {k} ({self.particles[k].name}: stiffness, drag 6*pi*eta*a = "

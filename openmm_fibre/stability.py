@@ -126,3 +126,45 @@ def stable_time_step(particles, viscosity, scheme, rate=1.0) -> tuple[float, int
         if cache[key] < best:
             best, which = cache[key], k
     return best, which
+
+
+def oseen_coupling_range(species: Species) -> tuple[float, float]:
+    """(smallest, largest) eigenvalue of zeta Omega over the particle's own subunits: the wake
+    mobility of each mode relative to the free-draining 1/zeta (Omega the Oseen tensor of eq. 5.7
+    between distinct subunits; independent of the viscosity)."""
+    x = np.asarray(species.positions, float)
+    n = len(x)
+    if n < 2:
+        return 0.0, 0.0
+    d = x[:, None, :] - x[None, :, :]
+    r2 = np.einsum("ijk,ijk->ij", d, d)
+    np.fill_diagonal(r2, 1.0)
+    r = np.sqrt(r2)
+    blocks = (np.eye(3)[None, None] + d[..., :, None] * d[..., None, :] / r2[..., None, None]) \
+        * (0.75 * species.radius / r)[..., None, None]            # zeta Omega = 6 pi eta a / (8 pi eta r) (I + r r)
+    blocks[np.arange(n), np.arange(n)] = 0.0
+    Z = blocks.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+    if 3 * n <= 3000:
+        ev = np.linalg.eigvalsh(0.5 * (Z + Z.T))
+        return float(ev[0]), float(ev[-1])
+    hi = spla.eigsh(Z, k=1, which="LA", return_eigenvectors=False)[0]
+    lo = spla.eigsh(Z, k=1, which="SA", return_eigenvectors=False)[0]
+    return float(lo), float(hi)
+
+
+def wake_factor(species: Species, sign: str) -> float:
+    """Fraction of the free-draining overdamped limit that stays stable with the wake lagged one
+    step behind the forces it comes from.
+
+    A mode of stiffness k and wake coupling g (an eigenvalue of zeta Omega) steps as
+    x' = x - a x -+ a g x_prev, a = k dt / zeta (Euler; free-draining stable for a < 2). With the
+    physical sign (mobility 1 + g) the Jury conditions give a < 2 / (1 - g) and a < 1 / g, so
+    a < min(2 / (1 + |g_min|), 1 / g_max): a sufficient bound, taken whatever mode is stiffest.
+    With the thesis's sign (mobility 1 - g) modes with g < 1 need a < 1 (half the limit), and a
+    mode with g > 1 has a negative mobility: it grows at any time step.
+    """
+    g_min, g_max = oseen_coupling_range(species)
+    if sign == "thesis":
+        return 0.5
+    bound = min(2.0 / (1.0 + max(0.0, -g_min)), 1.0 / g_max if g_max > 0 else np.inf)
+    return min(1.0, bound / 2.0)

@@ -8,7 +8,8 @@ times: free-draining, with the wake in the physical sign convention (Stokeslet s
 force a subunit exerts on the fluid) and in the thesis's literal sign (eqs. 3.8, 5.8: the drag
 force on the subunit). The wake runs need the overdamped scheme (with inertia its lagged
 iteration diverges), so all three runs here are overdamped Euler (the thesis's m = 0.1 gives
-Re_max < 0.01, the creeping limit), at dt = 0.45 of the free-draining stability limit.
+Re_max < 0.01, the creeping limit), at dt = 0.9 of the stability limit (free-draining, times
+stability.wake_factor with the wake).
 
 A second series puts one rod (8 levels) in a periodic cubic cell of side 48 (Lees-Edwards shear)
 with 0, 1, 2 and 3 layers of image cells in the wake sum (the thesis uses one: a 3 x 3 x 3
@@ -52,7 +53,7 @@ from openmm_fibre.cell import PeriodicCell  # noqa: E402
 from openmm_fibre.flows import SimpleShear  # noqa: E402
 from openmm_fibre.interactions import Interactions  # noqa: E402
 from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.stability import stable_time_step  # noqa: E402
+from openmm_fibre.stability import oseen_coupling_range, stable_time_step, wake_factor  # noqa: E402
 from openmm_fibre.theory import jeffery_period  # noqa: E402
 
 LEVELS = (2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 16, 18, 20, 25, 30, 35, 40, 70, 100, 140, 180)
@@ -60,8 +61,10 @@ MAX_LEVELS = 20
 VISCOSITY, E_SIM = 5.0, 8000.0
 START = np.array([math.sin(math.pi / 3), 0.0, math.cos(math.pi / 3)])
 THESIS_WAKE_FACTOR = 1.151
-CELL_SIDE, CELL_LEVELS = 48.0, 8
+CELL_SIDE, CELL_LEVELS, CELL_LAYERS = 48.0, 8, (0, 1, 2)
 VARIANTS = ("free", "physical", "thesis")
+# A rod whose end-to-end length strays this far from its start has run away (not a period).
+UNSTABLE_STRETCH = 0.1
 
 
 def free_draining_aspect(levels):
@@ -83,7 +86,9 @@ def run(levels, variant, layers=None):
     inter = None
     if variant != "free":
         inter = Interactions(wake=True, wake_sign=variant, wake_layers=layers or 0)
-    dt = 0.45 * stable_time_step([r], VISCOSITY, "overdamped", 1.0)[0]
+    dt = 0.9 * stable_time_step([r], VISCOSITY, "overdamped", 1.0)[0]
+    if variant != "free":
+        dt *= wake_factor(r, variant)
     ae = free_draining_aspect(levels) if levels > 2 else 1.0
     strain = 1.6 * jeffery_period(max(ae, 1.05), 1.0) * (1.3 if variant != "free" else 1.0)
     sim = FibreSimulation([r], SimpleShear(), VISCOSITY, dt, "overdamped", interactions=inter, cell=cell,
@@ -92,17 +97,25 @@ def run(levels, variant, layers=None):
     S, P = [], []
     t0 = time.time()
     interval = strain / 400
+    length0 = np.linalg.norm(r.positions[-1] - r.positions[0])
+    stretch = 0.0
     while sim.strain < strain:
         x = sim.state()[0]
         S.append(sim.strain)
         P.append(orientation_vector(x, kind, r.orientation_ref))
+        stretch = max(stretch, abs(np.linalg.norm(x[-1] - x[0]) / length0 - 1))
+        if not np.all(np.isfinite(x)) or stretch > 1.0:
+            break
         sim.run_to(sim.strain + interval)
     try:
         period = orbit_period(np.array(S), np.array(P)).period
     except ValueError:
         period = float("nan")
+    unstable = stretch > UNSTABLE_STRETCH
+    g_min, g_max = oseen_coupling_range(r)
     return {"levels": levels, "variant": variant, "layers": layers, "dt": dt, "strain": float(S[-1]),
-            "period": float(period), "seconds": time.time() - t0}
+            "period": float("nan") if unstable else float(period), "max_stretch": float(stretch),
+            "unstable": bool(unstable), "g_min": g_min, "g_max": g_max, "seconds": time.time() - t0}
 
 
 def _run(args):
@@ -111,28 +124,39 @@ def _run(args):
 
 def report(rows, out_md, out_json, out_png):
     out_json.write_text(json.dumps(rows, indent=1))
-    table = {}
+    table, coupling, unstable = {}, {}, {}
     for r in rows:
         if r["layers"] is None:
             table.setdefault(r["levels"], {})[r["variant"]] = r["period"]
+            coupling[r["levels"]] = (r["g_min"], r["g_max"])
+            if r.get("unstable"):
+                unstable.setdefault(r["variant"], []).append(r["levels"])
     lines = ["## The Oseen wake and the Table 5.2 rod periods (scripts/validate_wake.py)", "",
-             "Each rod alone in simple shear (eta = 5, E = G = 8000, overdamped Euler at 0.45 of the stability "
-             "limit), period T from the zero crossings of P_y. Wake: the rod's own subunits, from the previous "
+             "Each rod alone in simple shear (eta = 5, E = G = 8000, overdamped Euler at 0.9 of the stability "
+             "limit, times stability.wake_factor with the wake), period T from the zero crossings of P_y. Wake: the rod's own subunits, from the previous "
              "step's point forces. Physical sign: Stokeslet strength = force on the fluid, zeta (v - v_inf); thesis "
              "sign: the drag force on the subunit (eqs. 3.8, 5.8).", "",
-             "| levels | free-draining T | T, wake (physical) | ratio | T, wake (thesis sign) | ratio |",
-             "|---|---|---|---|---|---|"]
+             "| levels | zeta Omega eigenvalues | free-draining T | T, wake (physical) | ratio | T, wake (thesis sign) | ratio |",
+             "|---|---|---|---|---|---|---|"]
     ratios = {"physical": [], "thesis": []}
     for lv in sorted(table):
         t = table[lv]
-        cells = [f"{lv}", f"{t.get('free', float('nan')):.3f}"]
+        cells = [f"{lv}", f"{coupling[lv][0]:.2f} ... {coupling[lv][1]:.2f}", f"{t.get('free', float('nan')):.3f}"]
         for v in ("physical", "thesis"):
             ratio = t.get(v, float("nan")) / t.get("free", float("nan"))
             if np.isfinite(ratio):
                 ratios[v].append(ratio)
-            cells += [f"{t.get(v, float('nan')):.3f}", f"{ratio:.4f}"]
+                cells += [f"{t.get(v, float('nan')):.3f}", f"{ratio:.4f}"]
+            else:
+                cells += ["ran away" if lv in unstable.get(v, []) else "-", "-"]
         lines.append("| " + " | ".join(cells) + " |")
     missing = [lv for lv in LEVELS if lv not in table]
+    if unstable.get("thesis"):
+        lines += ["", f"- The thesis's literal sign gives the mode of zeta Omega eigenvalue g the mobility (1 - g) / zeta: "
+                  f"negative where g > 1, which every rod of 3 or more levels has (table). Such a mode grows at any "
+                  f"time step; the rods of {', '.join(map(str, sorted(unstable['thesis'])))} levels ran away (end-to-end "
+                  f"length off by more than {100 * UNSTABLE_STRETCH:.0f} %) within the run, the shorter ones did not yet. "
+                  "With the physical sign every mobility (1 + g) / zeta is positive here (g > -1)."]
     lines.append("")
     for v in ("physical", "thesis"):
         if ratios[v]:
@@ -171,7 +195,7 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
     cases = [(lv, v) for lv in LEVELS if lv <= args.max_levels for v in VARIANTS]
-    cases += [(CELL_LEVELS, "physical", L) for L in (0, 1, 2, 3)]
+    cases += [(CELL_LEVELS, "physical", L) for L in CELL_LAYERS]
     cases.sort(key=lambda c: -(c[0] ** 3) * (1 if c[1] == "free" else 3) * (1 + (2 * (c[2] if len(c) > 2 else 0) + 1) ** 3 / 8))
     rows = []
     with mp.Pool(args.jobs) as pool:
