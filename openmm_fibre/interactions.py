@@ -4,19 +4,22 @@ eqs. 3.10, 5.13-5.14).
 For two subunits i, j of *different* particles at centre distance h with gap
 g = h - a_i - a_j <= L_lub (the cutoff, ``cutoff``), the force on i is
 
-    F_i = -c(g) n (n . (v_i - v_j)),   n = (r_i - r_j) / h,   c(g) = 3 pi eta a^2 / max(g, eps_gap)
+    F_i = -c(g) n (n . (v_i - v_j)),   n = (r_i - r_j) / h,   c(g) = 3 pi eta a^2 / max(g, g_floor)
 
-(a = 2 a_i a_j / (a_i + a_j), which is a for equal subunits; eps_gap is ``contact_gap``). There is
+(a = 2 a_i a_j / (a_i + a_j), which is a for equal subunits; g_floor is ``contact_floor``). There is
 no force beyond the cutoff, nor between subunits of one particle. The force depends on the
 velocities, so it is the compiled plugin force ``openmm_fibre_plugin.FibreLubricationForce``
 (OpenMM's custom forces depend on positions only).
 
-**Contact.** Below eps_gap the thesis's law is no longer used; the resistance is held at its value
-at eps_gap (the thesis: "Eq. (3.10) becomes inadequate ... restricted to near contacts"). Such a
-pair is a *contact event*, counted in every frame (``contacts``), with the smallest gap reached
-(``min_gap``). At that resistance two subunits pressed together by a force F close their gap at
-F eps_gap / (3 pi eta a^2) per unit time, so overlap stays small while contacts are brief; a gap
-below ``-overlap_tolerance`` stops the run with a message (nothing written is lost).
+**Contact.** A pair closer than eps_gap (``contact_gap``) is a *contact event*, counted in every
+frame (``contacts``) with the smallest gap reached (``min_gap``). The thesis restricts eq. 3.10 to
+gaps above eps_gap and stops the approach of touching fibres. Here the 1/g resistance continues
+below eps_gap down to the floor g_floor (``contact_floor``, default 1e-6 a) and is held there:
+two subunits pressed together by a force F then close their gap as g' = -F g / (3 pi eta a^2), an
+exponential approach that a step of dt follows without crossing zero while F dt < 3 pi eta a^2,
+so subunits do not overlap (``contact_floor = contact_gap`` holds the resistance at eps_gap
+instead, as the thesis's restriction reads, and lets pressed pairs overlap slowly). A gap below
+``-overlap_tolerance`` stops the run with a message (nothing written is lost).
 
 **Overdamped dynamics with lubrication** couple the velocities of all subunits in contact
 networks: zeta (v - v_inf) = f + F_lub(v) is the linear system (Z + L) v = Z v_free, with
@@ -83,12 +86,14 @@ class Interactions:
         L_lub, the gap h - 2a below which lubrication acts. The thesis uses 0.2 a in part II and
         (text, Table 5.1) 2 a in part III; default 0.2.
     contact_gap : float
-        eps_gap: below this gap the resistance is held at its value here (a contact event).
+        eps_gap: a pair closer than this is a contact event (counted).
+    contact_floor : float
+        The resistance follows 1/g down to this gap and is held below it (0 < floor <= eps_gap).
     overlap_tolerance : float
         A gap below -overlap_tolerance (subunits overlapping by more) stops a run.
     form : {"thesis", "shifted"}
-        "thesis": c = 3 pi eta a^2 / max(g, eps_gap) up to the cutoff and zero beyond, so the
-        resistance jumps at the cutoff. "shifted": c = 3 pi eta a^2 (1 / max(g, eps_gap) - 1 / L_lub),
+        "thesis": c = 3 pi eta a^2 / max(g, g_floor) up to the cutoff and zero beyond, so the
+        resistance jumps at the cutoff. "shifted": c = 3 pi eta a^2 (1 / max(g, g_floor) - 1 / L_lub),
         continuous (zero) at the cutoff, the same leading 1/g singularity. The jump makes every
         explicit step across the cutoff first-order accurate, which breaks time reversal by
         O(dt) per crossing (docs/VALIDATION.md); the shifted form keeps second order.
@@ -115,6 +120,7 @@ class Interactions:
     lubrication: bool = False
     cutoff: float = 0.2
     contact_gap: float = 1e-3
+    contact_floor: float = 1e-6
     overlap_tolerance: float = 0.05
     form: str = "thesis"
     wake: bool = False
@@ -125,10 +131,13 @@ class Interactions:
     max_iterations: int = 1000
 
     def __post_init__(self):
-        for name in ("cutoff", "contact_gap", "overlap_tolerance", "tolerance"):
+        for name in ("cutoff", "contact_gap", "contact_floor", "overlap_tolerance", "tolerance"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"interactions {name} must be a positive number, got {value!r}")
+        if self.contact_floor > self.contact_gap:
+            raise ValueError(f"interactions contact_floor ({self.contact_floor}) must not exceed contact_gap "
+                             f"({self.contact_gap})")
         if self.contact_gap >= self.cutoff:
             raise ValueError(f"interactions contact_gap ({self.contact_gap}) must be smaller than the lubrication "
                              f"cutoff ({self.cutoff})")
@@ -153,7 +162,8 @@ def lubrication_force(layout, interactions: Interactions, viscosity: float, *, f
     in force group :data:`LUBRICATION_GROUP`. For a linear ``flow`` it reads velocities relative
     to that flow (its unit gradient, times the Context parameter :data:`LUBRICATION_RATE`)."""
     P = plugin()
-    f = P.FibreLubricationForce(float(viscosity), float(interactions.cutoff), float(interactions.contact_gap))
+    # The plugin's "contact gap" is the gap below which its resistance is held: our floor.
+    f = P.FibreLubricationForce(float(viscosity), float(interactions.cutoff), float(interactions.contact_floor))
     if flow is not None and hasattr(flow, "unit_gradient"):
         f.setFlowGradient(*[float(g) for g in np.asarray(flow.unit_gradient).ravel()])
     for body, a in zip(layout["particle_of"], layout["radius"]):
@@ -249,7 +259,7 @@ def lubrication_matrix(x, bodies, radii, viscosity, interactions: Interactions, 
         return sp.csr_matrix((3 * n, 3 * n)), g
     a = 2 * radii[i] * radii[j] / (radii[i] + radii[j])
     shift = 1.0 / interactions.cutoff if interactions.form == "shifted" else 0.0
-    c = 3 * np.pi * viscosity * a**2 * (1.0 / np.maximum(gap, interactions.contact_gap) - shift)
+    c = 3 * np.pi * viscosity * a**2 * (1.0 / np.maximum(gap, interactions.contact_floor) - shift)
     nn = d / np.linalg.norm(d, axis=1)[:, None]
     block = c[:, None, None] * nn[:, :, None] * nn[:, None, :]        # c n n^T per pair
     rows, cols, vals = [], [], []

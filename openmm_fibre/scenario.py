@@ -442,6 +442,7 @@ def _interactions(top: "_Table", src: str):
     lubrication = t.take("lubrication", bool, True)
     cutoff = t.take("lubrication_cutoff", float, defaults.cutoff, lo=0, lo_open=True)
     contact_gap = t.take("contact_gap", float, defaults.contact_gap, lo=0, lo_open=True)
+    floor = t.take("contact_floor", float, min(defaults.contact_floor, contact_gap), lo=0, lo_open=True)
     overlap = t.take("overlap_tolerance", float, defaults.overlap_tolerance, lo=0, lo_open=True)
     from .interactions import FORMS
 
@@ -457,7 +458,10 @@ def _interactions(top: "_Table", src: str):
     t.finish()
     if contact_gap >= cutoff:
         raise t.err("contact_gap", f"must be smaller than lubrication_cutoff ({cutoff}), got {contact_gap}")
-    return Interactions(lubrication=lubrication, cutoff=cutoff, contact_gap=contact_gap, overlap_tolerance=overlap,
+    if floor > contact_gap:
+        raise t.err("contact_floor", f"must not exceed contact_gap ({contact_gap}), got {floor}")
+    return Interactions(lubrication=lubrication, cutoff=cutoff, contact_gap=contact_gap, contact_floor=floor,
+                        overlap_tolerance=overlap,
                         form=form, wake=wake, wake_sign=wake_sign, wake_layers=wake_layers,
                         wake_same_particle=wake_same, tolerance=tolerance, max_iterations=max_iterations)
 

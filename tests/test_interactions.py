@@ -81,7 +81,7 @@ def test_two_spheres_squeezed_on_the_compression_axis_follow_the_two_body_equati
 def _plugin_context(x, v, bodies, platform, precision=None, cell=None, shear=0.0, gradient=None, form="thesis"):
     n = len(x)
     layout = {"particle_of": np.asarray(bodies), "radius": np.ones(n)}
-    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, form=form)
+    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, contact_floor=0.01, form=form)
     flow = None
     if gradient is not None:
         flow = SimpleShear()
@@ -109,7 +109,7 @@ def _forces(ctx):
 @pytest.mark.parametrize("platform", ["Reference", "CPU", pytest.param("OpenCL", marks=needs_opencl)])
 def test_squeeze_force_acts_within_the_cutoff_only_and_never_inside_a_particle(platform):
     # Pairs along x with gaps just inside and just outside L_lub, one pair of a single particle at
-    # a small gap, and one pair below the contact gap (resistance held at its value there).
+    # a small gap, and one pair below the floor gap 0.01 (resistance held at its value there).
     gaps = [L_LUB * (1 - 1e-6), L_LUB * (1 + 1e-6), 0.05, 0.001]
     bodies = [0, 1, 2, 3, 4, 4, 5, 6]
     x = np.array([[0, 10 * k, 0] for k in range(4) for _ in range(2)], float)
@@ -143,7 +143,7 @@ def test_plugin_force_equals_the_numpy_formula_on_every_platform_in_a_sheared_ce
     CPU and OpenCL against lubrication_matrix's F = -L v + g, written independently in NumPy."""
     cell, x, w, bodies = _random_dense()
     shear, rate = 0.37, -0.8
-    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, form=form)
+    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, contact_floor=0.01, form=form)
     G = rate * SimpleShear().unit_gradient
     # The plugin reads w as velocities relative to the flow; in NumPy's terms v = w + G x.
     v = w + x @ G.T
@@ -435,3 +435,14 @@ def test_a_stretched_dumbbell_relaxes_at_the_rate_the_oseen_tensor_gives(sign, e
         exact = sol.sol(strain)[0]
         assert abs(r - exact) / (exact - 4.0) < 2e-3, (strain, r, exact)
     assert out[-1][1] - 4.0 < 0.7           # relaxed well below the initial stretch of 1
+
+
+def test_oseen_coupling_range_of_two_subunits_is_the_closed_form():
+    """Two subunits at distance r: zeta Omega has eigenvalues +-1.5 a / r along the line of centres
+    and +-0.75 a / r across it (Omega = (I + n n) / (8 pi eta r), zeta = 6 pi eta a)."""
+    from openmm_fibre.stability import oseen_coupling_range, wake_factor
+
+    db = Species("pair", np.array([[0, 0, 0], [5.0, 0, 0]]), np.array([[0, 1]]), np.array([10.0]), np.zeros(1))
+    lo, hi = oseen_coupling_range(db)
+    assert abs(lo + 0.3) < 1e-12 and abs(hi - 0.3) < 1e-12
+    assert abs(wake_factor(db, "physical") - 1 / 1.3) < 1e-12 and wake_factor(db, "thesis") == 0.5
