@@ -55,7 +55,7 @@ def main(argv=None):
              f"`systems/suspension_phi008.toml`: {d['orientation'].shape[1]} chains of 16 subunits (E = 5000, bending "
              f"joints), placed at random (seed 1) in a Lees-Edwards cell of side 33.8 (phi = "
              f"{float(d['attrs']['volume_fraction']):.4f}; the thesis's NF 46 -> 0.0798), eta = 1, lubrication "
-             "L_lub = 0.2a, eps_gap = 1e-3 (thesis form), overdamped Euler, dt = 1e-3, on OpenMM "
+             "L_lub = 0.2a, eps_gap = 1e-3 (thesis form, resistance floor 1e-6), overdamped Euler, dt = 1e-3, on OpenMM "
              f"{res.platform}; sheared to strain {s[-1]:g}.", "",
              "| quantity | value |", "|---|---|",
              f"| frames | {len(s)} |",
@@ -64,6 +64,8 @@ def main(argv=None):
              f"| frames with contact events (gap < eps_gap) | {int(np.count_nonzero(d['contacts']))} of {len(s)} |",
              f"| most contact events in a frame | {int(d['contacts'].max())} |",
              f"| largest bond strain | {d['bond_strain_max'].max():.3g} |",
+             f"| CG iterations per velocity solve (max) | {d['attrs'].get('lubrication_cg_iterations_max', float('nan')):.0f} |",
+             f"| solves stopped at the iteration limit | {d['attrs'].get('lubrication_cg_unconverged', float('nan')):.0f} |",
              f"| a2 at the start (xx, yy, zz, xy) | {a2[0, 0, 0]:.3f}, {a2[0, 1, 1]:.3f}, {a2[0, 2, 2]:.3f}, {a2[0, 0, 1]:.3f} |",
              f"| a2 at the end (xx, yy, zz, xy) | {a2[-1, 0, 0]:.3f}, {a2[-1, 1, 1]:.3f}, {a2[-1, 2, 2]:.3f}, {a2[-1, 0, 1]:.3f} |",
              "", "No overlap exceeded the tolerance (0.05 a): the run would have stopped with a message.",
