@@ -12,6 +12,24 @@ using namespace OpenMM;
 
 namespace {
 
+// Both forces hold (body, radius) per subunit.
+template <class FORCE>
+void serializeParticles(const FORCE& force, SerializationNode& node) {
+    SerializationNode& particles = node.createChildNode("Particles");
+    for (int i = 0; i < force.getNumParticles(); i++) {
+        int body;
+        double radius;
+        force.getParticleParameters(i, body, radius);
+        particles.createChildNode("Particle").setIntProperty("body", body).setDoubleProperty("radius", radius);
+    }
+}
+
+template <class FORCE>
+void deserializeParticles(const SerializationNode& node, FORCE& force) {
+    for (const SerializationNode& p : node.getChildNode("Particles").getChildren())
+        force.addParticle(p.getIntProperty("body"), p.getDoubleProperty("radius"));
+}
+
 class FibreLubricationForceProxy : public SerializationProxy {
 public:
     FibreLubricationForceProxy() : SerializationProxy("FibreLubricationForce") {}
@@ -28,13 +46,7 @@ public:
         SerializationNode& gradient = node.createChildNode("FlowGradient");
         for (int k = 0; k < 9; k++)
             gradient.setDoubleProperty("g" + std::to_string(k), force.getFlowGradient()[k]);
-        SerializationNode& particles = node.createChildNode("Particles");
-        for (int i = 0; i < force.getNumParticles(); i++) {
-            int body;
-            double radius;
-            force.getParticleParameters(i, body, radius);
-            particles.createChildNode("Particle").setIntProperty("body", body).setDoubleProperty("radius", radius);
-        }
+        serializeParticles(force, node);
     }
     void* deserialize(const SerializationNode& node) const override {
         if (node.getIntProperty("version") != 1)
@@ -49,8 +61,7 @@ public:
         for (int k = 0; k < 9; k++)
             gradient[k] = node.getChildNode("FlowGradient").getDoubleProperty("g" + std::to_string(k));
         force->setFlowGradient(gradient);
-        for (const SerializationNode& p : node.getChildNode("Particles").getChildren())
-            force->addParticle(p.getIntProperty("body"), p.getDoubleProperty("radius"));
+        deserializeParticles(node, *force);
         return force;
     }
 };
@@ -67,13 +78,7 @@ public:
         node.setIntProperty("layers", force.getLayers());
         node.setBoolProperty("excludeSameBody", force.getExcludeSameBody());
         node.setBoolProperty("periodic", force.usesPeriodicBoundaryConditions());
-        SerializationNode& particles = node.createChildNode("Particles");
-        for (int i = 0; i < force.getNumParticles(); i++) {
-            int body;
-            double radius;
-            force.getParticleParameters(i, body, radius);
-            particles.createChildNode("Particle").setIntProperty("body", body).setDoubleProperty("radius", radius);
-        }
+        serializeParticles(force, node);
     }
     void* deserialize(const SerializationNode& node) const override {
         if (node.getIntProperty("version") != 1)
@@ -84,8 +89,7 @@ public:
         force->setLayers(node.getIntProperty("layers", 1));
         force->setExcludeSameBody(node.getBoolProperty("excludeSameBody", false));
         force->setUsesPeriodicBoundaryConditions(node.getBoolProperty("periodic", false));
-        for (const SerializationNode& p : node.getChildNode("Particles").getChildren())
-            force->addParticle(p.getIntProperty("body"), p.getDoubleProperty("radius"));
+        deserializeParticles(node, *force);
         return force;
     }
 };

@@ -29,12 +29,13 @@ using namespace OpenMM;
 
 namespace {
 
-class LubricationForceInfo : public ComputeForceInfo {
+// Reordering may swap only subunits of the same body with the same radius, so the per-atom
+// (body, radius) arrays, kept in the original order, stay valid. FORCE has getParticleParameters.
+template <class FORCE>
+class BodyForceInfo : public ComputeForceInfo {
 public:
-    explicit LubricationForceInfo(const FibreLubricationForce& force) : force(force) {}
+    explicit BodyForceInfo(const FORCE& force) : force(force) {}
     bool areParticlesIdentical(int p1, int p2) override {
-        // Reordering may swap only subunits of the same body with the same radius, so the
-        // per-atom body array (kept in the original order) stays valid.
         int b1, b2;
         double a1, a2;
         force.getParticleParameters(p1, b1, a1);
@@ -42,7 +43,7 @@ public:
         return b1 == b2 && a1 == a2;
     }
 private:
-    const FibreLubricationForce& force;
+    const FORCE& force;
 };
 
 std::string literal(double value) {
@@ -113,7 +114,7 @@ public:
         nb.addParameter(ComputeParameterInfo(cc.getVelm(), "fibreVel", doubleVel ? "double" : "float", 4));
         if (useGradient)
             nb.addArgument(ComputeParameterInfo(cc.getGlobalParamValues(), "fibreGlobals", "real", 1));
-        cc.addForce(new LubricationForceInfo(force));
+        cc.addForce(new BodyForceInfo<FibreLubricationForce>(force));
     }
     double execute(ContextImpl& context, bool includeForces, bool includeEnergy) override {
         // The interaction itself runs later, inside the shared nonbonded kernel; it reads the
@@ -125,20 +126,6 @@ public:
 private:
     ComputeContext& cc;
     ComputeArray bodyRadius;
-};
-
-class WakeForceInfo : public ComputeForceInfo {
-public:
-    explicit WakeForceInfo(const FibreWakeForce& force) : force(force) {}
-    bool areParticlesIdentical(int p1, int p2) override {
-        int b1, b2;
-        double a1, a2;
-        force.getParticleParameters(p1, b1, a1);
-        force.getParticleParameters(p2, b2, a2);
-        return b1 == b2 && a1 == a2;
-    }
-private:
-    const FibreWakeForce& force;
 };
 
 // Per subunit: (body, radius) as float2; the drag 6 pi eta a is formed in the kernel's precision.
@@ -230,7 +217,7 @@ public:
         kernel->addArg(bodyZeta);
         for (int k = 0; k < 3; k++)
             kernel->addArg();
-        cc.addForce(new WakeForceInfo(force));
+        cc.addForce(new BodyForceInfo<FibreWakeForce>(force));
     }
     double execute(ContextImpl& context, bool includeForces, bool includeEnergy) override {
         if (!includeForces)
