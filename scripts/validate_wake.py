@@ -25,6 +25,7 @@ Usage::
 
     python3 scripts/validate_wake.py                   # rods of 2..20 levels and the image series, ~40 min on 2 cores
     python3 scripts/validate_wake.py --max-levels 8    # a quick look
+    python3 scripts/validate_wake.py --merge --layers 3    # add a cell run with 3 image layers (~15 min)
 """
 
 from __future__ import annotations
@@ -193,11 +194,17 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-levels", type=int, default=MAX_LEVELS)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--layers", type=int, nargs="+", default=list(CELL_LAYERS), help="image layers of the cell series")
+    ap.add_argument("--merge", action="store_true",
+                    help="run only the cell series and add it to the existing docs/validation/wake.json")
     args = ap.parse_args(argv)
-    cases = [(lv, v) for lv in LEVELS if lv <= args.max_levels for v in VARIANTS]
-    cases += [(CELL_LEVELS, "physical", L) for L in CELL_LAYERS]
+    cases = [] if args.merge else [(lv, v) for lv in LEVELS if lv <= args.max_levels for v in VARIANTS]
+    cases += [(CELL_LEVELS, "physical", L) for L in args.layers]
     cases.sort(key=lambda c: -(c[0] ** 3) * (1 if c[1] == "free" else 3) * (1 + (2 * (c[2] if len(c) > 2 else 0) + 1) ** 3 / 8))
     rows = []
+    if args.merge:
+        old = json.loads((ROOT / "docs/validation/wake.json").read_text())
+        rows = [r for r in old if not (r["layers"] is not None and r["layers"] in args.layers)]
     with mp.Pool(args.jobs) as pool:
         for r in pool.imap_unordered(_run, cases):
             print(f"levels {r['levels']:3d} {r['variant']:8s} layers {r['layers']}: T = {r['period']:.3f} "
