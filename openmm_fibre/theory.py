@@ -31,6 +31,7 @@ __all__ = [
     "rigid_free_draining_rotation",
     "integrate_rigid_free_draining",
     "free_draining_aspect_ratio",
+    "oseen_rigid_aspect_ratio",
 ]
 
 LAMBDA_TREVELYAN_MASON = 0.7
@@ -369,3 +370,65 @@ def free_draining_aspect_ratio(r_rel, axis_kind="axis") -> float:
     if s_perp <= 1e-15 * w[2]:
         return float("inf")
     return float(np.sqrt(s_par / s_perp))
+
+
+def oseen_rigid_aspect_ratio(r_rel, radius=1.0, wake_sign="physical") -> float:
+    """Effective aspect ratio of a rigid bead cluster with the Oseen interaction between its
+    beads (Kirkwood-Riseman), solved exactly, not lagged: an independent check of the wake.
+
+    The beads (drag zeta = 6 pi eta a each) move rigidly, v_i = U + W x r_i, force- and torque-free,
+    and v_i - u(r_i) = sum_j M_ij F_j with M_ii = I / zeta and M_ij = s Omega(r_i - r_j) (eq. 5.7;
+    s = +1 physical, -1 the thesis's sign, 0 free-draining). With the symmetry axis along x and
+    then along y in unit simple shear, Jeffery's equation gives the spins omega = -1 / (a_e^2 + 1)
+    and -a_e^2 / (a_e^2 + 1), so a_e^2 = omega_y / omega_x (exact for a body with an n-fold axis,
+    n >= 3, or a body of revolution).
+
+    Parameters
+    ----------
+    r_rel : (n, 3) array
+        Bead centres; the symmetry axis is the longest principal axis.
+    radius : float
+        Bead radius a (the result does not depend on eta).
+    wake_sign : {"physical", "thesis", None}
+    """
+    r = _centred(r_rel)
+    n = len(r)
+    s = {"physical": 1.0, "thesis": -1.0, None: 0.0}[wake_sign]
+    axis = np.linalg.eigh(r.T @ r)[1][:, -1]
+    zeta = 6.0 * np.pi * radius
+
+    def spin(direction):
+        # rotate the axis onto ``direction`` (in the shear plane), keeping the cross-section's
+        # orientation arbitrary (it does not matter for an n-fold axis, n >= 3)
+        R = _rotation_between(axis, direction)
+        x = r @ R.T
+        d = x[:, None, :] - x[None, :, :]
+        r2 = np.einsum("ijk,ijk->ij", d, d)
+        np.fill_diagonal(r2, 1.0)
+        blocks = s * (np.eye(3)[None, None] + d[..., :, None] * d[..., None, :] / r2[..., None, None]) \
+            / (8.0 * np.pi * np.sqrt(r2))[..., None, None]
+        blocks[np.arange(n), np.arange(n)] = np.eye(3) / zeta
+        A = np.zeros((3 * n + 6, 3 * n + 6))
+        b = np.zeros(3 * n + 6)
+        A[:3 * n, :3 * n] = blocks.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+        for i in range(n):
+            rows = slice(3 * i, 3 * i + 3)
+            A[rows, 3 * n:3 * n + 3] = -np.eye(3)
+            A[rows, 3 * n + 3:] = _cross_matrix(x[i])           # -(W x r_i) = r_i x W
+            b[rows] = -np.array([x[i, 1], 0.0, 0.0])             # u = (y, 0, 0)
+            A[3 * n:3 * n + 3, rows] = np.eye(3)                 # sum F = 0
+            A[3 * n + 3:, rows] = _cross_matrix(x[i])            # sum r x F = 0
+        return np.linalg.solve(A, b)[-1]
+
+    ratio = spin(np.array([0.0, 1.0, 0.0])) / spin(np.array([1.0, 0.0, 0.0]))
+    return float(np.sqrt(ratio))
+
+
+def _rotation_between(a, b) -> np.ndarray:
+    a = np.asarray(a, float) / np.linalg.norm(a)
+    b = np.asarray(b, float) / np.linalg.norm(b)
+    v, c = np.cross(a, b), float(np.dot(a, b))
+    if np.linalg.norm(v) < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0]) if abs(a[0]) < 0.9 else np.diag([-1.0, 1.0, -1.0])
+    K = _cross_matrix(v)
+    return np.eye(3) + K + K @ K / (1.0 + c)

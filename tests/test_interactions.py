@@ -446,3 +446,27 @@ def test_oseen_coupling_range_of_two_subunits_is_the_closed_form():
     lo, hi = oseen_coupling_range(db)
     assert abs(lo + 0.3) < 1e-12 and abs(hi - 0.3) < 1e-12
     assert abs(wake_factor(db, "physical") - 1 / 1.3) < 1e-12 and wake_factor(db, "thesis") == 0.5
+
+
+@pytest.mark.parametrize("sign", ["physical", "thesis"])
+def test_a_stiff_rod_with_the_lagged_wake_orbits_with_the_exact_rigid_bead_model_period(sign):
+    """The Jeffery period of a 4-level square rod with its own wake (dynamic, lagged a step)
+    against the rigid Kirkwood-Riseman bead model solved exactly (theory.oseen_rigid_aspect_ratio)."""
+    from openmm_fibre.analysis import orbit_period, orientation_vector
+    from openmm_fibre.theory import jeffery_period, oseen_rigid_aspect_ratio
+    from openmm_fibre.stability import wake_factor
+
+    rod = builders.square_rod(levels=4, E=8000.0, G=8000.0).oriented([np.sin(np.pi / 3), 0, np.cos(np.pi / 3)])
+    exact = jeffery_period(oseen_rigid_aspect_ratio(rod.positions, wake_sign=sign))
+    free = jeffery_period(oseen_rigid_aspect_ratio(rod.positions, wake_sign=None))
+    dt = 0.9 * stable_time_step([rod], 5.0, "overdamped", 1.0)[0] * wake_factor(rod, sign)
+    sim = FibreSimulation([rod], SimpleShear(), 5.0, dt, "overdamped", interactions=Interactions(wake=True, wake_sign=sign),
+                          platform="Reference")
+    S, P = [], []
+    while sim.strain < 1.6 * exact:
+        S.append(sim.strain)
+        P.append(orientation_vector(sim.state()[0], rod.orientation_kind, rod.orientation_ref))
+        sim.run_to(sim.strain + 0.05)
+    T = orbit_period(np.array(S), np.array(P)).period
+    assert abs(exact / free - 1) > 0.019                 # the wake changes the period by 2-3 %
+    assert abs(T - exact) / exact < 2e-3
