@@ -2,7 +2,7 @@
 
 Random suspensions of 16-subunit chains (E = 5000, bending joints) at phi = 0.08 in a cubic
 Lees-Edwards cell, about 1e3, 1e4 and 1e5 subunits; lubrication L_lub = 0.2a, eps_gap = 1e-3;
-overdamped Euler at dt = 1e-3 in shear (5e-4 with the wake). Each engine runs the same suspension from the same start:
+overdamped Euler at dt = 1e-3 in shear (with the wake, 0.9 of its stability limit). Each engine runs the same suspension from the same start:
 the NumPy reference engine (cKDTree pairs, sparse direct solve), OpenMM Reference, OpenMM CPU and
 OpenMM OpenCL. On this machine OpenCL runs on the CPU through PoCL: those numbers say nothing
 about a GPU. The Oseen wake (O(N^2 (2L + 1)^3) per step) is timed at 1e3 subunits only, with one
@@ -39,7 +39,8 @@ from openmm_fibre.cell import PeriodicCell  # noqa: E402
 from openmm_fibre.flows import SimpleShear  # noqa: E402
 from openmm_fibre.interactions import Interactions  # noqa: E402
 from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.suspension import particle_volume, random_suspension, volume_fraction  # noqa: E402
+from openmm_fibre.stability import stable_time_step, wake_factor  # noqa: E402
+from openmm_fibre.suspension import particle_volume, random_suspension  # noqa: E402
 
 PHI, DT, SECONDS, WARMUP = 0.08, 1e-3, float(os.environ.get("BENCH_SECONDS", 8.0)), 2
 ENGINES = [("reference", None, None), ("openmm", "Reference", None), ("openmm", "CPU", None),
@@ -87,9 +88,10 @@ def main(argv=None):
         n = sum(p.n_subunits for p in parts)
         cases = [("lubrication", Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3), DT)]
         if size <= 1000:
-            # The lagged wake halves the stable step (simulation.WAKE_STABILITY_FACTOR).
+            # The lagged wake lowers the stable step (stability.wake_factor).
+            wdt = 0.9 * stable_time_step(parts[:1], 1.0, "overdamped", 1.0)[0] * wake_factor(parts[0], "physical")
             cases.append(("lubrication + wake (1 layer)",
-                          Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3, wake=True, wake_layers=1), DT / 2))
+                          Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3, wake=True, wake_layers=1), wdt))
         for label, inter, dt in cases:
             base = None
             for engine, platform, precision in ENGINES:
@@ -104,7 +106,7 @@ def main(argv=None):
                       f"setup {setup:.1f} s", flush=True)
     L = ["", "## A sheared periodic suspension with lubrication (scripts/benchmark_suspension.py)", "",
          f"16-subunit chains at phi = {PHI} (random, seed 1) in a cubic Lees-Edwards cell, lubrication "
-         f"L_lub = 0.2a, eps_gap = 1e-3, overdamped Euler, dt = {DT} ({DT / 2:g} with the wake); {SECONDS:g} s of stepping per engine "
+         f"L_lub = 0.2a, eps_gap = 1e-3, overdamped Euler, dt = {DT} (with the wake 0.9 of its lower stability limit); {SECONDS:g} s of stepping per engine "
          f"after {WARMUP} untimed steps. Machine: {pyplatform.processor() or pyplatform.machine()}, "
          f"{os.cpu_count()} cores, OpenMM {mm.Platform.getOpenMMVersion()}. "
          "Command: `python3 scripts/benchmark_suspension.py`.", "",
