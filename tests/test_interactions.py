@@ -470,3 +470,23 @@ def test_a_stiff_rod_with_the_lagged_wake_orbits_with_the_exact_rigid_bead_model
     T = orbit_period(np.array(S), np.array(P)).period
     assert abs(exact / free - 1) > 0.019                 # the wake changes the period by 2-3 %
     assert abs(T - exact) / exact < 2e-3
+
+
+@pytest.mark.parametrize("platform", ["Reference", pytest.param("OpenCL", marks=needs_opencl)])
+def test_engines_agree_with_wake_and_lubrication_in_a_sheared_cell(platform):
+    """The NumPy engine's wake and lubrication (written independently) against OpenMM's, two rods
+    in a Lees-Edwards cell with one image layer."""
+    cell = PeriodicCell((16.0, 16.0, 16.0))
+    rod = builders.chain(n=3, E=500, bending_E=500)
+    parts = [rod.oriented([1, 0, 0]).centred_at([4.0, 14.9, 8.0]), rod.oriented([0, 0, 1]).centred_at([6.0, 0.9, 8.2])]
+    inter = Interactions(lubrication=True, cutoff=1.0, wake=True, wake_layers=1)
+    runs = []
+    for engine in ("reference", "openmm"):
+        kw = {"platform": platform, "precision": "double" if platform == "OpenCL" else None} if engine == "openmm" else {}
+        sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", engine=engine, interactions=inter, cell=cell, **kw)
+        sim.run_to(1.0)
+        runs.append(sim.state()[0])
+    alone = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", engine="reference", cell=cell)
+    alone.run_to(1.0)
+    assert np.abs(runs[0] - alone.state()[0]).max() > 0.05          # the interactions did something
+    assert np.abs(runs[0] - runs[1]).max() < 1e-8
