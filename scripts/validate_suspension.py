@@ -40,13 +40,22 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strain", type=float, default=None, help="shorter run (default: the scenario's 100)")
     ap.add_argument("--output", default=str(ROOT / "runs" / "suspension_phi008"))
+    ap.add_argument("--report-only", action="store_true",
+                    help="report the frames an earlier (possibly unfinished) run has written; no simulation")
     args = ap.parse_args(argv)
     sc = load_scenario(SCENARIO)
     if args.strain is not None:
         text = sc.text.replace("strain = 100.0", f"strain = {args.strain}")
         sc = parse_scenario(text, str(SCENARIO), SCENARIO.parent)
     t0 = time.time()
-    res = run_scenario(sc, args.output, overwrite=True, progress=True)
+    if args.report_only:
+        from openmm_fibre.plots import plot_run
+
+        plot_run(args.output)
+        platform, rate = "CPU", float("nan")
+    else:
+        res = run_scenario(sc, args.output, overwrite=True, progress=True)
+        platform, rate = res.platform, res.steps_per_second
     wall = time.time() - t0
     d = read_observables(Path(args.output) / "observables.h5")
     s, a2 = d["strain"], d["a2"]
@@ -56,10 +65,13 @@ def main(argv=None):
              f"joints), placed at random (seed 1) in a Lees-Edwards cell of side 33.8 (phi = "
              f"{float(d['attrs']['volume_fraction']):.4f}; the thesis's NF 46 -> 0.0798), eta = 1, lubrication "
              "L_lub = 0.2a, eps_gap = 1e-3 (thesis form, resistance floor 1e-6), overdamped Euler, dt = 1e-3, on OpenMM "
-             f"{res.platform}; sheared to strain {s[-1]:g}.", "",
+             f"{platform}; sheared to strain {s[-1]:g}" + ("" if d["attrs"].get("complete") else
+                                                            f" of {sc.strain:g} (the run was stopped there; "
+                                                            "`--resume` continues it)") + ".", "",
              "| quantity | value |", "|---|---|",
              f"| frames | {len(s)} |",
-             f"| wall time | {wall / 60:.1f} min ({res.steps_per_second:.0f} steps/s) |",
+             f"| wall time | {wall / 60:.1f} min ({rate:.0f} steps/s) |" if not args.report_only else
+             "| wall time | (report of an earlier run) |",
              f"| closest gap between particles (any frame) | {gaps.min() if len(gaps) else float('nan'):.3g} a |",
              f"| frames with contact events (gap < eps_gap) | {int(np.count_nonzero(d['contacts']))} of {len(s)} |",
              f"| most contact events in a frame | {int(d['contacts'].max())} |",
