@@ -136,8 +136,8 @@ def report(results, out_md, out_json, out_png):
         fractions = ", ".join(f"{r['dt_fraction']:g}" for r in thesis)
         slope = np.polyfit(np.log([r["dt"] for r in thesis]), np.log([r["return_error"] for r in thesis]), 1)[0]
         lines.append(f"- Thesis form (resistance jumping at the cutoff): {errs} a at dt / limit = "
-                     f"{fractions}: the error falls as dt^{slope:.2f}, "
-                     "the first-order error of steps across the jump.")
+                     f"{fractions}: the error falls with dt (as dt^{slope:.2f} here), because a step across the jump is only "
+                     "first-order accurate; it is absent with the shifted form.")
     rods = pick(label="4-subunit rods", lubrication=True)
     if rods:
         lines.append("- Denser 4-subunit rods with L_lub = 2a: gaps close below eps_gap (contact events), and the "
