@@ -390,6 +390,11 @@ def oseen_rigid_aspect_ratio(r_rel, radius=1.0, wake_sign="physical") -> float:
     radius : float
         Bead radius a (the result does not depend on eta).
     wake_sign : {"physical", "thesis", None}
+
+    Returns
+    -------
+    float
+        a_e, or nan when the spins give no orbit (possible with the thesis's sign).
     """
     r = _centred(r_rel)
     n = len(r)
@@ -421,7 +426,9 @@ def oseen_rigid_aspect_ratio(r_rel, radius=1.0, wake_sign="physical") -> float:
         return np.linalg.solve(A, b)[-1]
 
     ratio = spin(np.array([0.0, 1.0, 0.0])) / spin(np.array([1.0, 0.0, 0.0]))
-    return float(np.sqrt(ratio))
+    # A negative ratio (the spins about z along x and along y of opposite sign) means no Jeffery
+    # orbit exists: nan.
+    return float(np.sqrt(ratio)) if ratio > 0 else float("nan")
 
 
 def _rotation_between(a, b) -> np.ndarray:

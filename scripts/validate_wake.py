@@ -176,13 +176,28 @@ def report(rows, out_md, out_json, out_png):
         p = square_rod(levels=lv).positions
         t0 = jeffery_period(oseen_rigid_aspect_ratio(p, wake_sign=None))
         tp = jeffery_period(oseen_rigid_aspect_ratio(p, wake_sign="physical"))
-        tt = jeffery_period(oseen_rigid_aspect_ratio(p, wake_sign="thesis"))
+        ae_thesis = oseen_rigid_aspect_ratio(p, wake_sign="thesis")
+        tt = jeffery_period(ae_thesis) if np.isfinite(ae_thesis) else float("nan")
         kr["physical"].append(tp / t0)
         kr["thesis"].append(tt / t0)
-        lines.append(f"| {lv} | {t0:.3f} | {tp:.3f} | {tp / t0:.4f} | {tt:.3f} | {tt / t0:.4f} |")
+        thesis_cells = f"{tt:.3f} | {tt / t0:.4f}" if np.isfinite(tt) else "no orbit | -"
+        lines.append(f"| {lv} | {t0:.3f} | {tp:.3f} | {tp / t0:.4f} | {thesis_cells} |")
+    no_orbit = [lv for lv, r in zip(LEVELS, kr["thesis"]) if not np.isfinite(r)]
+    # The thesis-sign ratios grow smoothly with the rod's length up to some rod, then jump about
+    # (the indefinite mobility makes the rigid-body system nearly singular): the smooth part.
+    smooth = 1
+    while smooth < len(LEVELS) and np.isfinite(kr["thesis"][smooth]) and kr["thesis"][smooth] >= kr["thesis"][smooth - 1]:
+        smooth += 1
     lines += ["", f"- Rigid, all 22 rods: the physical wake changes the period by {100 * (np.mean(kr['physical']) - 1):+.1f} % "
-              f"on average, the thesis's sign by {100 * (np.mean(kr['thesis']) - 1):+.1f} % (the thesis: +15.1 %). Where "
-              "both exist, the simulated elastic rods above agree with these rigid values."]
+              f"on average (range {100 * (min(kr['physical']) - 1):+.1f} ... {100 * (max(kr['physical']) - 1):+.1f} %); the "
+              f"thesis: +15.1 % on average. The thesis's sign lengthens the period smoothly for the rods of 2 to "
+              f"{LEVELS[smooth - 1]} levels ({100 * (np.mean(kr['thesis'][:smooth]) - 1):+.1f} % on average, up to "
+              f"{100 * (kr['thesis'][smooth - 1] - 1):+.0f} %); for longer rods its rigid-body system is nearly singular and "
+              "the periods jump about. Where both exist, the simulated elastic rods above agree with these rigid values."]
+    if no_orbit:
+        lines.append(f"- With the thesis's sign the rigid rods of {', '.join(map(str, no_orbit))} levels have no Jeffery "
+                     "orbit at all: the spins with the axis along x and along y have opposite signs (a_e^2 < 0), another "
+                     "face of the indefinite mobility.")
     cell_rows = sorted([r for r in rows if r["layers"] is not None], key=lambda r: (r["variant"] != "free", r["layers"]))
     if cell_rows:
         lines += ["", f"One rod of {CELL_LEVELS} levels in a periodic cubic cell of side {CELL_SIDE:g} (Lees-Edwards), "
@@ -212,6 +227,7 @@ def main(argv=None):
     ap.add_argument("--max-levels", type=int, default=MAX_LEVELS)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--layers", type=int, nargs="+", default=list(CELL_LAYERS), help="image layers of the cell series")
+    ap.add_argument("--report-only", action="store_true", help="rewrite the report from docs/validation/wake.json")
     ap.add_argument("--merge", action="store_true",
                     help="run only the cell series and add it to the existing docs/validation/wake.json")
     args = ap.parse_args(argv)
@@ -219,10 +235,12 @@ def main(argv=None):
     cases += [(CELL_LEVELS, "physical", L) for L in args.layers]
     cases.sort(key=lambda c: -(c[0] ** 3) * (1 if c[1] == "free" else 3) * (1 + (2 * (c[2] if len(c) > 2 else 0) + 1) ** 3 / 8))
     rows = []
-    if args.merge:
+    if args.merge or args.report_only:
         old = json.loads((ROOT / "docs/validation/wake.json").read_text())
-        rows = [r for r in old if not (r["layers"] is not None and r["layers"] in args.layers)]
-    with mp.Pool(args.jobs) as pool:
+        rows = [r for r in old if not (r["layers"] is not None and r["layers"] in args.layers and args.merge)]
+    if args.report_only:
+        cases = []
+    with mp.Pool(max(1, args.jobs)) as pool:
         for r in pool.imap_unordered(_run, cases):
             print(f"levels {r['levels']:3d} {r['variant']:8s} layers {r['layers']}: T = {r['period']:.3f} "
                   f"({r['seconds']:.0f} s)", flush=True)
