@@ -46,6 +46,25 @@ private:
     const FORCE& force;
 };
 
+// Per atom (body, radius) as float2. Padding atoms get unique negative bodies and unit radius:
+// they never interact (the kernels skip atoms beyond NUM_ATOMS), the values only keep the
+// arithmetic finite.
+template <class FORCE>
+void uploadBodyRadius(ComputeContext& cc, const FORCE& force, ComputeArray& array, const std::string& name) {
+    std::vector<float> params(2 * cc.getPaddedNumAtoms(), 1.0f);
+    for (int i = 0; i < cc.getPaddedNumAtoms(); i++)
+        params[2 * i] = (float) (-1 - i);
+    for (int i = 0; i < force.getNumParticles(); i++) {
+        int body;
+        double radius;
+        force.getParticleParameters(i, body, radius);
+        params[2 * i] = (float) body;
+        params[2 * i + 1] = (float) radius;
+    }
+    array.initialize<float>(cc, 2 * cc.getPaddedNumAtoms(), name);
+    array.upload(params);
+}
+
 std::string literal(double value) {
     std::stringstream s;
     s.precision(17);
@@ -59,23 +78,7 @@ public:
         : CalcFibreLubricationForceKernel(name, platform), cc(cc) {}
     void initialize(const System& system, const FibreLubricationForce& force) override {
         ContextSelector selector(cc);
-        int n = force.getNumParticles();
-        std::vector<float> params(2 * cc.getPaddedNumAtoms(), 0.0f);
-        for (int i = 0; i < cc.getPaddedNumAtoms(); i++) {
-            // Padding atoms get unique negative bodies and unit radius; they never interact
-            // (the neighbour kernel excludes them), the values only keep the arithmetic finite.
-            params[2 * i] = (float) (-1 - i);
-            params[2 * i + 1] = 1.0f;
-        }
-        for (int i = 0; i < n; i++) {
-            int body;
-            double radius;
-            force.getParticleParameters(i, body, radius);
-            params[2 * i] = (float) body;
-            params[2 * i + 1] = (float) radius;
-        }
-        bodyRadius.initialize<float>(cc, 2 * cc.getPaddedNumAtoms(), "fibreBodyRadius");
-        bodyRadius.upload(params);
+        uploadBodyRadius(cc, force, bodyRadius, "fibreBodyRadius");
         double cutoff = force.getMaxInteractionDistance();
         const std::vector<double>& g = force.getFlowGradient();
         bool useGradient = force.usesFlowGradient();
@@ -104,6 +107,7 @@ public:
             << "        dEdR += c*(delta.x*dvx + delta.y*dvy + delta.z*dvz)*invR*invR;\n"
             << "    }\n"
             << "}\n";
+        int n = force.getNumParticles();
         std::vector<std::vector<int> > exclusions(n);
         for (int i = 0; i < n; i++)
             exclusions[i].push_back(i);
@@ -187,19 +191,7 @@ public:
         : CalcFibreWakeForceKernel(name, platform), cc(cc) {}
     void initialize(const System& system, const FibreWakeForce& force) override {
         ContextSelector selector(cc);
-        int n = force.getNumParticles();
-        std::vector<float> params(2 * cc.getPaddedNumAtoms(), 0.0f);
-        for (int i = 0; i < cc.getPaddedNumAtoms(); i++)
-            params[2 * i] = (float) (-1 - i);
-        for (int i = 0; i < n; i++) {
-            int body;
-            double radius;
-            force.getParticleParameters(i, body, radius);
-            params[2 * i] = (float) body;
-            params[2 * i + 1] = (float) radius;
-        }
-        bodyZeta.initialize<float>(cc, 2 * cc.getPaddedNumAtoms(), "fibreWakeBodyZeta");
-        bodyZeta.upload(params);
+        uploadBodyRadius(cc, force, bodyRadius, "fibreWakeBodyRadius");
         periodic = force.usesPeriodicBoundaryConditions();
         std::map<std::string, std::string> defines;
         defines["NUM_ATOMS"] = cc.intToString(cc.getNumAtoms());
@@ -214,7 +206,7 @@ public:
         kernel->addArg(cc.getPosq());
         kernel->addArg(cc.getVelm());
         kernel->addArg(cc.getLongForceBuffer());
-        kernel->addArg(bodyZeta);
+        kernel->addArg(bodyRadius);
         for (int k = 0; k < 3; k++)
             kernel->addArg();
         cc.addForce(new BodyForceInfo<FibreWakeForce>(force));
@@ -236,7 +228,7 @@ public:
     }
 private:
     ComputeContext& cc;
-    ComputeArray bodyZeta;
+    ComputeArray bodyRadius;
     ComputeKernel kernel;
     bool periodic;
 };
