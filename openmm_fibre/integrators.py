@@ -29,6 +29,12 @@ Schemes (each step evaluates forces once):
   dt below about 2 m / zeta as well as the stiffness limit.
 
 :func:`openmm_fibre.stability.stable_time_step` gives the limit for a given set of particles.
+
+Interactions (:mod:`openmm_fibre.interactions`): with lubrication every velocity evaluation of
+the overdamped schemes (and the exponential scheme's update) becomes a linear solve, done by
+conjugate gradients over the plugin force (:meth:`_StokesIntegrator._add_velocity_solve`); with
+the Oseen wake the flow at each subunit gains the wake of the previous step's point forces
+(overdamped schemes only).
 """
 
 from __future__ import annotations
@@ -80,8 +86,6 @@ class _StokesIntegrator(mm.CustomIntegrator):
         # A linear flow's velocity, which the lubrication force subtracts (velocities relative to
         # the flow); None for 2D fields (lubrication then reads plain velocities).
         self._affine_expr = self._flow_expr if hasattr(flow, "unit_gradient") else None
-        # With lubrication the conservative forces are group 0 and the lubrication force (a
-        # function of the velocities) group LUBRICATION_GROUP, read separately.
         self.waked = interactions is not None and interactions.wake
         self.lubricated = lubricated
         # With interactions the conservative forces are group 0, the lubrication force group
