@@ -174,7 +174,7 @@ class FibreSimulation:
     Parameters
     ----------
     particles : list of Species
-        Already placed and oriented; they do not interact with each other.
+        Already placed and oriented; they interact only through ``interactions``.
     flow : LinearFlow or FieldFlow
     viscosity : float
         Solvent viscosity eta (drag 6 pi eta a per subunit).
