@@ -1,5 +1,5 @@
 """How particles interact with each other: squeeze-film lubrication between subunits (thesis
-eqs. 3.10, 5.13-5.14).
+eqs. 3.10, 5.13-5.14) and the Oseen wake (eqs. 3.7-3.8, 5.6-5.8).
 
 For two subunits i, j of *different* particles at centre distance h with gap
 g = h - a_i - a_j <= L_lub (the cutoff, ``cutoff``), the force on i is
@@ -29,6 +29,13 @@ resistance (F_lub = -L v). The OpenMM integrators solve it every step to a relat
 integrator sets the velocities to the CG direction and reads the force); the NumPy reference
 engine solves the same system by a sparse direct factorisation. The inertial "exponential" scheme
 treats lubrication implicitly in the same way (its drag relaxation weights replace Z).
+
+**The Oseen wake** adds V'_n = sum_m Omega(r_n - r_m) . q_m to the imposed flow at each subunit,
+from the previous step's point forces q (see :class:`Interactions`, ``wake_sign``): the plugin
+force ``FibreWakeForce`` on the OpenMM engine, :func:`oseen_velocity` on the NumPy engine. The
+physical sign gives every mode of a particle the mobility (1 + g) / zeta, g an eigenvalue of its
+zeta Omega (:func:`openmm_fibre.stability.oseen_coupling_range`); the thesis's sign gives
+(1 - g) / zeta, negative for g > 1, and such modes grow.
 """
 
 from __future__ import annotations
