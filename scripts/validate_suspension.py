@@ -67,7 +67,8 @@ def main(argv=None):
              "L_lub = 0.2a, eps_gap = 1e-3 (thesis form, resistance floor 1e-6), overdamped Euler, dt = 1e-3, on OpenMM "
              f"{platform}; sheared to strain {s[-1]:g}" + ("" if d["attrs"].get("complete") else
                                                             f" of {sc.strain:g} (the run was stopped there; "
-                                                            "`--resume` continues it)") + ".", "",
+                                                            "`python3 -m openmm_fibre run systems/suspension_phi008.toml "
+                                                            "--output runs/suspension_phi008 --resume` continues it)") + ".", "",
              "| quantity | value |", "|---|---|",
              f"| frames | {len(s)} |",
              f"| wall time | {wall / 60:.1f} min ({rate:.0f} steps/s) |" if not args.report_only else
