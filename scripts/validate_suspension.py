@@ -77,8 +77,9 @@ def main(argv=None):
              f"| frames with contact events (gap < eps_gap) | {int(np.count_nonzero(d['contacts']))} of {len(s)} |",
              f"| most contact events in a frame | {int(d['contacts'].max())} |",
              f"| largest bond strain | {d['bond_strain_max'].max():.3g} |",
-             f"| CG iterations per velocity solve (max) | {d['attrs'].get('lubrication_cg_iterations_max', float('nan')):.0f} |",
-             f"| solves stopped at the iteration limit | {d['attrs'].get('lubrication_cg_unconverged', float('nan')):.0f} |",
+             *([f"| CG iterations per velocity solve (max) | {d['attrs']['lubrication_cg_iterations_max']:.0f} |",
+                f"| solves stopped at the iteration limit | {d['attrs']['lubrication_cg_unconverged']:.0f} |"]
+               if "lubrication_cg_iterations_max" in d["attrs"] else []),
              f"| a2 at the start (xx, yy, zz, xy) | {a2[0, 0, 0]:.3f}, {a2[0, 1, 1]:.3f}, {a2[0, 2, 2]:.3f}, {a2[0, 0, 1]:.3f} |",
              f"| a2 at the end (xx, yy, zz, xy) | {a2[-1, 0, 0]:.3f}, {a2[-1, 1, 1]:.3f}, {a2[-1, 2, 2]:.3f}, {a2[-1, 0, 1]:.3f} |",
              "", "No overlap exceeded the tolerance (0.05 a): the run would have stopped with a message.",
