@@ -17,8 +17,10 @@ import io
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
 
 from .forces import is_straight
+from .interactions import lubrication_matrix, oseen_velocity
 
 __all__ = ["ReferenceEngine", "reference_forces"]
 
@@ -170,11 +172,6 @@ class ReferenceEngine:
         lubrication, ``free`` itself."""
         if not self.lubricated:
             return free
-        import scipy.sparse as sp
-        from scipy.sparse.linalg import spsolve
-
-        from .interactions import lubrication_matrix
-
         gradient = self.rate * self.flow.unit_gradient if hasattr(self.flow, "unit_gradient") else None
         L, g = lubrication_matrix(x, self.bodies, self.radii, self.viscosity, self.interactions, self.cell,
                                   self.shear, gradient)
@@ -217,8 +214,6 @@ class ReferenceEngine:
             f = self.ff.forces(self.x)
             wake = 0.0
             if self.waked:
-                from .interactions import oseen_velocity
-
                 wake = oseen_velocity(self.x, self.wake_q, self.viscosity, self.bodies, self.interactions, self.cell,
                                       self.shear)
             u = self.flow_velocity(self.x) + wake
