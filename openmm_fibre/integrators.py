@@ -42,7 +42,8 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from .interactions import LUBRICATION_GROUP, LUBRICATION_PASS, LUBRICATION_RATE, WAKE_GROUP, WAKE_PASS
+from .interactions import (LUBRICATION_GROUP, LUBRICATION_PASS, LUBRICATION_RATE, LUBRICATION_WEIGHT,
+                           WAKE_GROUP, WAKE_PASS)
 
 
 __all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
@@ -60,9 +61,12 @@ class _StokesIntegrator(mm.CustomIntegrator):
     """Common set-up: validated arguments, flow globals, per-DOF mobility 1/zeta, and the
     lubrication velocity solve."""
 
-    def __init__(self, dt, flow, viscosity, radii, interactions=None):
+    def __init__(self, dt, flow, viscosity, radii, interactions=None, lubrication_solver="integrator",
+                 relax_tau=None):
         _check_flow(flow)
         lubricated = interactions is not None and interactions.lubrication
+        if lubrication_solver not in ("integrator", "force"):
+            raise ValueError(f"lubrication_solver must be 'integrator' or 'force', got {lubrication_solver!r}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive strain increment, got {dt}")
         if not (np.isfinite(viscosity) and viscosity > 0):
@@ -88,6 +92,10 @@ class _StokesIntegrator(mm.CustomIntegrator):
         self._affine_expr = self._flow_expr if hasattr(flow, "unit_gradient") else None
         self.waked = interactions is not None and interactions.wake
         self.lubricated = lubricated
+        # "force": the plugin force solves the coupled velocities itself (its solve mode, Reference
+        # and CPU); "integrator": conjugate gradients here over its matrix-vector product.
+        self.lubrication_solver = lubrication_solver if lubricated else None
+        self._relax_tau = relax_tau
         # With interactions the conservative forces are group 0, the lubrication force group
         # LUBRICATION_GROUP and the wake WAKE_GROUP, each read separately.
         self._f = "f_conservative" if (lubricated or self.waked) else "f"
@@ -135,6 +143,8 @@ class _StokesIntegrator(mm.CustomIntegrator):
         self.addGlobalVariable("lub_unconverged", 0.0)
         for name in ("cg_b", "cg_x", "cg_r", "cg_ap", "cg_f_affine"):
             self.addPerDofVariable(name, 0.0)
+        if self._relax_tau is not None:
+            self.addGlobalVariable("lub_relax_tau", float(self._relax_tau))
 
     def _add_velocity_solve(self, rhs, weight):
         """Per-DOF ``v`` := the solution of (W^-1 + L) v = W^-1 rhs, with W the per-DOF
@@ -153,6 +163,22 @@ class _StokesIntegrator(mm.CustomIntegrator):
         lub = f"f{LUBRICATION_GROUP}"
         affine = self._affine_expr
         refresh = f"1 - {LUBRICATION_PASS}"   # flipping it makes OpenMM recompute the force
+        if self.lubrication_solver == "force":
+            # The force's solve mode: it reads the free velocity (relative to a linear flow) and
+            # returns the lubrication force at the coupled solution, F = W^-1 (w - b).
+            self.addComputePerDof("cg_x", rhs)
+            if affine is not None:
+                self.addComputeGlobal(LUBRICATION_RATE, "rate")
+                self.addComputePerDof("v", f"cg_x - {affine}")
+            else:
+                self.addComputePerDof("v", "cg_x")
+            if weight != "mobility":
+                if self._relax_tau is None:
+                    raise ValueError("the force's solve mode with relaxation weights needs one relaxation time")
+                self.addComputeGlobal(LUBRICATION_WEIGHT, "1 - exp(-dt/lub_relax_tau)")
+            self.addComputeGlobal(LUBRICATION_PASS, refresh)
+            self.addComputePerDof("v", f"cg_x + ({weight})*{lub}")
+            return
         if affine is not None:
             self.addComputeGlobal(LUBRICATION_RATE, "rate")
             self.addComputePerDof("cg_b", f"{rhs} - {affine}")
@@ -243,10 +269,10 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
     The OpenMM velocities hold dr/dt of the last step (used for Reynolds numbers).
     """
 
-    def __init__(self, dt, flow, viscosity, radii, scheme="euler", interactions=None):
+    def __init__(self, dt, flow, viscosity, radii, scheme="euler", interactions=None, lubrication_solver="integrator"):
         if scheme not in ("euler", "heun"):
             raise ValueError(f"overdamped scheme must be 'euler' or 'heun', got {scheme!r}")
-        super().__init__(dt, flow, viscosity, radii, interactions)
+        super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver)
         self.scheme = "overdamped" if scheme == "euler" else "heun"
         self._add_wake_velocity()
         if scheme == "euler":
@@ -295,13 +321,14 @@ class InertialStokesIntegrator(_StokesIntegrator):
     Subunit masses are the System's particle masses.
     """
 
-    def __init__(self, dt, flow, viscosity, radii, scheme="exponential", interactions=None):
+    def __init__(self, dt, flow, viscosity, radii, scheme="exponential", interactions=None,
+                 lubrication_solver="integrator", relax_tau=None):
         if scheme not in ("exponential", "trapezoidal"):
             raise ValueError(f"scheme must be 'exponential' or 'trapezoidal', got {scheme!r}")
         if scheme == "trapezoidal" and interactions is not None and interactions.lubrication:
             raise ValueError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
                              "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
-        super().__init__(dt, flow, viscosity, radii, interactions)
+        super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver, relax_tau)
         self.scheme = scheme
         self._add_wake_velocity()
         if scheme == "exponential":

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "lubrication_pairs", "lubrication_matrix",
+__all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "lubrication_pairs", "lubrication_matrix",
            "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
 
 # Force group of the lubrication force: the integrators read conservative forces from group 0
@@ -56,6 +56,8 @@ LUBRICATION_RATE = "lubrication_flow_rate"
 # Context parameter of the plugin force that it does not read; flipping it makes OpenMM recompute
 # forces at unchanged positions (after the integrator changed the velocities).
 LUBRICATION_PASS = "lubrication_solve_pass"
+# The force's solve-mode weight alpha (W = alpha / zeta; 1 overdamped, 1 - exp(-dt/tau) inertial).
+LUBRICATION_WEIGHT = "lubrication_weight"
 # Force group and recompute trigger of the wake force (it reads point-force strengths from the
 # velocity array, loaded there by the integrator).
 WAKE_GROUP = 2
@@ -64,6 +66,7 @@ WAKE_PASS = "wake_solve_pass"
 
 FORMS = ("thesis", "shifted")
 WAKE_SIGNS = ("physical", "thesis")
+SOLVERS = ("auto", "force", "integrator")
 
 
 class PluginMissingError(ImportError):
@@ -122,6 +125,13 @@ class Interactions:
         Relative residual of the velocity solve (overdamped and exponential schemes).
     max_iterations : int
         Conjugate-gradient iterations allowed per solve.
+    solver : {"auto", "force", "integrator"}
+        Where the OpenMM engine solves the lubrication-coupled velocities. "force": inside the
+        plugin force (its solve mode: block-Jacobi-preconditioned conjugate gradients in C++, one
+        force evaluation per solve; Reference and CPU only). "integrator": unpreconditioned
+        conjugate gradients written in the CustomIntegrator, one force evaluation per iteration
+        (every platform). "auto" (default): "force" on Reference and CPU where it applies (the
+        exponential scheme needs one relaxation time m / zeta for all subunits), else "integrator".
     """
 
     lubrication: bool = False
@@ -136,8 +146,11 @@ class Interactions:
     wake_same_particle: bool = True
     tolerance: float = 1e-10
     max_iterations: int = 1000
+    solver: str = "auto"
 
     def __post_init__(self):
+        if self.solver not in SOLVERS:
+            raise ValueError(f"interactions solver must be one of {SOLVERS}, got {self.solver!r}")
         for name in ("cutoff", "contact_gap", "contact_floor", "overlap_tolerance", "tolerance"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -164,10 +177,13 @@ class Interactions:
         return self.lubrication or self.wake
 
 
-def lubrication_force(layout, interactions: Interactions, viscosity: float, *, flow=None, periodic: bool = False):
+def lubrication_force(layout, interactions: Interactions, viscosity: float, *, flow=None, periodic: bool = False,
+                      solve: bool = False):
     """The plugin force for the global subunit arrays of :func:`openmm_fibre.species.combine`,
     in force group :data:`LUBRICATION_GROUP`. For a linear ``flow`` it reads velocities relative
-    to that flow (its unit gradient, times the Context parameter :data:`LUBRICATION_RATE`)."""
+    to that flow (its unit gradient, times the Context parameter :data:`LUBRICATION_RATE`).
+    ``solve``: the force's solve mode (Reference and CPU), to the interactions' tolerance and
+    iteration limit."""
     P = plugin()
     # The plugin's "contact gap" is the gap below which its resistance is held: our floor.
     f = P.FibreLubricationForce(float(viscosity), float(interactions.cutoff), float(interactions.contact_floor))
@@ -177,6 +193,9 @@ def lubrication_force(layout, interactions: Interactions, viscosity: float, *, f
         f.addParticle(int(body), float(a))
     f.setUsesPeriodicBoundaryConditions(bool(periodic))
     f.setShifted(interactions.form == "shifted")
+    f.setSolve(bool(solve))
+    f.setSolverTolerance(float(interactions.tolerance))
+    f.setSolverMaxIterations(int(interactions.max_iterations))
     f.setForceGroup(LUBRICATION_GROUP)
     f.setName("Lubrication")
     return f

@@ -263,9 +263,12 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     if sim.interactions is not None and sim.interactions.lubrication and sim.engine_name == "openmm":
         # The velocity solve's diagnostics: the most CG iterations one solve took, and how many
         # solves stopped at the iteration limit instead of the tolerance.
-        integ = sim.engine.integrator
-        obsw.set_attr("lubrication_cg_iterations_max", integ.getGlobalVariableByName("lub_iterations_max"))
-        obsw.set_attr("lubrication_cg_unconverged", integ.getGlobalVariableByName("lub_unconverged"))
+        stats = sim.engine.lubrication_statistics()
+        obsw.set_attr("lubrication_solver", stats["solver"])
+        obsw.set_attr("lubrication_cg_iterations_max", stats["iterations_max"])
+        obsw.set_attr("lubrication_cg_unconverged", stats["unconverged"])
+        if "iterations_mean" in stats:
+            obsw.set_attr("lubrication_cg_iterations_mean", stats["iterations_mean"])
     obsw.set_attr("complete", True)
     if plots:
         from .plots import plot_run

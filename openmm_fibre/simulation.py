@@ -28,15 +28,26 @@ PLATFORMS = ("auto", "Reference", "CPU", "OpenCL", "CUDA")
 
 
 def choose_platform(system) -> str:
-    """The platform "auto" stands for: Reference while the System has only bonded forces.
+    """The platform "auto" stands for: Reference while the System has only bonded forces and
+    this package's plugin forces.
 
     On the CPU platform a CustomIntegrator and bonded forces run the same single-threaded
     Reference code with more overhead (docs/PERFORMANCE.md measures it 1.5-2.5x slower below
-    ~3,000 subunits); its own speed is in nonbonded (pair) forces.
+    ~3,000 subunits); its own speed is in OpenMM's nonbonded (pair) forces. The plugin's
+    lubrication and wake forces run the same kernels on both (docs/PERFORMANCE.md, suspension).
     """
-    bonded = (mm.HarmonicBondForce, mm.CustomCompoundBondForce, mm.HarmonicAngleForce, mm.CustomBondForce)
+    bonded = (mm.HarmonicBondForce, mm.CustomCompoundBondForce, mm.HarmonicAngleForce, mm.CustomBondForce,
+              mm.CustomExternalForce)
     forces = [system.getForce(i) for i in range(system.getNumForces())]
-    return "Reference" if all(isinstance(f, bonded) for f in forces) else "CPU"
+    return "Reference" if all(isinstance(f, bonded) or _is_plugin_force(f) for f in forces) else "CPU"
+
+
+def _is_plugin_force(force) -> bool:
+    try:
+        import openmm_fibre_plugin as P
+    except ImportError:
+        return False
+    return bool(P.FibreLubricationForce.isinstance(force) or P.FibreWakeForce.isinstance(force))
 
 
 def _platform(name, precision):
@@ -54,21 +65,45 @@ def _platform(name, precision):
     return platform, props
 
 
+def _lubrication_solver(interactions, engine, platform, scheme, layout, viscosity):
+    """("force" or "integrator", the relaxation time for the exponential scheme or None): where
+    the OpenMM engine solves the lubrication-coupled velocities (see :class:`Interactions`)."""
+    if interactions is None or not interactions.lubrication or engine != "openmm":
+        return "integrator", None
+    choice = interactions.solver
+    tau = None
+    reasons = []
+    if platform in ("OpenCL", "CUDA"):
+        reasons.append(f"the {platform} platform has no solve mode")
+    if scheme == "exponential":
+        taus = np.asarray(layout["mass"], float) / (6 * np.pi * viscosity * np.asarray(layout["radius"], float))
+        if np.ptp(taus) > 1e-12 * taus.max():
+            reasons.append("the exponential scheme's relaxation time m / zeta differs between subunits")
+        tau = float(taus[0])
+    if choice == "integrator" or (choice == "auto" and reasons):
+        return "integrator", None
+    if reasons:
+        raise ValueError("interactions solver 'force' is not available here: " + "; ".join(reasons))
+    return "force", tau
+
+
 class OpenMMEngine:
     """The OpenMM engine: a Context with a Stokes CustomIntegrator."""
 
     name = "openmm"
 
     def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None, interactions=None,
-                 cell=None):
+                 cell=None, lubrication_solver="integrator", relax_tau=None):
         radii = psys.layout["radius"]
         if scheme in ("overdamped", "heun"):
             self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii,
                                                          scheme="euler" if scheme == "overdamped" else "heun",
-                                                         interactions=interactions)
+                                                         interactions=interactions,
+                                                         lubrication_solver=lubrication_solver)
         else:
             self.integrator = InertialStokesIntegrator(dt, flow, viscosity, radii, scheme=scheme,
-                                                       interactions=interactions)
+                                                       interactions=interactions,
+                                                       lubrication_solver=lubrication_solver, relax_tau=relax_tau)
         if cell is not None:
             self.integrator.add_relative_velocity()
         if platform == "auto":
@@ -124,6 +159,25 @@ class OpenMMEngine:
             if self.strain > 0:
                 v = w + self.rate * x @ self._unit_gradient.T
         return x, v
+
+    def lubrication_statistics(self):
+        """Velocity-solve diagnostics: ``iterations_max`` (the most CG iterations one solve took),
+        ``unconverged`` (solves stopped at the iteration limit) and, with the force's solver,
+        ``solves`` and ``iterations_mean``; None without lubrication."""
+        if self.integrator.lubrication_solver is None:
+            return None
+        if self.integrator.lubrication_solver == "integrator":
+            return {"solver": "integrator",
+                    "iterations_max": self.integrator.getGlobalVariableByName("lub_iterations_max"),
+                    "unconverged": self.integrator.getGlobalVariableByName("lub_unconverged")}
+        from .interactions import plugin
+
+        system = self.context.getSystem()
+        force = next(plugin().FibreLubricationForce.cast(system.getForce(k)) for k in range(system.getNumForces())
+                     if plugin().FibreLubricationForce.isinstance(system.getForce(k)))
+        stat = [force.getSolverStatistic(self.context, k) for k in range(5)]
+        return {"solver": "force", "solves": stat[0], "iterations_mean": stat[1] / stat[0] if stat[0] else 0.0,
+                "iterations_max": stat[2], "unconverged": stat[3], "residual_max": stat[4]}
 
     def forces(self):
         s = self.context.getState(getForces=True)
@@ -249,6 +303,7 @@ class FibreSimulation:
         if cell is not None:
             _check_cell(cell, flow, self.particles, self.interactions)
         self.psys = build_system(self.particles, cell)
+        solver, relax_tau = _lubrication_solver(self.interactions, engine, platform, scheme, self.layout, viscosity)
         if self.interactions is not None and engine == "openmm":
             system = self.psys.system
             if not any(system.getForce(k).getForceGroup() == 0 for k in range(system.getNumForces())):
@@ -258,12 +313,12 @@ class FibreSimulation:
                 system.addForce(empty)
             if self.interactions.lubrication:
                 system.addForce(lubrication_force(self.layout, self.interactions, viscosity, flow=flow,
-                                                  periodic=cell is not None))
+                                                  periodic=cell is not None, solve=solver == "force"))
             if self.interactions.wake:
                 system.addForce(wake_force(self.layout, self.interactions, viscosity, periodic=cell is not None))
         if engine == "openmm":
             self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision, self.interactions,
-                                       cell)
+                                       cell, lubrication_solver=solver, relax_tau=relax_tau)
         else:
             self.engine = _ReferenceAdapter(self.psys.layout, flow, viscosity, dt, scheme, self.interactions, cell)
 

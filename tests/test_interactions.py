@@ -490,3 +490,136 @@ def test_engines_agree_with_wake_and_lubrication_in_a_sheared_cell(platform):
     alone.run_to(1.0)
     assert np.abs(runs[0] - alone.state()[0]).max() > 0.05          # the interactions did something
     assert np.abs(runs[0] - runs[1]).max() < 1e-8
+
+
+# -- the force's own velocity solve (Reference and CPU) --------------------------------------
+def _solve_context(x, b, bodies, platform, cell=None, shear=0.0, rate=None, alpha=1.0, max_iterations=1000):
+    n = len(x)
+    layout = {"particle_of": np.asarray(bodies), "radius": np.ones(n)}
+    # A tight tolerance: the solution's error is about the residual's times the condition number
+    # (~1e4 with resistances held at gaps of 1e-4).
+    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, contact_floor=1e-4, tolerance=1e-12,
+                         max_iterations=max_iterations)
+    system = mm.System()
+    for _ in range(n):
+        system.addParticle(1.0)
+    if cell is not None:
+        system.setDefaultPeriodicBoxVectors(*(mm.Vec3(*r) for r in cell.box_vectors(shear)))
+    system.addForce(lubrication_force(layout, inter, ETA, flow=SimpleShear() if rate is not None else None,
+                                      periodic=cell is not None, solve=True))
+    system = mm.XmlSerializer.deserialize(mm.XmlSerializer.serialize(system))
+    ctx = mm.Context(system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName(platform))
+    ctx.setPositions(x)
+    ctx.setVelocities(b)
+    ctx.setParameter("lubrication_weight", alpha)
+    if rate is not None:
+        ctx.setParameter("lubrication_flow_rate", rate)
+    return ctx, inter
+
+
+@pytest.mark.parametrize("platform", ["Reference", "CPU"])
+@pytest.mark.parametrize("periodic,alpha", [(True, 1.0), (True, 0.3), (False, 1.0)])
+def test_the_force_solve_returns_the_lubrication_force_of_the_direct_solution(platform, periodic, alpha):
+    """Solve mode against scipy's sparse direct solve of (D + L) w = D b + g (D = zeta / alpha),
+    assembled independently by lubrication_matrix: the force must be D (w - b)."""
+    from scipy.sparse import diags
+    from scipy.sparse.linalg import spsolve
+
+    cell, x, b, bodies = _random_dense()
+    shear, rate = (0.37, -0.8) if periodic else (0.0, None)
+    if not periodic:
+        cell = None
+    ctx, inter = _solve_context(x, b, bodies, platform, cell, shear, rate, alpha)
+    G = None if rate is None else rate * SimpleShear().unit_gradient
+    L, g = lubrication_matrix(x, bodies, np.ones(len(x)), ETA, inter, cell, shear, G)
+    assert L.nnz > 100
+    if G is not None:   # lubrication_matrix is F = -L v + g in absolute velocities v = w + G x
+        g = g - L @ (x @ G.T).ravel()
+    D = 6 * np.pi * ETA / alpha
+    w = spsolve((diags(np.full(3 * len(x), D)) + L).tocsc(), D * b.ravel() + g).reshape(-1, 3)
+    expected = D * (w - b)
+    F = _forces(ctx)
+    assert np.abs(F - expected).max() < 1e-7 * np.abs(expected).max()
+    system = ctx.getSystem()
+    force = next(system.getForce(k) for k in range(system.getNumForces()))
+    from openmm_fibre.interactions import plugin
+
+    force = plugin().FibreLubricationForce.cast(force)
+    assert force.getSolve() and force.getSolverTolerance() == 1e-12       # survived the XML round trip
+    assert force.getSolverStatistic(ctx, 0) == 1 and force.getSolverStatistic(ctx, 3) == 0
+    assert force.getSolverStatistic(ctx, 4) < 1e-12
+
+
+@pytest.mark.parametrize("edges", [(5.2, 5.2, 5.2), (5.2, 6.0, 9.5), (7.6, 5.1, 5.3)])
+def test_the_pair_search_finds_every_pair_in_boxes_of_one_and_two_cells(edges):
+    """The kernel's own cell list (one or two cells along a box vector, a tilted box) against the
+    NumPy pair search: the product-mode force equals lubrication_matrix's everywhere."""
+    rng = np.random.default_rng(11)
+    cell = PeriodicCell(edges)
+    n = 60
+    x = rng.uniform(0, 1, (n, 3)) * cell.edges
+    w = rng.normal(size=(n, 3))
+    bodies = np.arange(n) // 2
+    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, contact_floor=0.01)
+    for shear in (0.0, 0.45):
+        L, g = lubrication_matrix(x, bodies, np.ones(n), ETA, inter, cell, shear, 0.0 * SimpleShear().unit_gradient)
+        expected = -(L @ w.ravel()).reshape(-1, 3)
+        assert L.nnz > 20
+        ctx, _ = _plugin_context(x, w, bodies, "Reference", None, cell, shear)
+        assert np.abs(_forces(ctx) - expected).max() < 1e-10 * np.abs(expected).max()
+
+
+def _dense_rods(scheme, solver, engine="openmm", platform="Reference", masses=None, max_iterations=1000):
+    rod = builders.chain(n=4, E=2000, bending_E=2000)
+    cell = PeriodicCell((13.0, 13.0, 13.0))
+    parts = random_suspension(rod, cell.size, count=20, seed=3, margin=0.05)
+    if masses is not None:
+        parts = [p.with_mass(m) for p, m in zip(parts, masses)]
+    elif scheme == "exponential":
+        parts = [p.with_mass(0.05) for p in parts]
+    inter = Interactions(lubrication=True, cutoff=2.0, solver=solver, max_iterations=max_iterations)
+    kw = {"platform": platform} if engine == "openmm" else {}
+    sim = FibreSimulation(parts, SimpleShear(), 1.0, 1e-3, scheme, engine=engine, interactions=inter, cell=cell, **kw)
+    return sim
+
+
+@pytest.mark.parametrize("scheme", ["overdamped", "heun", "exponential"])
+def test_the_force_and_integrator_solvers_and_the_numpy_engine_give_the_same_dynamics(scheme):
+    """20 four-subunit rods packed with L_lub = 2a (every rod in lubrication range of others): the
+    force's solve, the integrator's CG and the NumPy engine's direct solve step alike."""
+    runs = {}
+    for key, engine, platform, solver in [("force", "openmm", "Reference", "force"),
+                                          ("force_cpu", "openmm", "CPU", "force"),
+                                          ("integrator", "openmm", "Reference", "integrator"),
+                                          ("numpy", "reference", None, "auto")]:
+        sim = _dense_rods(scheme, solver, engine, platform)
+        x0 = sim.state()[0]
+        sim.step(40)
+        runs[key] = sim.state()[0]
+        if key == "force":
+            stats = sim.engine.lubrication_statistics()
+            assert stats["solver"] == "force" and stats["unconverged"] == 0
+            assert stats["solves"] == 40 * (2 if scheme == "heun" else 1)      # one per velocity evaluation
+            assert stats["iterations_max"] > 3                  # the pairs really coupled the velocities
+    assert np.abs(runs["numpy"] - x0).max() > 1e-3
+    for key in ("force", "force_cpu", "integrator"):
+        assert np.abs(runs[key] - runs["numpy"]).max() < 1e-9, key
+
+
+def test_the_force_solver_reports_solves_stopped_at_the_iteration_limit():
+    sim = _dense_rods("overdamped", "force", max_iterations=1)
+    sim.step(3)
+    stats = sim.engine.lubrication_statistics()
+    assert stats["unconverged"] == 3 and stats["iterations_max"] == 1 and stats["residual_max"] > 1e-6
+
+
+def test_the_force_solver_is_refused_where_it_cannot_run():
+    with pytest.raises(ValueError, match="relaxation time"):
+        _dense_rods("exponential", "force", masses=[0.05] * 19 + [0.1])
+    assert _dense_rods("exponential", "auto", masses=[0.05] * 19 + [0.1]).engine.lubrication_statistics()["solver"] == "integrator"
+    assert _dense_rods("overdamped", "auto").engine.lubrication_statistics()["solver"] == "force"
+    if "OpenCL" in PLATFORMS:
+        with pytest.raises(ValueError, match="OpenCL platform has no solve mode"):
+            _dense_rods("overdamped", "force", platform="OpenCL")
+    with pytest.raises(ValueError, match="solver"):
+        Interactions(lubrication=True, solver="magic")

@@ -18,6 +18,8 @@ public:
     virtual void initialize(const OpenMM::System& system, const FibreLubricationForce& force) = 0;
     // Adds the lubrication forces for the current positions and velocities; returns 0 (no energy).
     virtual double execute(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy) = 0;
+    // FibreLubricationForce::getSolverStatistic (kernels without solve mode: 0).
+    virtual double getSolverStatistic(int k) const { return 0.0; }
 };
 
 // The kernel each platform implements for FibreWakeForce.

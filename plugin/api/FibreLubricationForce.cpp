@@ -11,7 +11,8 @@ using namespace FibrePlugin;
 using namespace OpenMM;
 
 FibreLubricationForce::FibreLubricationForce(double viscosity, double cutoffGap, double contactGap)
-    : viscosity(viscosity), cutoffGap(cutoffGap), contactGap(contactGap), usePeriodic(false), shifted(false), gradient(9, 0.0) {
+    : viscosity(viscosity), cutoffGap(cutoffGap), contactGap(contactGap), tolerance(1e-10), usePeriodic(false),
+      shifted(false), solve(false), maxIterations(1000), gradient(9, 0.0) {
     if (!(viscosity > 0) || !std::isfinite(viscosity))
         throw OpenMMException("FibreLubricationForce: viscosity must be > 0");
     if (!(contactGap > 0) || !std::isfinite(contactGap))
@@ -51,6 +52,24 @@ void FibreLubricationForce::setFlowGradient(const std::vector<double>& values) {
     gradient = values;
 }
 
+void FibreLubricationForce::setSolverTolerance(double value) {
+    if (!(value > 0 && value < 1))
+        throw OpenMMException("FibreLubricationForce: the solver tolerance must be in (0, 1)");
+    tolerance = value;
+}
+
+void FibreLubricationForce::setSolverMaxIterations(int value) {
+    if (value < 1)
+        throw OpenMMException("FibreLubricationForce: the solver needs at least one iteration");
+    maxIterations = value;
+}
+
+double FibreLubricationForce::getSolverStatistic(Context& context, int k) {
+    if (k < 0 || k > 4)
+        throw OpenMMException("FibreLubricationForce: solver statistic index must be 0..4");
+    return dynamic_cast<FibreLubricationForceImpl&>(getImplInContext(context)).getSolverStatistic(k);
+}
+
 bool FibreLubricationForce::usesFlowGradient() const {
     for (double g : gradient)
         if (g != 0.0)
@@ -84,4 +103,8 @@ double FibreLubricationForceImpl::calcForcesAndEnergy(ContextImpl& context, bool
 
 std::vector<std::string> FibreLubricationForceImpl::getKernelNames() {
     return {CalcFibreLubricationForceKernel::Name()};
+}
+
+double FibreLubricationForceImpl::getSolverStatistic(int k) {
+    return kernel.getAs<CalcFibreLubricationForceKernel>().getSolverStatistic(k);
 }

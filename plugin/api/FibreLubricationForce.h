@@ -15,6 +15,7 @@
 // Lees-Edwards cell this is the sheared image's velocity, whatever the stored coordinates. With
 // G = 0 (the default) the velocities are used as they are.
 
+#include "openmm/Context.h"
 #include "openmm/Force.h"
 #include <string>
 #include <vector>
@@ -47,13 +48,36 @@ public:
     // and needs this force again at the same positions flips it, which makes OpenMM recompute
     // forces (they are cached until positions or parameters change).
     static std::string SolvePass() { return "lubrication_solve_pass"; }
+    // Solve mode (Reference and CPU kernels only). The force then takes the Context velocities as
+    // a free velocity b (relative to the flow when a gradient is set), solves
+    //     (D + L) w = D b + g,   D = 6 pi eta a_i / alpha  (per subunit),
+    // the lubrication-coupled velocity w (L the resistance of the pairs, g the squeeze force of
+    // the imposed linear flow, so that the force on the velocities w is -L w + g), and returns
+    // the lubrication force at that solution, F = D (w - b). An overdamped integrator then takes
+    // v = b + alpha F / (6 pi eta a). alpha is the Context parameter Weight() (default 1; the
+    // inertial exponential scheme sets 1 - exp(-dt / tau)). The solve is conjugate gradients
+    // from w = b, to a residual below the tolerance times |D b + g|, and at most maxIterations
+    // iterations (a 3x3 block-Jacobi preconditioner was measured to need twice the iterations
+    // near contacts: it cannot separate an isolated pair's common and relative modes).
+    void setSolve(bool value) { solve = value; }
+    bool getSolve() const { return solve; }
+    void setSolverTolerance(double value);
+    double getSolverTolerance() const { return tolerance; }
+    void setSolverMaxIterations(int value);
+    int getSolverMaxIterations() const { return maxIterations; }
+    static std::string Weight() { return "lubrication_weight"; }
+    // Counters of the solves done in a Context since it was made (solve mode; zero otherwise):
+    // k = 0 solves, 1 iterations in all, 2 most iterations of one solve, 3 solves that stopped
+    // at maxIterations, 4 largest relative residual at the end of a solve.
+    double getSolverStatistic(OpenMM::Context& context, int k);
     void setUsesPeriodicBoundaryConditions(bool periodic) { usePeriodic = periodic; }
     bool usesPeriodicBoundaryConditions() const override { return usePeriodic; }
 protected:
     OpenMM::ForceImpl* createImpl() const override;
 private:
-    double viscosity, cutoffGap, contactGap;
-    bool usePeriodic, shifted;
+    double viscosity, cutoffGap, contactGap, tolerance;
+    bool usePeriodic, shifted, solve;
+    int maxIterations;
     std::vector<int> bodies;
     std::vector<double> radii;
     std::vector<double> gradient;

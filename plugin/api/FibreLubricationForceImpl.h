@@ -19,9 +19,11 @@ public:
     void updateContextState(OpenMM::ContextImpl& context, bool& forcesInvalid) override {}
     double calcForcesAndEnergy(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy, int groups) override;
     std::map<std::string, double> getDefaultParameters() override {
-        return {{FibreLubricationForce::FlowRate(), 1.0}, {FibreLubricationForce::SolvePass(), 0.0}};
+        return {{FibreLubricationForce::FlowRate(), 1.0}, {FibreLubricationForce::SolvePass(), 0.0},
+                {FibreLubricationForce::Weight(), 1.0}};
     }
     std::vector<std::string> getKernelNames() override;
+    double getSolverStatistic(int k);
 private:
     const FibreLubricationForce& owner;
     OpenMM::Kernel kernel;

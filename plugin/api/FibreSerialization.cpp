@@ -43,6 +43,9 @@ public:
         node.setDoubleProperty("contactGap", force.getContactGap());
         node.setBoolProperty("periodic", force.usesPeriodicBoundaryConditions());
         node.setBoolProperty("shifted", force.getShifted());
+        node.setBoolProperty("solve", force.getSolve());
+        node.setDoubleProperty("solverTolerance", force.getSolverTolerance());
+        node.setIntProperty("solverMaxIterations", force.getSolverMaxIterations());
         SerializationNode& gradient = node.createChildNode("FlowGradient");
         for (int k = 0; k < 9; k++)
             gradient.setDoubleProperty("g" + std::to_string(k), force.getFlowGradient()[k]);
@@ -57,6 +60,9 @@ public:
         force->setName(node.getStringProperty("name", "FibreLubricationForce"));
         force->setUsesPeriodicBoundaryConditions(node.getBoolProperty("periodic", false));
         force->setShifted(node.getBoolProperty("shifted", false));
+        force->setSolve(node.getBoolProperty("solve", false));
+        force->setSolverTolerance(node.getDoubleProperty("solverTolerance", 1e-10));
+        force->setSolverMaxIterations(node.getIntProperty("solverMaxIterations", 1000));
         std::vector<double> gradient(9);
         for (int k = 0; k < 9; k++)
             gradient[k] = node.getChildNode("FlowGradient").getDoubleProperty("g" + std::to_string(k));

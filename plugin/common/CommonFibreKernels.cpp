@@ -77,6 +77,9 @@ public:
     CommonCalcFibreLubricationForceKernel(std::string name, const Platform& platform, ComputeContext& cc)
         : CalcFibreLubricationForceKernel(name, platform), cc(cc) {}
     void initialize(const System& system, const FibreLubricationForce& force) override {
+        if (force.getSolve())
+            throw OpenMMException("FibreLubricationForce: solve mode runs on the Reference and CPU platforms only; "
+                                  "on OpenCL/CUDA the integrator solves with the force's matrix-vector product");
         ContextSelector selector(cc);
         uploadBodyRadius(cc, force, bodyRadius, "fibreBodyRadius");
         double cutoff = force.getMaxInteractionDistance();

@@ -34,6 +34,13 @@ public:
     void setShifted(bool value);
     bool getShifted() const;
     bool usesFlowGradient() const;
+    void setSolve(bool value);
+    bool getSolve() const;
+    void setSolverTolerance(double value);
+    double getSolverTolerance() const;
+    void setSolverMaxIterations(int value);
+    int getSolverMaxIterations() const;
+    double getSolverStatistic(OpenMM::Context& context, int k);
     void setUsesPeriodicBoundaryConditions(bool periodic);
     bool usesPeriodicBoundaryConditions() const;
 

@@ -5,12 +5,10 @@
 #include "openmm/internal/ContextImpl.h"
 #include "openmm/reference/ReferencePlatform.h"
 #include "openmm/reference/ReferenceForce.h"
-#include "openmm/reference/ReferenceNeighborList.h"
 #include "openmm/KernelFactory.h"
 #include "openmm/internal/windowsExport.h"
 #include <algorithm>
 #include <cmath>
-#include <set>
 #include <vector>
 
 using namespace FibrePlugin;
@@ -36,7 +34,12 @@ public:
         periodic = force.usesPeriodicBoundaryConditions();
         gradient = force.getFlowGradient();
         useGradient = force.usesFlowGradient();
-        noExclusions.resize(n);
+        solve = force.getSolve();
+        tolerance = force.getSolverTolerance();
+        maxIterations = force.getSolverMaxIterations();
+        zeta.resize(n);
+        for (int i = 0; i < n; i++)
+            zeta[i] = 6 * M_PI * force.getViscosity() * radii[i];
         if (periodic) {
             Vec3 a, b, c;
             system.getDefaultPeriodicBoxVectors(a, b, c);
@@ -62,14 +65,18 @@ public:
         for (int k = 0; !moved && periodic && k < 3; k++)
             moved = (box[k] != cachedBox[k]);
         if (moved) {
-            computeNeighborListVoxelHash(pairs, (int) x.size(), x, noExclusions, box, periodic, maxDistance, 0.0, false);
+            findPairs(x, box);
             cachedPositions = x;
             if (periodic)
                 for (int k = 0; k < 3; k++)
                     cachedBox[k] = box[k];
         }
+        // The interacting pairs: F_i = -c u (u . (v_i - v_j')), u = (r_j - r_i) / r, and v_j' the
+        // velocity of the image of j at r_i + d when the velocities are relative to the flow (see
+        // the force's header): v_i - v_j' = v_i - v_j - rate G d.
+        active.clear();
         double delta[ReferenceForce::LastDeltaRIndex];
-        for (const AtomPair& p : pairs) {
+        for (const std::pair<int, int>& p : pairs) {
             int i = p.first, j = p.second;
             if (bodies[i] == bodies[j])
                 continue;
@@ -82,27 +89,224 @@ public:
             if (gap > cutoffGap)
                 continue;
             double a = 2 * radii[i] * radii[j] / (radii[i] + radii[j]);
-            double c = prefactor * a * a * (1 / std::max(gap, contactGap) - shift);
+            Pair q;
+            q.i = i;
+            q.j = j;
+            q.c = prefactor * a * a * (1 / std::max(gap, contactGap) - shift);
             Vec3 d(delta[ReferenceForce::XIndex], delta[ReferenceForce::YIndex], delta[ReferenceForce::ZIndex]); // r_j - r_i
-            // F_i = -c n (n . (v_i - v_j')) with n = -d / r; v_j' the velocity of the image of j
-            // at r_i + d when the velocities are relative to the flow (see the force's header).
-            Vec3 dv = v[i] - v[j];
-            if (useGradient)
-                dv -= Vec3(gradient[0] * d[0] + gradient[1] * d[1] + gradient[2] * d[2],
-                           gradient[3] * d[0] + gradient[4] * d[1] + gradient[5] * d[2],
-                           gradient[6] * d[0] + gradient[7] * d[1] + gradient[8] * d[2]) * rate;
-            double s = c * d.dot(dv) / (r * r);
-            f[i] -= d * s;
-            f[j] += d * s;
+            q.u = d / r;
+            q.affine = 0;
+            if (useGradient) {
+                Vec3 gd(gradient[0] * d[0] + gradient[1] * d[1] + gradient[2] * d[2],
+                        gradient[3] * d[0] + gradient[4] * d[1] + gradient[5] * d[2],
+                        gradient[6] * d[0] + gradient[7] * d[1] + gradient[8] * d[2]);
+                q.affine = rate * q.u.dot(gd);
+            }
+            active.push_back(q);
         }
+        if (solve)
+            solveVelocities(context, v, f);
+        else
+            for (const Pair& q : active) {
+                double s = q.c * (q.u.dot(v[q.i] - v[q.j]) - q.affine);
+                f[q.i] -= q.u * s;
+                f[q.j] += q.u * s;
+            }
         return 0.0;
     }
+    double getSolverStatistic(int k) const override {
+        return statistics[k];
+    }
 private:
+    struct Pair {
+        int i, j;
+        double c, affine;   // resistance; u . (rate G d), the imposed flow's squeeze velocity
+        Vec3 u;
+    };
+    // Candidate pairs (i < j) of different bodies with centres closer than maxDistance (the
+    // minimum image in a periodic, possibly triclinic, box in OpenMM's reduced form): a cell list
+    // in fractional coordinates, n_k cells along box vector k with n_k = floor(w_k / maxDistance),
+    // w_k the box's width across the faces spanned by the other two vectors, so that the
+    // neighbouring cells (+-1 along each vector) hold every partner. OpenMM's voxel-hash list
+    // measured ~4 ms per call for 736 subunits; this one takes a few tenths of that.
+    void findPairs(const std::vector<Vec3>& x, const Vec3* box) {
+        int n = (int) x.size();
+        pairs.clear();
+        double cutoff2 = maxDistance * maxDistance;
+        std::vector<Vec3> frac(n);
+        int cells[3];
+        if (periodic) {
+            const Vec3 &a = box[0], &b = box[1], &c = box[2];
+            double volume = a[0] * b[1] * c[2];
+            Vec3 bc = b.cross(c), ca = c.cross(a), ab = a.cross(b);
+            double width[3] = {volume / std::sqrt(bc.dot(bc)), volume / std::sqrt(ca.dot(ca)), volume / std::sqrt(ab.dot(ab))};
+            for (int k = 0; k < 3; k++)
+                cells[k] = std::max(1, (int) std::floor(width[k] / maxDistance));
+            for (int i = 0; i < n; i++) {
+                double sc = x[i][2] / c[2];
+                double sb = (x[i][1] - sc * c[1]) / b[1];
+                double sa = (x[i][0] - sb * b[0] - sc * c[0]) / a[0];
+                frac[i] = Vec3(sa - std::floor(sa), sb - std::floor(sb), sc - std::floor(sc));
+            }
+        }
+        else {
+            Vec3 lo = x[0], hi = x[0];
+            for (int i = 1; i < n; i++)
+                for (int k = 0; k < 3; k++) {
+                    lo[k] = std::min(lo[k], x[i][k]);
+                    hi[k] = std::max(hi[k], x[i][k]);
+                }
+            for (int k = 0; k < 3; k++)
+                cells[k] = std::max(1, (int) std::min(1e6, std::floor((hi[k] - lo[k]) / maxDistance)));
+            for (int i = 0; i < n; i++)
+                for (int k = 0; k < 3; k++)
+                    frac[i][k] = hi[k] > lo[k] ? (x[i][k] - lo[k]) / (hi[k] - lo[k]) * (1 - 1e-12) : 0.0;
+        }
+        // Fewer, larger cells stay correct: keep the grid to about eight cells per subunit.
+        int cap = std::max(1, (int) std::cbrt(8.0 * n) + 1);
+        for (int k = 0; k < 3; k++)
+            cells[k] = std::min(cells[k], cap);
+        int total = cells[0] * cells[1] * cells[2];
+        cellOf.resize(n);
+        cellStart.assign(total + 1, 0);
+        for (int i = 0; i < n; i++) {
+            int id[3];
+            for (int k = 0; k < 3; k++)
+                id[k] = std::max(0, std::min(cells[k] - 1, (int) (frac[i][k] * cells[k])));
+            cellOf[i] = (id[0] * cells[1] + id[1]) * cells[2] + id[2];
+            cellStart[cellOf[i] + 1]++;
+        }
+        for (int k = 0; k < total; k++)
+            cellStart[k + 1] += cellStart[k];
+        cellAtoms.resize(n);
+        std::vector<int> fill(cellStart.begin(), cellStart.end() - 1);
+        for (int i = 0; i < n; i++)
+            cellAtoms[fill[cellOf[i]]++] = i;
+        // The distinct neighbouring cells along each vector: with one or two cells (periodic) the
+        // offsets -1, 0, +1 fall on the same cells.
+        std::vector<int> offsets[3];
+        for (int k = 0; k < 3; k++) {
+            if (periodic && cells[k] == 1)
+                offsets[k] = {0};
+            else if (periodic && cells[k] == 2)
+                offsets[k] = {0, 1};
+            else
+                offsets[k] = {-1, 0, 1};
+        }
+        double delta[ReferenceForce::LastDeltaRIndex];
+        for (int i = 0; i < n; i++) {
+            int c0 = cellOf[i] / (cells[1] * cells[2]), c1 = (cellOf[i] / cells[2]) % cells[1], c2 = cellOf[i] % cells[2];
+            for (int d0 : offsets[0])
+                for (int d1 : offsets[1])
+                    for (int d2 : offsets[2]) {
+                        int e[3] = {c0 + d0, c1 + d1, c2 + d2};
+                        bool outside = false;
+                        for (int k = 0; k < 3; k++) {
+                            if (periodic)
+                                e[k] = (e[k] + cells[k]) % cells[k];
+                            else if (e[k] < 0 || e[k] >= cells[k])
+                                outside = true;
+                        }
+                        if (outside)
+                            continue;
+                        int cell = (e[0] * cells[1] + e[1]) * cells[2] + e[2];
+                        for (int q = cellStart[cell]; q < cellStart[cell + 1]; q++) {
+                            int j = cellAtoms[q];
+                            if (j <= i || bodies[i] == bodies[j])
+                                continue;
+                            if (periodic)
+                                ReferenceForce::getDeltaRPeriodic(x[i], x[j], box, delta);
+                            else
+                                ReferenceForce::getDeltaR(x[i], x[j], delta);
+                            if (delta[ReferenceForce::R2Index] <= cutoff2)
+                                pairs.emplace_back(i, j);
+                        }
+                    }
+        }
+    }
+    // y = (D + L) w
+    void multiply(const std::vector<Vec3>& w, std::vector<Vec3>& y) const {
+        for (size_t i = 0; i < w.size(); i++)
+            y[i] = w[i] * diagonal[i];
+        for (const Pair& q : active) {
+            Vec3 t = q.u * (q.c * q.u.dot(w[q.i] - w[q.j]));
+            y[q.i] += t;
+            y[q.j] -= t;
+        }
+    }
+    // The solve mode of the force's header: b = v, F = D (w - b) added to f.
+    void solveVelocities(ContextImpl& context, const std::vector<Vec3>& b, std::vector<Vec3>& f) {
+        int n = (int) b.size();
+        double alpha = context.getParameter(FibreLubricationForce::Weight());
+        if (!(alpha > 0 && alpha <= 1))
+            throw OpenMMException("FibreLubricationForce: the weight parameter must be in (0, 1]");
+        statistics[0] += 1;
+        if (active.empty())
+            return;
+        diagonal.resize(n);
+        for (int i = 0; i < n; i++)
+            diagonal[i] = zeta[i] / alpha;
+        // right-hand side D b + g, g_i = sum c u (u . rate G d) (= -g_j)
+        rhs.resize(n);
+        for (int i = 0; i < n; i++)
+            rhs[i] = b[i] * diagonal[i];
+        for (const Pair& q : active) {
+            rhs[q.i] += q.u * (q.c * q.affine);
+            rhs[q.j] -= q.u * (q.c * q.affine);
+        }
+        // conjugate gradients from w = b
+        w = b;
+        res.resize(n);
+        p.resize(n);
+        ap.resize(n);
+        multiply(w, ap);
+        double bb = 0, rr = 0;
+        for (int i = 0; i < n; i++) {
+            res[i] = rhs[i] - ap[i];
+            bb += rhs[i].dot(rhs[i]);
+            rr += res[i].dot(res[i]);
+        }
+        p = res;
+        double limit = tolerance * tolerance * bb;
+        int iterations = 0;
+        while (rr > limit && iterations < maxIterations) {
+            multiply(p, ap);
+            double pap = 0;
+            for (int i = 0; i < n; i++)
+                pap += p[i].dot(ap[i]);
+            if (!(pap > 0))
+                break;
+            double step = rr / pap, rrNew = 0;
+            for (int i = 0; i < n; i++) {
+                w[i] += p[i] * step;
+                res[i] -= ap[i] * step;
+                rrNew += res[i].dot(res[i]);
+            }
+            for (int i = 0; i < n; i++)
+                p[i] = res[i] + p[i] * (rrNew / rr);
+            rr = rrNew;
+            iterations++;
+        }
+        statistics[1] += iterations;
+        statistics[2] = std::max(statistics[2], (double) iterations);
+        if (rr > limit)
+            statistics[3] += 1;
+        statistics[4] = std::max(statistics[4], bb > 0 ? std::sqrt(rr / bb) : 0.0);
+        for (int i = 0; i < n; i++)
+            f[i] += (w[i] - b[i]) * diagonal[i];
+    }
+    std::vector<Pair> active;
+    std::vector<double> zeta, diagonal;
+    std::vector<Vec3> rhs, w, res, p, ap;
+    double statistics[5] = {0, 0, 0, 0, 0};
+    bool solve;
+    double tolerance;
+    int maxIterations;
     std::vector<int> bodies;
     std::vector<double> radii, gradient;
     bool useGradient;
-    std::vector<std::set<int> > noExclusions;
-    NeighborList pairs;
+    std::vector<std::pair<int, int> > pairs;
+    std::vector<int> cellOf, cellStart, cellAtoms;
     std::vector<Vec3> cachedPositions;
     Vec3 cachedBox[3];
     double prefactor, cutoffGap, contactGap, maxDistance, shift;
