@@ -116,8 +116,11 @@ def run_job(job):
     if job.get("tilt"):
         parts = [tilted(p, job["tilt"]) for p in parts]
     eta = job.get("viscosity", sc.viscosity)
-    sim = FibreSimulation(parts, sc.flow, eta, job["dt"], job["scheme"], engine="openmm",
-                          platform="Reference")
+    if job.get("exact"):  # the NumPy engine in the analytic Couette flow: no mesh, no spline, no OpenMM
+        sim = FibreSimulation(parts, ExactCouetteFlow(sc.flow), eta, job["dt"], job["scheme"], engine="reference")
+    else:
+        sim = FibreSimulation(parts, sc.flow, eta, job["dt"], job["scheme"], engine="openmm",
+                              platform="Reference")
     off = sim.layout["offsets"]
     far = [int(np.argmax(np.linalg.norm(p.positions - p.positions[0], axis=1))) for p in parts]
     n = int(round(job["strain"] / SAMPLE))
@@ -247,8 +250,17 @@ def make_jobs(cap, m_low, dt_low):
     for f in (1, 0.5, 0.25):  # the low-Re inertial innermost rod at dt_low, dt_low / 2, dt_low / 4
         jobs.append(dict(name=f"thesis_low_inner_dt{f:g}", scenario=SC_RIGID, scheme="exponential", dt=dt_low * f,
                          mass=m_low, rods=[0], strain=check))
-    for j in jobs:  # cost ~ steps x subunits x force evaluations per step
-        j["cost"] = j["strain"] / j["dt"] * 84 * len(j["rods"]) * (2 if j["scheme"] == "heun" else 1)
+    # The innermost creeping rods again on the NumPy engine in the exact analytic flow (and the
+    # flexible one at half the step): separates the model's own migration from field and integrator error.
+    jobs += [dict(name="rigid_low_exact", scenario=SC_RIGID, scheme=lo.scheme, dt=lo.dt, rods=[0],
+                  strain=strain("rigid_low"), exact=True),
+             dict(name="flexible_low_exact", scenario=SC_FLEX, scheme=fl.scheme, dt=fl.dt, rods=[0],
+                  strain=strain("flexible_low"), exact=True),
+             dict(name="flexible_low_exact_dt2", scenario=SC_FLEX, scheme=fl.scheme, dt=fl.dt / 2, rods=[0],
+                  strain=strain("flexible_low"), exact=True)]
+    for j in jobs:  # cost ~ steps x subunits x force evaluations per step (NumPy: ~3x OpenMM Reference)
+        j["cost"] = (j["strain"] / j["dt"] * 84 * len(j["rods"]) * (2 if j["scheme"] == "heun" else 1)
+                     * (3 if j.get("exact") else 1))
     return sorted(jobs, key=lambda j: -j["cost"])
 
 
@@ -290,6 +302,26 @@ class Couette:
         s = solve_ivp(lambda t, r: self.drift_rate(r, tau), (0.0, float(strain[-1])), [r0], t_eval=strain,
                       rtol=1e-10, atol=1e-12)
         return s.y[0]
+
+
+class ExactCouetteFlow:
+    """The analytic Couette flow of a field's metadata as a flow for the NumPy engine, in particle
+    units like :class:`FieldFlow` (velocity = rate * unit_velocity, rate the field flow's)."""
+
+    def __init__(self, flow):
+        md = flow.field.metadata
+        self.ri, self.ro, self.omega = float(md["r_inner"]), float(md["r_outer"]), float(md.get("omega", 1.0))
+        self.scale, self.rate = flow.scale, flow.rate
+        self._unit = flow.scale / flow.field.reference_rate  # FE velocity -> unit velocity, as the field's
+
+    def unit_velocity(self, x):
+        x = np.asarray(x, float)
+        r = np.hypot(x[..., 0], x[..., 1])
+        v = self.omega * self.ri**2 * (self.ro**2 / (r / self.scale) - r / self.scale) / (self.ro**2 - self.ri**2)
+        out = np.zeros(x.shape)
+        out[..., 0] = -self._unit * v * x[..., 1] / r
+        out[..., 1] = self._unit * v * x[..., 0] / r
+        return out
 
 
 def point_scheme_error(cou, tau, dt, strain, r0):
@@ -654,6 +686,34 @@ def _join(vals, fmt):
     return ", ".join(fmt.format(v) for v in vals)
 
 
+def exact_flow_lines(ex):
+    """The innermost creeping rods rerun on the NumPy engine in the analytic Couette flow."""
+    if not ex:
+        return []
+    L = ["**Is the migration the model's own?** The innermost rod (rod 1) of the creeping series again, alone, on the "
+         "NumPy engine (`openmm_fibre.reference`) in the analytic Couette flow v_theta(r) (`ExactCouetteFlow` in the "
+         "script: no mesh, no spline, no OpenMM), same scheme:", "",
+         "| rod 1 of | dt | strain | drift vs r_0, exact flow (NumPy) | drift vs r_0, FE field (OpenMM) | "
+         "max abs COM radius difference / r_0 | min end-to-end / rest |", "|---|---|---|---|---|---|---|"]
+    for name, e in ex.items():
+        L.append(f"| {e['series']} | {e['dt']:g} | {e['strain']:g} | {e['drift_percent']:+.3f} % | "
+                 f"{e['field_drift_percent']:+.3f} % | {e['max_abs_com_difference_rel']:.1e} | {e['end_to_end_min_rel']:.2f} |")
+    same = [e["max_abs_com_difference_rel"] for n, e in ex.items() if not n.endswith("_dt2")]
+    diffs = max(same) if same else np.nan
+    dstep = (abs(ex["flexible_low_exact_dt2"]["drift_percent"] - ex["flexible_low_exact"]["drift_percent"])
+             if {"flexible_low_exact", "flexible_low_exact_dt2"} <= set(ex) else np.nan)
+    L += ["", f"At the same step the two engines, one in the FE field and one in the exact flow, follow the same COM "
+          f"radius to {diffs:.1e} of r_0 over the whole run; halving the step changes the flexible rod's drift by "
+          f"{dstep:.3f} percentage points."]
+    if diffs < 1e-3 and dstep < 0.1:
+        L[-1] += (" The drift of these rods is therefore what the thesis's equations (free-draining Stokes drag on "
+                  "each subunit, elastic spaceframe bonds, no torque law) give in this flow at their moduli, not an "
+                  "error of the field, its tabulation or the time step. Where it exceeds 1 %, the thesis's 'no drift' "
+                  "is not reproduced by its own model; the perfectly rigid rods (exact rigid-body integration, "
+                  "above) keep their radius within 1 %.")
+    return L + [""]
+
+
 def report(out, md, command):
     s = out["series"]
     eta, eta5 = out["viscosity"], out["eta_fold"]
@@ -892,6 +952,7 @@ def report(out, md, command):
           "vorticity). End-to-end distance down to "
           + _join([r["end_to_end_min_rel"] for r in fx["rods"]], "{:.2f}") + " of the rest length"
           + (", so neither tumbling nor an axis is well defined once folded |" if fold_f < 0.5 else " |"), ""]
+    L += exact_flow_lines(out.get("exact_flow", {}))
 
     # ---- high
     W_h = Wof("high")
@@ -1212,6 +1273,22 @@ def main(argv=None):
     for d in out["series"]["thesis_low"]["rods"]:
         th = cou.integrate(d["r0"], out["series"]["thesis_low"]["tau"], s1000)
         d["theory_drift_percent_1000"] = 100.0 * (float(th[s1000 >= 900.0 - 1e-9].mean()) / d["r0"] - 1.0)
+    # the innermost rods in the exact flow on the NumPy engine, against the OpenMM field series' rod 1
+    out["exact_flow"] = {}
+    for name, series in (("rigid_low_exact", "rigid_low"), ("flexible_low_exact", "flexible_low"),
+                         ("flexible_low_exact_dt2", "flexible_low")):
+        if name not in runs or series not in out["series"]:
+            continue
+        ex = summarize(runs[name], cou)[0]
+        rc_ex, _ = radii(runs[name], cou.scale)
+        rc_fe, _ = radii(runs[series], cou.scale)
+        n = min(len(rc_ex), len(rc_fe))
+        out["exact_flow"][name] = {"series": series, "dt": runs[name]["dt"], "strain": float(runs[name]["strain"][n - 1]),
+                                   "drift_percent": ex["drift_percent"],
+                                   "field_drift_percent": out["series"][series]["rods"][0]["drift_percent"],
+                                   "max_abs_com_difference_rel": float(np.abs(rc_ex[:n, 0] - rc_fe[:n, 0]).max()
+                                                                       / rc_fe[0, 0]),
+                                   "end_to_end_min_rel": ex["end_to_end_min_rel"]}
     for name, r in runs.items():
         out["jobs"][name] = {"wall": r["wall"], "steps": r["steps"], "dt": r["dt"],
                              "strain": float(np.max(r["strain"]))}
