@@ -269,6 +269,9 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         obsw.set_attr("lubrication_cg_unconverged", stats["unconverged"])
         if "iterations_mean" in stats:
             obsw.set_attr("lubrication_cg_iterations_mean", stats["iterations_mean"])
+    # This invocation's own cost (a resumed run: the part run now).
+    obsw.set_attr("wall_seconds", wall)
+    obsw.set_attr("steps_per_second", steps_run / wall if wall > 0 else 0.0)
     obsw.set_attr("complete", True)
     if plots:
         from .plots import plot_run

@@ -449,7 +449,9 @@ def _interactions(top: "_Table", src: str):
     form = t.take("lubrication_form", str, defaults.form, choices=FORMS)
     tolerance = t.take("solver_tolerance", float, defaults.tolerance, lo=0, lo_open=True, hi=1e-3)
     max_iterations = t.take("solver_max_iterations", int, defaults.max_iterations, lo=1)
-    from .interactions import WAKE_SIGNS
+    from .interactions import SOLVERS, WAKE_SIGNS
+
+    solver = t.take("solver_method", str, defaults.solver, choices=SOLVERS)
 
     wake = t.take("wake", bool, False)
     wake_sign = t.take("wake_sign", str, defaults.wake_sign, choices=WAKE_SIGNS)
@@ -463,7 +465,8 @@ def _interactions(top: "_Table", src: str):
     return Interactions(lubrication=lubrication, cutoff=cutoff, contact_gap=contact_gap, contact_floor=floor,
                         overlap_tolerance=overlap,
                         form=form, wake=wake, wake_sign=wake_sign, wake_layers=wake_layers,
-                        wake_same_particle=wake_same, tolerance=tolerance, max_iterations=max_iterations)
+                        wake_same_particle=wake_same, tolerance=tolerance, max_iterations=max_iterations,
+                        solver=solver)
 
 
 def _suspension(raw, src: str, base: Path, cell, subunit_mass):

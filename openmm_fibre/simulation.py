@@ -283,8 +283,20 @@ class FibreSimulation:
             limit, k = stable_time_step(self.particles, viscosity, scheme, slowest)
             if waked:
                 # The wake lags a step behind the forces it comes from (stability.wake_factor:
-                # a sufficient bound from each particle's own Oseen couplings).
-                limit *= min(wake_factor(p, interactions.wake_sign) for p in self.particles)
+                # the exact linear limit of each particle with its own wake, or a sufficient bound).
+                factors = [wake_factor(p, interactions.wake_sign, scheme) for p in self.particles]
+                k = int(np.argmin(factors))
+                if factors[k] <= 0:
+                    from .stability import oseen_coupling_range
+
+                    g_min = oseen_coupling_range(self.particles[k])[0]
+                    raise TimeStepError(
+                        f"the Oseen wake makes particle {k} ({self.particles[k].name}) unstable at any time step: between "
+                        f"its nearby subunits the point-force Oseen tensor has a negative mobility (smallest eigenvalue "
+                        f"of zeta Omega {g_min:.3f}, below -1), so one of its modes grows whatever dt. Subunits at "
+                        "centre distances of about 3a or more avoid it (e.g. chain spacing = 3); there is no "
+                        "Rotne-Prager regularisation here")
+                limit *= factors[k]
             self._time_limit = limit / slowest
             if dt > limit:
                 at = "" if slowest == abs(flow.rate) else f" at the slowest flow rate {slowest:.4g}"

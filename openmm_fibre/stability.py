@@ -17,7 +17,8 @@ import scipy.sparse.linalg as spla
 from .reference import _ForceField
 from .species import Species
 
-__all__ = ["max_stiffness_eigenvalue", "scheme_limit", "stable_time_step", "TimeStepError"]
+__all__ = ["max_stiffness_eigenvalue", "scheme_limit", "stable_time_step", "TimeStepError", "wake_factor",
+           "exact_wake_factor", "oseen_coupling_range"]
 
 
 class TimeStepError(ValueError):
@@ -132,18 +133,10 @@ def oseen_coupling_range(species: Species) -> tuple[float, float]:
     """(smallest, largest) eigenvalue of zeta Omega over the particle's own subunits: the wake
     mobility of each mode relative to the free-draining 1/zeta (Omega the Oseen tensor of eq. 5.7
     between distinct subunits; independent of the viscosity)."""
-    x = np.asarray(species.positions, float)
-    n = len(x)
+    n = species.n_subunits
     if n < 2:
         return 0.0, 0.0
-    d = x[:, None, :] - x[None, :, :]
-    r2 = np.einsum("ijk,ijk->ij", d, d)
-    np.fill_diagonal(r2, 1.0)
-    r = np.sqrt(r2)
-    blocks = (np.eye(3)[None, None] + d[..., :, None] * d[..., None, :] / r2[..., None, None]) \
-        * (0.75 * species.radius / r)[..., None, None]            # zeta Omega = 6 pi eta a / (8 pi eta r) (I + r r)
-    blocks[np.arange(n), np.arange(n)] = 0.0
-    Z = blocks.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+    Z = _zeta_oseen(species)
     if 3 * n <= 3000:
         ev = np.linalg.eigvalsh(0.5 * (Z + Z.T))
         return float(ev[0]), float(ev[-1])
@@ -152,19 +145,136 @@ def oseen_coupling_range(species: Species) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def wake_factor(species: Species, sign: str) -> float:
-    """Fraction of the free-draining overdamped limit that stays stable with the wake lagged one
-    step behind the forces it comes from.
+def _zeta_oseen(species: Species) -> np.ndarray:
+    """zeta Omega (3n x 3n) between distinct subunits of one particle: 6 pi eta a / (8 pi eta r) (I + r r / r^2)."""
+    x = np.asarray(species.positions, float)
+    n = len(x)
+    d = x[:, None, :] - x[None, :, :]
+    r2 = np.einsum("ijk,ijk->ij", d, d)
+    np.fill_diagonal(r2, 1.0)
+    r = np.sqrt(r2)
+    blocks = (np.eye(3)[None, None] + d[..., :, None] * d[..., None, :] / r2[..., None, None]) \
+        * (0.75 * species.radius / r)[..., None, None]
+    blocks[np.arange(n), np.arange(n)] = 0.0
+    return blocks.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
 
-    A mode of stiffness k and wake coupling g (an eigenvalue of zeta Omega) steps as
-    x' = x - a x -+ a g x_prev, a = k dt / zeta (Euler; free-draining stable for a < 2). With the
-    physical sign (mobility 1 + g) the Jury conditions give a < 2 / (1 - g) and a < 1 / g, so
-    a < min(2 / (1 + |g_min|), 1 / g_max): a sufficient bound, taken whatever mode is stiffest.
+
+def _hessian(species: Species) -> np.ndarray:
+    """The Hessian of the bond + bending energy at the species' geometry (finite differences of the
+    analytic forces)."""
+    k_bond = 0.5 * np.pi * species.radius * species.E
+    k_angle = np.pi * species.radius**3 / 8.0 * species.bending_E
+    ff = _ForceField(species.n_subunits, species.bonds, species.rest_lengths, k_bond,
+                     species.angles, species.rest_angles, k_angle)
+    x0 = np.array(species.positions, float)
+    scale = float(np.min(species.rest_lengths)) if len(species.rest_lengths) else 1.0
+    h = 1e-6 * scale
+    n = 3 * len(x0)
+    H = np.empty((n, n))
+    for k in range(n):
+        dv = np.zeros(n)
+        dv[k] = h
+        dv = dv.reshape(-1, 3)
+        H[:, k] = (-(ff.forces(x0 + dv) - ff.forces(x0 - dv)) / (2 * h)).reshape(-1)
+    return 0.5 * (H + H.T)
+
+
+# Particles up to this many subunits get the exact linear bound (dense eigenvalues of a 6n x 6n
+# two-step matrix, a few per bisection step); larger ones the sufficient modal bound.
+WAKE_EXACT_MAX_SUBUNITS = 200
+
+
+def _wake_recursion(scheme, dt, A, B):
+    """Two-step matrix of the lagged wake, state (x_n, x_{n-1}): overdamped Euler
+    x' = x - dt A x - dt B x_prev, with A = K / zeta and B = sign Omega K (Omega the Oseen tensor,
+    K the Hessian); Heun with the wake velocity frozen over the step:
+    x' = (I - dt A + dt^2 A^2 / 2) x - dt (I - dt A / 2) B x_prev."""
+    n = len(A)
+    eye = np.eye(n)
+    if scheme == "overdamped":
+        top = np.hstack([eye - dt * A, -dt * B])
+    elif scheme == "heun":
+        top = np.hstack([eye - dt * A + 0.5 * dt * dt * (A @ A), -dt * (eye - 0.5 * dt * A) @ B])
+    else:
+        raise ValueError(f"the lagged wake runs with the overdamped schemes only, not {scheme!r}")
+    return np.vstack([top, np.hstack([eye, np.zeros((n, n))])])
+
+
+def exact_wake_factor(species: Species, sign: str = "physical", scheme: str = "overdamped") -> float:
+    """The lagged wake's stability limit over the free-draining one, exactly for the linearised
+    particle: the largest dt at which the spectral radius of :func:`_wake_recursion` stays 1 (the
+    rigid modes sit at 1; a 1e-9 margin), relative to 2 zeta / lambda_max. For Euler the first
+    crossing is at z = -1, dt = 2 / lambda_max((I - s zeta Omega) K / zeta), checked on the full
+    matrix just below and above it; otherwise (Heun, or when the check fails) bisection. 0 if some
+    mode grows at every step (a negative wake mobility: the thesis's sign, or touching subunits,
+    where the bare Oseen tensor has eigenvalues of zeta Omega below -1)."""
+    key = _species_key(species) + (sign, scheme)
+    if key in _WAKE_CACHE:
+        return _WAKE_CACHE[key]
+    K = _hessian(species)
+    lam = float(np.linalg.eigvalsh(K)[-1])
+    if lam <= 0:
+        return 1.0
+    s = 1.0 if sign == "physical" else -1.0
+    # In units where zeta = 1 (the factor does not depend on the viscosity): A = K, B = s zeta Omega K.
+    A = K
+    B = s * (_zeta_oseen(species) @ K)
+    free = 2.0 / lam
+
+    def stable(dt):
+        return np.abs(np.linalg.eigvals(_wake_recursion(scheme, dt, A, B))).max() <= 1.0 + 1e-9
+
+    result = None
+    if not stable(1e-6 * free):
+        result = 0.0
+    elif stable(free):
+        result = 1.0
+    elif scheme == "overdamped":
+        mu = np.linalg.eigvals(A - B).real.max()
+        candidate = min(free, 2.0 / mu) if mu > 0 else free
+        if stable(candidate * (1 - 1e-6)) and not stable(candidate * (1 + 1e-4)):
+            result = candidate * (1 - 1e-6) / free
+    if result is None:
+        lo, hi = 1e-6 * free, free
+        for _ in range(20):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+        result = lo / free
+    _WAKE_CACHE[key] = result
+    return result
+
+
+_WAKE_CACHE: dict = {}
+
+
+def _species_key(species: Species) -> tuple:
+    return (np.asarray(species.positions, float).tobytes(), np.asarray(species.bonds).tobytes(),
+            np.asarray(species.E, float).tobytes(), np.asarray(species.angles).tobytes(),
+            np.asarray(species.bending_E, float).tobytes(), float(species.radius))
+
+
+def wake_factor(species: Species, sign: str, scheme: str = "overdamped") -> float:
+    """Fraction of the free-draining overdamped limit that stays stable with the wake lagged one
+    step behind the forces it comes from; 0 if no step is stable.
+
+    Physical sign, particles of up to :data:`WAKE_EXACT_MAX_SUBUNITS` subunits: the exact linear
+    limit, :func:`exact_wake_factor` (Euler: 0.71 for the square rods of Table 5.2, whatever their
+    length; Heun: 1). Larger particles, a sufficient modal bound: a mode of stiffness k and wake
+    coupling g (an eigenvalue of zeta Omega) steps as x' = x - a x - a g x_prev, a = k dt / zeta
+    (Euler; free-draining stable for a < 2); the Jury conditions give a < 2 / (1 - g) and a < 1 / g,
+    so a < min(2 / (1 + |g_min|), 1 / g_max), taken whatever mode is stiffest (0.11 for a rod of
+    20 levels, whose stiff modes in fact see g near g_min). g_min < -1 (touching subunits, e.g.
+    chains of 8 or more spheres at spacing 2a) is a negative mobility: 0.
     With the thesis's sign (mobility 1 - g) modes with g < 1 need a < 1 (half the limit), and a
-    mode with g > 1 has a negative mobility: it grows at any time step.
+    mode with g > 1 has a negative mobility: it grows at any time step (returned as 0.5 all the
+    same, so that the thesis's variant can be run and seen to run away).
     """
-    g_min, g_max = oseen_coupling_range(species)
     if sign == "thesis":
         return 0.5
+    if species.n_subunits <= WAKE_EXACT_MAX_SUBUNITS:
+        return min(1.0, exact_wake_factor(species, sign, scheme))
+    g_min, g_max = oseen_coupling_range(species)
+    if g_min <= -1.0:
+        return 0.0
     bound = min(2.0 / (1.0 + max(0.0, -g_min)), 1.0 / g_max if g_max > 0 else np.inf)
     return min(1.0, bound / 2.0)

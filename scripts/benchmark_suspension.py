@@ -21,6 +21,7 @@ Writes the section "suspension" of docs/PERFORMANCE.md (other sections are kept)
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform as pyplatform
 import sys
@@ -43,20 +44,24 @@ from openmm_fibre.stability import stable_time_step, wake_factor  # noqa: E402
 from openmm_fibre.suspension import particle_volume, random_suspension  # noqa: E402
 
 PHI, DT, SECONDS, WARMUP = 0.08, 1e-3, float(os.environ.get("BENCH_SECONDS", 8.0)), 2
-ENGINES = [("reference", None, None), ("openmm", "Reference", None), ("openmm", "CPU", None),
-           ("openmm", "OpenCL", "mixed")]
+# (engine, platform, precision, lubrication solver): "force" is the plugin force's own solve
+# (Reference and CPU), "integrator" the CustomIntegrator's CG over the force (every platform; on
+# Reference it is timed too, beside the force's solve on the same platform).
+ENGINES = [("reference", None, None, "auto"), ("openmm", "Reference", None, "force"),
+           ("openmm", "Reference", None, "integrator"), ("openmm", "CPU", None, "force"),
+           ("openmm", "OpenCL", "mixed", "integrator")]
 
 
-def suspension(n_subunits):
-    chain = builders.chain(n=16, E=5000.0)
+def suspension(n_subunits, spacing=2.0, per_chain=16):
+    chain = builders.chain(n=per_chain, E=5000.0, spacing=spacing)
     count = max(1, round(n_subunits / chain.n_subunits))
     side = (count * particle_volume(chain) / PHI) ** (1 / 3)
     cell = PeriodicCell((side, side, side))
     return random_suspension(chain, cell.size, count=count, seed=1), cell
 
 
-def time_engine(parts, cell, inter, engine, platform, precision, dt):
-    kw = {"engine": engine, "interactions": inter, "cell": cell}
+def time_engine(parts, cell, inter, engine, platform, precision, dt, solver):
+    kw = {"engine": engine, "interactions": dataclasses.replace(inter, solver=solver), "cell": cell}
     if platform:
         kw.update(platform=platform, precision=precision)
     t0 = time.perf_counter()
@@ -88,20 +93,27 @@ def main(argv=None):
         n = sum(p.n_subunits for p in parts)
         cases = [("lubrication", Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3), DT)]
         if size <= 1000:
-            # The lagged wake lowers the stable step (stability.wake_factor).
-            wdt = 0.9 * stable_time_step(parts[:1], 1.0, "overdamped", 1.0)[0] * wake_factor(parts[0], "physical")
-            cases.append(("lubrication + wake (1 layer)",
-                          Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3, wake=True, wake_layers=1), wdt))
-        for label, inter, dt in cases:
+            # With the wake: 8-subunit chains at spacing 3a (at 2a the point-force Oseen tensor between
+            # touching subunits has a negative mobility, unstable at any step; 16 at 3a would not fit
+            # this cell), as many subunits at the same phi; the lagged wake lowers the stable step
+            # (stability.wake_factor).
+            wparts, wcell = suspension(size, spacing=3.0, per_chain=8)
+            wdt = 0.9 * stable_time_step(wparts[:1], 1.0, "overdamped", 1.0)[0] * wake_factor(wparts[0], "physical")
+            cases.append(("lubrication + wake (1 layer), 8-chains at spacing 3a",
+                          Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3, wake=True, wake_layers=1), wdt,
+                          wparts, wcell))
+        for label, inter, dt, *own in cases:
+            cparts, ccell = own if own else (parts, cell)
             base = None
-            for engine, platform, precision in ENGINES:
+            for engine, platform, precision, solver in ENGINES:
                 if platform and platform not in names:
                     continue
-                sps, setup = time_engine(parts, cell, inter, engine, platform, precision, dt)
+                sps, setup = time_engine(cparts, ccell, inter, engine, platform, precision, dt, solver)
                 base = sps if engine == "reference" else base
-                name = "NumPy reference" if engine == "reference" else f"OpenMM {platform}" + (
+                name = "NumPy reference (direct solve)" if engine == "reference" else f"OpenMM {platform}, " + (
+                    "force's solve" if solver == "force" else "integrator's CG") + (
                     " (PoCL on the CPU, not a GPU)" if platform == "OpenCL" else "")
-                rows.append((n, len(parts), cell.size[0], label, name, sps, 1e9 / (sps * n), sps / base, setup))
+                rows.append((n, len(cparts), ccell.size[0], label, name, sps, 1e9 / (sps * n), sps / base, setup))
                 print(f"{n:7d} subunits {label:28s} {name:36s} {sps:9.3g} steps/s  x{sps / base:.2f}  "
                       f"setup {setup:.1f} s", flush=True)
     L = ["", "## A sheared periodic suspension with lubrication (scripts/benchmark_suspension.py)", "",
@@ -114,10 +126,14 @@ def main(argv=None):
          "|---:|---:|---:|---|---|---:|---:|---:|---:|"]
     for n, p, side, label, name, sps, ns, ratio, setup in rows:
         L.append(f"| {n} | {p} | {side:.1f} | {label} | {name} | {sps:.3g} | {ns:.0f} | {ratio:.2f} | {setup:.1f} |")
-    L += ["", "The OpenMM integrators solve the lubrication-coupled velocities by conjugate gradients, one force "
-          "evaluation and a handful of per-DOF passes per iteration; on Reference and CPU those passes are "
-          "single-threaded Reference code. The NumPy engine factorises the sparse system directly. The wake is an "
-          "all-pairs sum over 27 image cells; at 1e4 subunits it would take minutes per step on these engines, so "
+    L += ["", "Lubrication solvers: the NumPy engine factorises the sparse system (D + L) v = D v_free + g directly. "
+          "On Reference and CPU the plugin force solves it itself by conjugate gradients in C++, one force evaluation "
+          "per velocity solve, with its own cell list for the pairs (`Interactions.solver = \"force\"`, the default "
+          "there). The integrator's CG (`\"integrator\"`, the only one on OpenCL/CUDA) costs a force evaluation and "
+          "a handful of per-DOF passes per iteration, single-threaded Reference code on Reference and CPU. From a "
+          "random start the suspensions have few close pairs and the CG converges in a few iterations; near contacts "
+          "it needs tens to hundreds (docs/validation/suspension.md), where the force's solve gains most. The wake is "
+          "an all-pairs sum over 27 image cells; at 1e4 subunits it would take minutes per step on these engines, so "
           "it is not timed there.", ""]
     write_section(args.out, "suspension", "\n".join(L))
     print(f"wrote {args.out}")

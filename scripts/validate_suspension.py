@@ -18,6 +18,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 import time
@@ -60,6 +61,7 @@ def main(argv=None):
     d = read_observables(Path(args.output) / "observables.h5")
     s, a2 = d["strain"], d["a2"]
     gaps = d["min_gap"][np.isfinite(d["min_gap"])]
+    tol = json.loads(d["attrs"]["interactions"])["overlap_tolerance"]
     lines = ["## A random suspension at phi = 0.08 under shear (scripts/validate_suspension.py)", "",
              f"`systems/suspension_phi008.toml`: {d['orientation'].shape[1]} chains of 16 subunits (E = 5000, bending "
              f"joints), placed at random (seed 1) in a Lees-Edwards cell of side 33.8 (phi = "
@@ -72,17 +74,24 @@ def main(argv=None):
              "| quantity | value |", "|---|---|",
              f"| frames | {len(s)} |",
              f"| wall time | {wall / 60:.1f} min ({rate:.0f} steps/s) |" if not args.report_only else
-             "| wall time | (report of an earlier run) |",
+             (f"| wall time | {d['attrs']['wall_seconds'] / 60:.1f} min ({d['attrs']['steps_per_second']:.0f} steps/s; "
+              "the last invocation of the run) |" if "wall_seconds" in d["attrs"] else "| wall time | (not recorded) |"),
              f"| closest gap between particles (any frame) | {gaps.min() if len(gaps) else float('nan'):.3g} a |",
              f"| frames with contact events (gap < eps_gap) | {int(np.count_nonzero(d['contacts']))} of {len(s)} |",
              f"| most contact events in a frame | {int(d['contacts'].max())} |",
              f"| largest bond strain | {d['bond_strain_max'].max():.3g} |",
+             *([f"| lubrication solver | {d['attrs'].get('lubrication_solver', 'integrator')} |"]
+               if "lubrication_cg_iterations_max" in d["attrs"] else []),
+             *([f"| CG iterations per velocity solve (mean) | {d['attrs']['lubrication_cg_iterations_mean']:.1f} |"]
+               if "lubrication_cg_iterations_mean" in d["attrs"] else []),
              *([f"| CG iterations per velocity solve (max) | {d['attrs']['lubrication_cg_iterations_max']:.0f} |",
                 f"| solves stopped at the iteration limit | {d['attrs']['lubrication_cg_unconverged']:.0f} |"]
                if "lubrication_cg_iterations_max" in d["attrs"] else []),
              f"| a2 at the start (xx, yy, zz, xy) | {a2[0, 0, 0]:.3f}, {a2[0, 1, 1]:.3f}, {a2[0, 2, 2]:.3f}, {a2[0, 0, 1]:.3f} |",
              f"| a2 at the end (xx, yy, zz, xy) | {a2[-1, 0, 0]:.3f}, {a2[-1, 1, 1]:.3f}, {a2[-1, 2, 2]:.3f}, {a2[-1, 0, 1]:.3f} |",
-             "", "No overlap exceeded the tolerance (0.05 a): the run would have stopped with a message.",
+             "", (f"No overlap exceeded the tolerance ({tol:g} a): the closest gap, {gaps.min():.3g} a, is above -{tol:g} a."
+                  if len(gaps) and gaps.min() > -tol else
+                  f"An overlap exceeded the tolerance ({tol:g} a): closest gap {gaps.min() if len(gaps) else float('nan'):.3g} a."),
              "", f"Reproduce: `python3 scripts/validate_suspension.py` (figure: docs/figures/suspension_phi008.png)", ""]
     (ROOT / "docs" / "validation").mkdir(parents=True, exist_ok=True)
     (ROOT / "docs" / "figures").mkdir(parents=True, exist_ok=True)

@@ -58,11 +58,11 @@ from openmm_fibre.stability import oseen_coupling_range, stable_time_step, wake_
 from openmm_fibre.theory import jeffery_period, oseen_rigid_aspect_ratio  # noqa: E402
 
 LEVELS = (2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 16, 18, 20, 25, 30, 35, 40, 70, 100, 140, 180)
-MAX_LEVELS = 20
+MAX_LEVELS = 40
 VISCOSITY, E_SIM = 5.0, 8000.0
 START = np.array([math.sin(math.pi / 3), 0.0, math.cos(math.pi / 3)])
 THESIS_WAKE_FACTOR = 1.151
-CELL_SIDE, CELL_LEVELS, CELL_LAYERS = 48.0, 8, (0, 1, 2)
+CELL_SIDE, CELL_LEVELS, CELL_LAYERS = 48.0, 8, (0, 1, 2, 3)
 VARIANTS = ("free", "physical", "thesis")
 # A rod whose end-to-end length strays this far from its start has run away (not a period).
 UNSTABLE_STRETCH = 0.1

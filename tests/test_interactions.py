@@ -17,7 +17,7 @@ from openmm_fibre.runner import run_scenario
 from openmm_fibre.scenario import ScenarioError, parse_scenario
 from openmm_fibre.simulation import FibreSimulation
 from openmm_fibre.species import Species, combine
-from openmm_fibre.stability import stable_time_step
+from openmm_fibre.stability import TimeStepError, max_stiffness_eigenvalue, stable_time_step
 from openmm_fibre.suspension import random_suspension
 
 PLATFORMS = [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())]
@@ -327,6 +327,7 @@ strain = 0.01
      "either count or volume_fraction"),
     ('[cell]\nsize = [6, 6, 6]\n[interactions]\nlubrication_cutoff = 2.0\n[[particles]]\nspecies = "chain"\nn = 2',
      "cell edge"),
+    ('[interactions]\nsolver_method = "direct"\n[[particles]]\nspecies = "chain"\nn = 2', "solver_method"),
 ])
 def test_bad_interaction_and_suspension_keys_are_refused_with_one_message(extra, message):
     with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
@@ -445,7 +446,46 @@ def test_oseen_coupling_range_of_two_subunits_is_the_closed_form():
     db = Species("pair", np.array([[0, 0, 0], [5.0, 0, 0]]), np.array([[0, 1]]), np.array([10.0]), np.zeros(1))
     lo, hi = oseen_coupling_range(db)
     assert abs(lo + 0.3) < 1e-12 and abs(hi - 0.3) < 1e-12
-    assert abs(wake_factor(db, "physical") - 1 / 1.3) < 1e-12 and wake_factor(db, "thesis") == 0.5
+    # A stiff dumbbell at r = 5a has one stiff mode, the stretch, with g = -1.5 a / r = -0.3: Euler
+    # with the lagged wake is stable for k dt / zeta_rel < 2 / (1 + 0.3), the Jury bound, exactly.
+    stiff = builders.chain(n=2, spacing=5.0, E=5000.0)
+    assert abs(wake_factor(stiff, "physical") - 1 / 1.3) < 1e-5 and wake_factor(stiff, "thesis") == 0.5
+    assert wake_factor(stiff, "physical", "heun") == 1.0
+
+
+@pytest.mark.parametrize("scheme,critical", [("overdamped", None), ("heun", 1.0)])
+def test_the_exact_lagged_wake_limit_is_where_simulations_start_to_diverge(scheme, critical):
+    """stability.exact_wake_factor (linear analysis of the two-step recursion) against the NumPy
+    engine run just below and just above it: a 4-level square rod in shear with its own wake."""
+    from openmm_fibre.stability import exact_wake_factor
+
+    rod = builders.square_rod(levels=4, E=8000.0, G=8000.0).oriented([np.sin(np.pi / 3), 0, np.cos(np.pi / 3)])
+    f = exact_wake_factor(rod, "physical", scheme)
+    if critical is not None:
+        assert f == critical
+        return
+    assert 0.6 < f < 0.8
+    free = 2 * 6 * np.pi * 5.0 / max_stiffness_eigenvalue(rod)
+    b = rod.bonds
+    rest = np.linalg.norm(rod.positions[b[:, 0]] - rod.positions[b[:, 1]], axis=1)
+    strains = {}
+    for margin in (0.97, 1.03):
+        sim = FibreSimulation([rod], SimpleShear(), 5.0, margin * f * free, scheme, engine="reference",
+                              interactions=Interactions(wake=True), check_stability=False)
+        with np.errstate(all="ignore"):                   # the unstable run overflows
+            sim.step(4000)
+        x = sim.state()[0]
+        strains[margin] = np.abs(np.linalg.norm(x[b[:, 0]] - x[b[:, 1]], axis=1) / rest - 1).max()
+    assert strains[0.97] < 0.01                          # stays on its elastic shape
+    assert not np.isfinite(strains[1.03]) or strains[1.03] > 1.0     # runs away
+
+
+def test_a_wake_on_touching_subunits_is_refused_as_unstable_at_any_step():
+    chain = builders.chain(n=16, E=5000.0)               # spacing 2a: zeta Omega has eigenvalues below -1
+    with pytest.raises(TimeStepError, match="unstable at any time step"):
+        FibreSimulation([chain], SimpleShear(), 1.0, 1e-5, "overdamped", interactions=Interactions(wake=True))
+    FibreSimulation([builders.chain(n=16, spacing=3.0, E=5000.0)], SimpleShear(), 1.0, 1e-5, "overdamped",
+                    interactions=Interactions(wake=True))
 
 
 @pytest.mark.parametrize("sign", ["physical", "thesis"])
