@@ -180,8 +180,9 @@ def _hessian(species: Species) -> np.ndarray:
 
 
 # Particles up to this many subunits get the exact linear bound (dense eigenvalues of a 6n x 6n
-# two-step matrix, a few per bisection step); larger ones the sufficient modal bound.
-WAKE_EXACT_MAX_SUBUNITS = 200
+# two-step matrix, two to about twenty of them; ~1 min at 400 subunits, once per particle shape);
+# larger ones the sufficient modal bound.
+WAKE_EXACT_MAX_SUBUNITS = 400
 
 
 def _wake_recursion(scheme, dt, A, B):
@@ -248,7 +249,11 @@ _WAKE_CACHE: dict = {}
 
 
 def _species_key(species: Species) -> tuple:
-    return (np.asarray(species.positions, float).tobytes(), np.asarray(species.bonds).tobytes(),
+    """The same for moved and rotated copies (the wake's stability does not change under rigid
+    motions): topology, moduli, radius and the subunits' distances."""
+    x = np.asarray(species.positions, float)
+    d = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1))
+    return (np.round(d, 9).tobytes(), np.asarray(species.bonds).tobytes(),
             np.asarray(species.E, float).tobytes(), np.asarray(species.angles).tobytes(),
             np.asarray(species.bending_E, float).tobytes(), float(species.radius))
 

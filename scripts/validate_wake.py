@@ -17,13 +17,13 @@ lattice), to show how the period moves with the images.
 
 Only rods up to MAX_LEVELS levels run by default: the cost of a period grows as levels^3 (an
 O(N^2) wake sum over a period that grows with the aspect ratio), and rods of 18 levels and more
-already bend at E = 8000 free-draining (docs/VALIDATION.md, rods).
+already bend at E = 8000 free-draining (docs/VALIDATION.md, rods; marked in the table).
 
 Writes docs/validation/wake.md, wake.json and docs/figures/wake_periods.png.
 
 Usage::
 
-    python3 scripts/validate_wake.py                   # rods of 2..20 levels and the image series, ~40 min on 2 cores
+    python3 scripts/validate_wake.py                   # rods of 2..40 levels and the image series, ~15 min on 2 cores
     python3 scripts/validate_wake.py --max-levels 8    # a quick look
     python3 scripts/validate_wake.py --merge --layers 3    # add a cell run with 3 image layers (~15 min)
 """
@@ -64,8 +64,12 @@ START = np.array([math.sin(math.pi / 3), 0.0, math.cos(math.pi / 3)])
 THESIS_WAKE_FACTOR = 1.151
 CELL_SIDE, CELL_LEVELS, CELL_LAYERS = 48.0, 8, (0, 1, 2, 3)
 VARIANTS = ("free", "physical", "thesis")
-# A rod whose end-to-end length strays this far from its start has run away (not a period).
-UNSTABLE_STRETCH = 0.1
+# A rod with a bond stretched or compressed by this fraction has run away (not a period): an
+# unstable mode grows without bound (1e13 within a few strain). Long free-draining rods at E = 8000
+# bend elastically as they tumble (end-to-end length down to 0.70 at 40 levels, bonds strained up
+# to about 20 %); that is reported ("bent"), not counted as running away.
+UNSTABLE_STRETCH = 0.5
+BENT = 0.95  # end-to-end length below this fraction of its rest value: the period is a bent rod's
 
 
 def free_draining_aspect(levels):
@@ -99,12 +103,17 @@ def run(levels, variant, layers=None):
     t0 = time.time()
     interval = strain / 400
     length0 = np.linalg.norm(r.positions[-1] - r.positions[0])
-    stretch = 0.0
+    b = r.bonds
+    rest = np.linalg.norm(r.positions[b[:, 0]] - r.positions[b[:, 1]], axis=1)
+    stretch, shortest = 0.0, 1.0
     while sim.strain < strain:
         x = sim.state()[0]
         S.append(sim.strain)
         P.append(orientation_vector(x, kind, r.orientation_ref))
-        stretch = max(stretch, abs(np.linalg.norm(x[-1] - x[0]) / length0 - 1))
+        with np.errstate(all="ignore"):
+            bond = np.abs(np.linalg.norm(x[b[:, 0]] - x[b[:, 1]], axis=1) / rest - 1).max()
+            stretch = max(stretch, bond if np.isfinite(bond) else np.inf)
+            shortest = min(shortest, np.linalg.norm(x[-1] - x[0]) / length0)
         if not np.all(np.isfinite(x)) or stretch > 1.0:
             break
         sim.run_to(sim.strain + interval)
@@ -116,6 +125,7 @@ def run(levels, variant, layers=None):
     g_min, g_max = oseen_coupling_range(r)
     return {"levels": levels, "variant": variant, "layers": layers, "dt": dt, "strain": float(S[-1]),
             "period": float("nan") if unstable else float(period), "max_stretch": float(stretch),
+            "end_to_end_min": float(shortest),
             "unstable": bool(unstable), "g_min": g_min, "g_max": g_max, "seconds": time.time() - t0}
 
 
@@ -125,10 +135,12 @@ def _run(args):
 
 def report(rows, out_md, out_json, out_png):
     out_json.write_text(json.dumps(rows, indent=1))
-    table, coupling, unstable = {}, {}, {}
+    table, coupling, unstable, bent = {}, {}, {}, {}
     for r in rows:
         if r["layers"] is None:
             table.setdefault(r["levels"], {})[r["variant"]] = r["period"]
+            if not r.get("unstable") and r.get("end_to_end_min", 1.0) < BENT:
+                bent.setdefault(r["levels"], {})[r["variant"]] = r["end_to_end_min"]
             coupling[r["levels"]] = (r["g_min"], r["g_max"])
             if r.get("unstable"):
                 unstable.setdefault(r["variant"], []).append(r["levels"])
@@ -142,12 +154,16 @@ def report(rows, out_md, out_json, out_png):
     ratios = {"physical": [], "thesis": []}
     for lv in sorted(table):
         t = table[lv]
-        cells = [f"{lv}", f"{coupling[lv][0]:.2f} ... {coupling[lv][1]:.2f}", f"{t.get('free', float('nan')):.3f}"]
+        def mark(v):
+            e = bent.get(lv, {}).get(v)
+            return "" if e is None else f" (bent, {e:.2f})"
+
+        cells = [f"{lv}", f"{coupling[lv][0]:.2f} ... {coupling[lv][1]:.2f}", f"{t.get('free', float('nan')):.3f}{mark('free')}"]
         for v in ("physical", "thesis"):
             ratio = t.get(v, float("nan")) / t.get("free", float("nan"))
             if np.isfinite(ratio):
                 ratios[v].append(ratio)
-                cells += [f"{t.get(v, float('nan')):.3f}", f"{ratio:.4f}"]
+                cells += [f"{t.get(v, float('nan')):.3f}{mark(v)}", f"{ratio:.4f}"]
             else:
                 cells += ["ran away" if lv in unstable.get(v, []) else "-", "-"]
         lines.append("| " + " | ".join(cells) + " |")
@@ -155,7 +171,7 @@ def report(rows, out_md, out_json, out_png):
     if unstable.get("thesis"):
         lines += ["", f"- The thesis's literal sign gives the mode of zeta Omega eigenvalue g the mobility (1 - g) / zeta: "
                   f"negative where g > 1, which every rod of 3 or more levels has (table). Such a mode grows at any "
-                  f"time step; the rods of {', '.join(map(str, sorted(unstable['thesis'])))} levels ran away (end-to-end "
+                  f"time step; the rods of {', '.join(map(str, sorted(unstable['thesis'])))} levels ran away (a bond "
                   f"length off by more than {100 * UNSTABLE_STRETCH:.0f} %) within the run, the shorter ones did not yet. "
                   "With the physical sign every mobility (1 + g) / zeta is positive here (g > -1)."]
     lines.append("")
@@ -164,6 +180,10 @@ def report(rows, out_md, out_json, out_png):
             lines.append(f"- {v} sign: the wake changes the period by {100 * (np.mean(ratios[v]) - 1):+.1f} % on average "
                          f"(range {100 * (min(ratios[v]) - 1):+.1f} ... {100 * (max(ratios[v]) - 1):+.1f} %); the thesis: "
                          f"+{100 * (THESIS_WAKE_FACTOR - 1):.1f} % on average.")
+    if bent:
+        lines.append(f"- (bent, e): the rod bends as it tumbles (E = {E_SIM:g} is not rigid for long rods), its end-to-end "
+                     "length falling to e of its rest value at the least; its period is that elastic rod's, and the "
+                     "ratio compares two bent rods, not Jeffery's rigid ones.")
     if missing:
         lines.append(f"- Not run (cost): the rods of {', '.join(map(str, missing))} levels.")
     # The exact rigid-body bead model (Kirkwood-Riseman, the wake solved, not lagged) for all 22 rods.
@@ -172,6 +192,7 @@ def report(rows, out_md, out_json, out_png):
               "independent calculation), for all 22 rods of Table 5.2:", "",
               "| levels | T free-draining | T physical wake | ratio | T thesis-sign wake | ratio |", "|---|---|---|---|---|---|"]
     kr = {"physical": [], "thesis": []}
+    agree = {"straight": [], "bent": []}     # |T simulated / T rigid - 1|, free and physical
     for lv in LEVELS:
         p = square_rod(levels=lv).positions
         t0 = jeffery_period(oseen_rigid_aspect_ratio(p, wake_sign=None))
@@ -180,6 +201,10 @@ def report(rows, out_md, out_json, out_png):
         tt = jeffery_period(ae_thesis) if np.isfinite(ae_thesis) else float("nan")
         kr["physical"].append(tp / t0)
         kr["thesis"].append(tt / t0)
+        for v, rigid in (("free", t0), ("physical", tp)):
+            sim_t = table.get(lv, {}).get(v, float("nan"))
+            if np.isfinite(sim_t):
+                agree["bent" if v in bent.get(lv, {}) else "straight"].append(abs(sim_t / rigid - 1))
         thesis_cells = f"{tt:.3f} | {tt / t0:.4f}" if np.isfinite(tt) else "no orbit | -"
         lines.append(f"| {lv} | {t0:.3f} | {tp:.3f} | {tp / t0:.4f} | {thesis_cells} |")
     no_orbit = [lv for lv, r in zip(LEVELS, kr["thesis"]) if not np.isfinite(r)]
@@ -193,7 +218,10 @@ def report(rows, out_md, out_json, out_png):
               f"thesis: +15.1 % on average. The thesis's sign lengthens the period smoothly for the rods of 2 to "
               f"{LEVELS[smooth - 1]} levels ({100 * (np.mean(kr['thesis'][:smooth]) - 1):+.1f} % on average, up to "
               f"{100 * (kr['thesis'][smooth - 1] - 1):+.0f} %); for longer rods its rigid-body system is nearly singular and "
-              "the periods jump about. Where both exist, the simulated elastic rods above agree with these rigid values."]
+              "the periods jump about."
+              + (f" Where both exist, the simulated elastic rods above (free-draining and physical wake) differ from "
+                 f"these rigid values by {100 * max(agree['straight']):.2f} % at most" if agree["straight"] else "")
+              + (f", the bent ones by up to {100 * max(agree['bent']):.1f} %." if agree["bent"] else ".")]
     if no_orbit:
         lines.append(f"- With the thesis's sign the rigid rods of {', '.join(map(str, no_orbit))} levels have no Jeffery "
                      "orbit at all: the spins with the axis along x and along y have opposite signs (a_e^2 < 0), another "
