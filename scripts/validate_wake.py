@@ -23,7 +23,8 @@ Writes docs/validation/wake.md, wake.json and docs/figures/wake_periods.png.
 
 Usage::
 
-    python3 scripts/validate_wake.py                   # rods of 2..40 levels and the image series, ~15 min on 2 cores
+    python3 scripts/validate_wake.py                   # rods of 2..40 levels and the image series, ~10 min on 2 cores
+    python3 scripts/validate_wake.py --max-levels 100  # and the rods of 70 and 100 levels, ~35 min on 2 cores
     python3 scripts/validate_wake.py --max-levels 8    # a quick look
     python3 scripts/validate_wake.py --merge --layers 3    # add a cell run with 3 image layers (~15 min)
 """
@@ -64,12 +65,14 @@ START = np.array([math.sin(math.pi / 3), 0.0, math.cos(math.pi / 3)])
 THESIS_WAKE_FACTOR = 1.151
 CELL_SIDE, CELL_LEVELS, CELL_LAYERS = 48.0, 8, (0, 1, 2, 3)
 VARIANTS = ("free", "physical", "thesis")
-# A rod with a bond stretched or compressed by this fraction has run away (not a period): an
-# unstable mode grows without bound (1e13 within a few strain). Long free-draining rods at E = 8000
-# bend elastically as they tumble (end-to-end length down to 0.70 at 40 levels, bonds strained up
-# to about 20 %); that is reported ("bent"), not counted as running away.
-UNSTABLE_STRETCH = 0.5
+# A rod with a bond stretched or compressed by this fraction has run away (not a period; the run
+# stops there): an unstable mode grows without bound (to 1e13 within a few strain if let run). Long rods at E = 8000 bend
+# elastically as they tumble (end-to-end length down to 0.70 at 40 levels free-draining, bonds
+# strained by about 20 %), and from 70 levels they fold (end-to-end 0.2-0.5, bonds compressed by
+# up to 56 %); both are reported ("bent", "folds"), not counted as running away.
+UNSTABLE_STRETCH = 1.0
 BENT = 0.95  # end-to-end length below this fraction of its rest value: the period is a bent rod's
+FOLDED = 0.75  # below this the rod has folded: no Jeffery period is taken from it
 
 
 def free_draining_aspect(levels):
@@ -114,14 +117,16 @@ def run(levels, variant, layers=None):
             bond = np.abs(np.linalg.norm(x[b[:, 0]] - x[b[:, 1]], axis=1) / rest - 1).max()
             stretch = max(stretch, bond if np.isfinite(bond) else np.inf)
             shortest = min(shortest, np.linalg.norm(x[-1] - x[0]) / length0)
-        if not np.all(np.isfinite(x)) or stretch > 1.0:
+        if not np.all(np.isfinite(x)) or stretch > UNSTABLE_STRETCH:
             break
         sim.run_to(sim.strain + interval)
     try:
         period = orbit_period(np.array(S), np.array(P)).period
     except ValueError:
         period = float("nan")
-    unstable = stretch > UNSTABLE_STRETCH
+    unstable = stretch >= UNSTABLE_STRETCH
+    if shortest < FOLDED:
+        period = float("nan")
     g_min, g_max = oseen_coupling_range(r)
     return {"levels": levels, "variant": variant, "layers": layers, "dt": dt, "strain": float(S[-1]),
             "period": float("nan") if unstable else float(period), "max_stretch": float(stretch),
@@ -135,14 +140,18 @@ def _run(args):
 
 def report(rows, out_md, out_json, out_png):
     out_json.write_text(json.dumps(rows, indent=1))
-    table, coupling, unstable, bent = {}, {}, {}, {}
+    table, coupling, unstable, bent, folded = {}, {}, {}, {}, {}
     for r in rows:
         if r["layers"] is None:
-            table.setdefault(r["levels"], {})[r["variant"]] = r["period"]
-            if not r.get("unstable") and r.get("end_to_end_min", 1.0) < BENT:
-                bent.setdefault(r["levels"], {})[r["variant"]] = r["end_to_end_min"]
+            ran_away = r["max_stretch"] >= UNSTABLE_STRETCH or not np.isfinite(r["max_stretch"])
+            e2e = r.get("end_to_end_min", 1.0)
+            table.setdefault(r["levels"], {})[r["variant"]] = float("nan") if ran_away or e2e < FOLDED else r["period"]
+            if not ran_away and e2e < FOLDED:
+                folded.setdefault(r["levels"], {})[r["variant"]] = e2e
+            elif not ran_away and e2e < BENT:
+                bent.setdefault(r["levels"], {})[r["variant"]] = e2e
             coupling[r["levels"]] = (r["g_min"], r["g_max"])
-            if r.get("unstable"):
+            if ran_away:
                 unstable.setdefault(r["variant"], []).append(r["levels"])
     lines = ["## The Oseen wake and the Table 5.2 rod periods (scripts/validate_wake.py)", "",
              "Each rod alone in simple shear (eta = 5, E = G = 8000, overdamped Euler at 0.9 of the stability "
@@ -158,21 +167,29 @@ def report(rows, out_md, out_json, out_png):
             e = bent.get(lv, {}).get(v)
             return "" if e is None else f" (bent, {e:.2f})"
 
-        cells = [f"{lv}", f"{coupling[lv][0]:.2f} ... {coupling[lv][1]:.2f}", f"{t.get('free', float('nan')):.3f}{mark('free')}"]
+        def value(v):
+            if v in folded.get(lv, {}):
+                return f"folds ({folded[lv][v]:.3f})"
+            if lv in unstable.get(v, []):
+                return "ran away"
+            T = t.get(v, float("nan"))
+            return f"{T:.3f}{mark(v)}" if np.isfinite(T) else "-"
+
+        cells = [f"{lv}", f"{coupling[lv][0]:.2f} ... {coupling[lv][1]:.2f}", value("free")]
         for v in ("physical", "thesis"):
             ratio = t.get(v, float("nan")) / t.get("free", float("nan"))
             if np.isfinite(ratio):
                 ratios[v].append(ratio)
-                cells += [f"{t.get(v, float('nan')):.3f}{mark(v)}", f"{ratio:.4f}"]
+                cells += [value(v), f"{ratio:.4f}"]
             else:
-                cells += ["ran away" if lv in unstable.get(v, []) else "-", "-"]
+                cells += [value(v), "-"]
         lines.append("| " + " | ".join(cells) + " |")
     missing = [lv for lv in LEVELS if lv not in table]
     if unstable.get("thesis"):
         lines += ["", f"- The thesis's literal sign gives the mode of zeta Omega eigenvalue g the mobility (1 - g) / zeta: "
                   f"negative where g > 1, which every rod of 3 or more levels has (table). Such a mode grows at any "
                   f"time step; the rods of {', '.join(map(str, sorted(unstable['thesis'])))} levels ran away (a bond "
-                  f"length off by more than {100 * UNSTABLE_STRETCH:.0f} %) within the run, the shorter ones did not yet. "
+                  f"length off by {100 * UNSTABLE_STRETCH:.0f} % or more) within the run, the shorter ones did not yet. "
                   "With the physical sign every mobility (1 + g) / zeta is positive here (g > -1)."]
     lines.append("")
     for v in ("physical", "thesis"):
@@ -184,6 +201,10 @@ def report(rows, out_md, out_json, out_png):
         lines.append(f"- (bent, e): the rod bends as it tumbles (E = {E_SIM:g} is not rigid for long rods), its end-to-end "
                      "length falling to e of its rest value at the least; its period is that elastic rod's, and the "
                      "ratio compares two bent rods, not Jeffery's rigid ones.")
+    if folded:
+        lines.append(f"- folds (e): the rod folds up as it tumbles, its end-to-end length falling to e of its rest value "
+                     f"(below {FOLDED:g}): at E = {E_SIM:g} the rods of {', '.join(map(str, sorted(folded)))} levels are "
+                     "no longer rods, and no Jeffery period is taken from them.")
     if missing:
         lines.append(f"- Not run (cost): the rods of {', '.join(map(str, missing))} levels.")
     # The exact rigid-body bead model (Kirkwood-Riseman, the wake solved, not lagged) for all 22 rods.
