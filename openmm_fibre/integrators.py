@@ -134,6 +134,12 @@ class _StokesIntegrator(mm.CustomIntegrator):
             self.addComputePerDof("wake_q", f"wake_sign*({velocity} - {self._inflow})/mobility")
 
     def _add_solver_variables(self, interactions):
+        self.addPerDofVariable("cg_x", 0.0)
+        if self.lubrication_solver == "force":
+            # The force solves; the integrator keeps the free velocity (cg_x) and the relaxation time.
+            if self._relax_tau is not None:
+                self.addGlobalVariable("lub_relax_tau", float(self._relax_tau))
+            return
         for name in ("cg_rr", "cg_bb", "cg_pap", "cg_alpha", "cg_rr_new", "cg_go", "cg_iterations"):
             self.addGlobalVariable(name, 0.0)
         self.addGlobalVariable("cg_tolerance2", float(interactions.tolerance) ** 2)
@@ -141,10 +147,8 @@ class _StokesIntegrator(mm.CustomIntegrator):
         # Diagnostics: the most iterations any solve took, and how many solves hit the limit.
         self.addGlobalVariable("lub_iterations_max", 0.0)
         self.addGlobalVariable("lub_unconverged", 0.0)
-        for name in ("cg_b", "cg_x", "cg_r", "cg_ap", "cg_f_affine"):
+        for name in ("cg_b", "cg_r", "cg_ap", "cg_f_affine"):
             self.addPerDofVariable(name, 0.0)
-        if self._relax_tau is not None:
-            self.addGlobalVariable("lub_relax_tau", float(self._relax_tau))
 
     def _add_velocity_solve(self, rhs, weight):
         """Per-DOF ``v`` := the solution of (W^-1 + L) v = W^-1 rhs, with W the per-DOF

@@ -127,8 +127,8 @@ class Interactions:
         Conjugate-gradient iterations allowed per solve.
     solver : {"auto", "force", "integrator"}
         Where the OpenMM engine solves the lubrication-coupled velocities. "force": inside the
-        plugin force (its solve mode: block-Jacobi-preconditioned conjugate gradients in C++, one
-        force evaluation per solve; Reference and CPU only). "integrator": unpreconditioned
+        plugin force (its solve mode: conjugate gradients in C++, one force evaluation per solve;
+        Reference and CPU only). "integrator": unpreconditioned
         conjugate gradients written in the CustomIntegrator, one force evaluation per iteration
         (every platform). "auto" (default): "force" on Reference and CPU where it applies (the
         exponential scheme needs one relaxation time m / zeta for all subunits), else "integrator".

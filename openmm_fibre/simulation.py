@@ -285,18 +285,20 @@ class FibreSimulation:
                 # The wake lags a step behind the forces it comes from (stability.wake_factor:
                 # the exact linear limit of each particle with its own wake, or a sufficient bound).
                 factors = [wake_factor(p, interactions.wake_sign, scheme) for p in self.particles]
-                k = int(np.argmin(factors))
-                if factors[k] <= 0:
+                kw = int(np.argmin(factors))
+                if factors[kw] <= 0:
                     from .stability import oseen_coupling_range
 
-                    g_min = oseen_coupling_range(self.particles[k])[0]
+                    g_min = oseen_coupling_range(self.particles[kw])[0]
+                    why = (f"between its nearby subunits the point-force Oseen tensor has a negative mobility (smallest "
+                           f"eigenvalue of zeta Omega {g_min:.3f}, below -1)" if g_min <= -1 else
+                           f"its linearised two-step recursion has a growing mode (smallest eigenvalue of zeta Omega "
+                           f"{g_min:.3f})")
                     raise TimeStepError(
-                        f"the Oseen wake makes particle {k} ({self.particles[k].name}) unstable at any time step: between "
-                        f"its nearby subunits the point-force Oseen tensor has a negative mobility (smallest eigenvalue "
-                        f"of zeta Omega {g_min:.3f}, below -1), so one of its modes grows whatever dt. Subunits at "
-                        "centre distances of about 3a or more avoid it (e.g. chain spacing = 3); there is no "
-                        "Rotne-Prager regularisation here")
-                limit *= factors[k]
+                        f"the Oseen wake makes particle {kw} ({self.particles[kw].name}) unstable at any time step: "
+                        f"{why}, so one of its modes grows whatever dt. Subunits at centre distances of about 3a or "
+                        "more avoid it (e.g. chain spacing = 3); there is no Rotne-Prager regularisation here")
+                limit *= factors[kw]
             self._time_limit = limit / slowest
             if dt > limit:
                 at = "" if slowest == abs(flow.rate) else f" at the slowest flow rate {slowest:.4g}"

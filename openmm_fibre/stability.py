@@ -25,16 +25,16 @@ class TimeStepError(ValueError):
     """A time step above the stability limit."""
 
 
-def max_stiffness_eigenvalue(species: Species) -> float:
-    """Largest eigenvalue of the Hessian of the bond + bending energy at the species' geometry."""
+def _hessian_vector_product(species: Species):
+    """(n, hv): n = 3 N and hv(v), the Hessian of the bond + bending energy at the species'
+    geometry times v, by central differences of the analytic forces; None if nothing is stiff."""
     k_bond = 0.5 * np.pi * species.radius * species.E
     k_angle = np.pi * species.radius**3 / 8.0 * species.bending_E
+    if not (np.any(k_bond > 0) or np.any(k_angle > 0)):
+        return None
     ff = _ForceField(species.n_subunits, species.bonds, species.rest_lengths, k_bond,
                      species.angles, species.rest_angles, k_angle)
     x0 = np.array(species.positions, float)
-    n = 3 * len(x0)
-    if not (np.any(k_bond > 0) or np.any(k_angle > 0)):
-        return 0.0
     # Finite-difference step on the scale of the shortest bond, so small particles work too.
     scale = float(np.min(species.rest_lengths)) if len(species.rest_lengths) else float(np.ptp(x0)) or 1.0
     h = 1e-6 * scale
@@ -43,9 +43,27 @@ def max_stiffness_eigenvalue(species: Species) -> float:
         dv = v.reshape(-1, 3) * h
         return (-(ff.forces(x0 + dv) - ff.forces(x0 - dv)) / (2 * h)).reshape(-1)
 
+    return 3 * len(x0), hess_vec
+
+
+def _hessian(species: Species) -> np.ndarray:
+    """The Hessian of the bond + bending energy at the species' geometry (dense, symmetrised)."""
+    hv = _hessian_vector_product(species)
+    if hv is None:
+        return np.zeros((3 * species.n_subunits,) * 2)
+    n, hess_vec = hv
+    H = np.column_stack([hess_vec(e) for e in np.eye(n)])
+    return 0.5 * (H + H.T)
+
+
+def max_stiffness_eigenvalue(species: Species) -> float:
+    """Largest eigenvalue of the Hessian of the bond + bending energy at the species' geometry."""
+    hv = _hessian_vector_product(species)
+    if hv is None:
+        return 0.0
+    n, hess_vec = hv
     if n <= 600:
-        H = np.column_stack([hess_vec(e) for e in np.eye(n)])
-        return float(np.linalg.eigvalsh(0.5 * (H + H.T))[-1])
+        return float(np.linalg.eigvalsh(_hessian(species))[-1])
     op = spla.LinearOperator((n, n), matvec=hess_vec, dtype=float)
     vals = spla.eigsh(op, k=1, which="LA", tol=1e-8, return_eigenvectors=False, v0=np.ones(n))
     return float(vals[0])
@@ -157,26 +175,6 @@ def _zeta_oseen(species: Species) -> np.ndarray:
         * (0.75 * species.radius / r)[..., None, None]
     blocks[np.arange(n), np.arange(n)] = 0.0
     return blocks.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
-
-
-def _hessian(species: Species) -> np.ndarray:
-    """The Hessian of the bond + bending energy at the species' geometry (finite differences of the
-    analytic forces)."""
-    k_bond = 0.5 * np.pi * species.radius * species.E
-    k_angle = np.pi * species.radius**3 / 8.0 * species.bending_E
-    ff = _ForceField(species.n_subunits, species.bonds, species.rest_lengths, k_bond,
-                     species.angles, species.rest_angles, k_angle)
-    x0 = np.array(species.positions, float)
-    scale = float(np.min(species.rest_lengths)) if len(species.rest_lengths) else 1.0
-    h = 1e-6 * scale
-    n = 3 * len(x0)
-    H = np.empty((n, n))
-    for k in range(n):
-        dv = np.zeros(n)
-        dv[k] = h
-        dv = dv.reshape(-1, 3)
-        H[:, k] = (-(ff.forces(x0 + dv) - ff.forces(x0 - dv)) / (2 * h)).reshape(-1)
-    return 0.5 * (H + H.T)
 
 
 # Particles up to this many subunits get the exact linear bound (dense eigenvalues of a 6n x 6n

@@ -305,22 +305,21 @@ class Couette:
 
 
 class ExactCouetteFlow:
-    """The analytic Couette flow of a field's metadata as a flow for the NumPy engine, in particle
-    units like :class:`FieldFlow` (velocity = rate * unit_velocity, rate the field flow's)."""
+    """The analytic Couette flow of a field's metadata (:class:`Couette`) as a flow for the NumPy
+    engine, in particle units like :class:`FieldFlow` (velocity = rate * unit_velocity)."""
 
     def __init__(self, flow):
-        md = flow.field.metadata
-        self.ri, self.ro, self.omega = float(md["r_inner"]), float(md["r_outer"]), float(md.get("omega", 1.0))
+        self.couette = Couette(flow)
         self.scale, self.rate = flow.scale, flow.rate
         self._unit = flow.scale / flow.field.reference_rate  # FE velocity -> unit velocity, as the field's
 
     def unit_velocity(self, x):
         x = np.asarray(x, float)
         r = np.hypot(x[..., 0], x[..., 1])
-        v = self.omega * self.ri**2 * (self.ro**2 / (r / self.scale) - r / self.scale) / (self.ro**2 - self.ri**2)
+        v = self._unit * self.couette.v(r / self.scale)
         out = np.zeros(x.shape)
-        out[..., 0] = -self._unit * v * x[..., 1] / r
-        out[..., 1] = self._unit * v * x[..., 0] / r
+        out[..., 0] = -v * x[..., 1] / r
+        out[..., 1] = v * x[..., 0] / r
         return out
 
 

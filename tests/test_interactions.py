@@ -453,18 +453,19 @@ def test_oseen_coupling_range_of_two_subunits_is_the_closed_form():
     assert wake_factor(stiff, "physical", "heun") == 1.0
 
 
-@pytest.mark.parametrize("scheme,critical", [("overdamped", None), ("heun", 1.0)])
-def test_the_exact_lagged_wake_limit_is_where_simulations_start_to_diverge(scheme, critical):
+# (scheme, range of the factor, bond strain the run just above the limit must exceed in 4000 steps:
+# Euler overflows; Heun's amplification just above its limit is only slightly above 1)
+@pytest.mark.parametrize("scheme,expected,runaway", [("overdamped", (0.6, 0.8), 1.0), ("heun", (1.0, 1.0), 0.1)])
+def test_the_exact_lagged_wake_limit_is_where_simulations_start_to_diverge(scheme, expected, runaway):
     """stability.exact_wake_factor (linear analysis of the two-step recursion) against the NumPy
-    engine run just below and just above it: a 4-level square rod in shear with its own wake."""
+    engine run just below and just above it: a 4-level square rod in shear with its own wake.
+    Euler loses about 30 % of its free-draining step to the wake; Heun (wake frozen over the
+    step) keeps all of it."""
     from openmm_fibre.stability import exact_wake_factor
 
     rod = builders.square_rod(levels=4, E=8000.0, G=8000.0).oriented([np.sin(np.pi / 3), 0, np.cos(np.pi / 3)])
     f = exact_wake_factor(rod, "physical", scheme)
-    if critical is not None:
-        assert f == critical
-        return
-    assert 0.6 < f < 0.8
+    assert expected[0] <= f <= expected[1]
     free = 2 * 6 * np.pi * 5.0 / max_stiffness_eigenvalue(rod)
     b = rod.bonds
     rest = np.linalg.norm(rod.positions[b[:, 0]] - rod.positions[b[:, 1]], axis=1)
@@ -477,7 +478,7 @@ def test_the_exact_lagged_wake_limit_is_where_simulations_start_to_diverge(schem
         x = sim.state()[0]
         strains[margin] = np.abs(np.linalg.norm(x[b[:, 0]] - x[b[:, 1]], axis=1) / rest - 1).max()
     assert strains[0.97] < 0.01                          # stays on its elastic shape
-    assert not np.isfinite(strains[1.03]) or strains[1.03] > 1.0     # runs away
+    assert not np.isfinite(strains[1.03]) or strains[1.03] > runaway     # runs away
 
 
 def test_a_wake_on_touching_subunits_is_refused_as_unstable_at_any_step():

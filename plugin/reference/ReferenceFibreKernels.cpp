@@ -57,8 +57,8 @@ public:
         std::vector<Vec3>& f = *data->forces;
         const Vec3* box = data->periodicBoxVectors;
         double rate = useGradient ? context.getParameter(FibreLubricationForce::FlowRate()) : 0.0;
-        // Between position updates (the integrators' velocity solves evaluate this force many
-        // times at fixed positions) the pair list is reused.
+        // Between position updates (the integrator's CG evaluates this force many times at fixed
+        // positions) the interacting pairs, their resistances and flow terms are reused.
         bool moved = (x.size() != cachedPositions.size());
         for (size_t i = 0; !moved && i < x.size(); i++)
             moved = (x[i] != cachedPositions[i]);
@@ -71,9 +71,32 @@ public:
                 for (int k = 0; k < 3; k++)
                     cachedBox[k] = box[k];
         }
-        // The interacting pairs: F_i = -c u (u . (v_i - v_j')), u = (r_j - r_i) / r, and v_j' the
-        // velocity of the image of j at r_i + d when the velocities are relative to the flow (see
-        // the force's header): v_i - v_j' = v_i - v_j - rate G d.
+        if (moved || rate != cachedRate)
+            findActivePairs(x, box, rate);
+        if (solve)
+            solveVelocities(context, v, f);
+        else
+            for (const Pair& q : active) {
+                double s = q.c * (q.u.dot(v[q.i] - v[q.j]) - q.affine);
+                f[q.i] -= q.u * s;
+                f[q.j] += q.u * s;
+            }
+        return 0.0;
+    }
+    double getSolverStatistic(int k) const override {
+        return statistics[k];
+    }
+private:
+    struct Pair {
+        int i, j;
+        double c, affine;   // resistance; u . (rate G d), the imposed flow's squeeze velocity
+        Vec3 u;
+    };
+    // The interacting pairs: F_i = -c u (u . (v_i - v_j')), u = (r_j - r_i) / r, and v_j' the
+    // velocity of the image of j at r_i + d when the velocities are relative to the flow (see
+    // the force's header): v_i - v_j' = v_i - v_j - rate G d.
+    void findActivePairs(const std::vector<Vec3>& x, const Vec3* box, double rate) {
+        cachedRate = rate;
         active.clear();
         double delta[ReferenceForce::LastDeltaRIndex];
         for (const std::pair<int, int>& p : pairs) {
@@ -104,31 +127,13 @@ public:
             }
             active.push_back(q);
         }
-        if (solve)
-            solveVelocities(context, v, f);
-        else
-            for (const Pair& q : active) {
-                double s = q.c * (q.u.dot(v[q.i] - v[q.j]) - q.affine);
-                f[q.i] -= q.u * s;
-                f[q.j] += q.u * s;
-            }
-        return 0.0;
     }
-    double getSolverStatistic(int k) const override {
-        return statistics[k];
-    }
-private:
-    struct Pair {
-        int i, j;
-        double c, affine;   // resistance; u . (rate G d), the imposed flow's squeeze velocity
-        Vec3 u;
-    };
     // Candidate pairs (i < j) of different bodies with centres closer than maxDistance (the
     // minimum image in a periodic, possibly triclinic, box in OpenMM's reduced form): a cell list
     // in fractional coordinates, n_k cells along box vector k with n_k = floor(w_k / maxDistance),
     // w_k the box's width across the faces spanned by the other two vectors, so that the
-    // neighbouring cells (+-1 along each vector) hold every partner. OpenMM's voxel-hash list
-    // measured ~4 ms per call for 736 subunits; this one takes a few tenths of that.
+    // neighbouring cells (+-1 along each vector) hold every partner. (OpenMM's voxel-hash list,
+    // used before, took about 3 ms per call for 736 subunits in a development measurement.)
     void findPairs(const std::vector<Vec3>& x, const Vec3* box) {
         int n = (int) x.size();
         pairs.clear();
@@ -296,6 +301,7 @@ private:
             f[i] += (w[i] - b[i]) * diagonal[i];
     }
     std::vector<Pair> active;
+    double cachedRate = 0.0;
     std::vector<double> zeta, diagonal;
     std::vector<Vec3> rhs, w, res, p, ap;
     double statistics[5] = {0, 0, 0, 0, 0};
