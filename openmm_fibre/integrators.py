@@ -34,7 +34,8 @@ Interactions (:mod:`openmm_fibre.interactions`): with lubrication every velocity
 the overdamped schemes (and the exponential scheme's update) becomes a linear solve, done by
 conjugate gradients over the plugin force (:meth:`_StokesIntegrator._add_velocity_solve`); with
 the Oseen wake the flow at each subunit gains the wake of the previous step's point forces
-(overdamped schemes only).
+(overdamped schemes only). With ``Interactions.resolve_cutoff`` the overdamped schemes split each
+step where a pair's gap crosses the lubrication cutoff (:meth:`OverdampedStokesIntegrator._add_split_step`).
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from .interactions import (LUBRICATION_GROUP, LUBRICATION_PASS, LUBRICATION_RATE, LUBRICATION_WEIGHT,
-                           WAKE_GROUP, WAKE_PASS)
+from .interactions import (CROSSING_MARGIN, LUBRICATION_CROSSING, LUBRICATION_GROUP, LUBRICATION_PASS,
+                           LUBRICATION_RATE, LUBRICATION_WEIGHT, WAKE_GROUP, WAKE_PASS)
 
 
 __all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
@@ -95,6 +96,8 @@ class _StokesIntegrator(mm.CustomIntegrator):
         # "force": the plugin force solves the coupled velocities itself (its solve mode, Reference
         # and CPU); "integrator": conjugate gradients here over its matrix-vector product.
         self.lubrication_solver = lubrication_solver if lubricated else None
+        # Steps split where a pair's gap crosses the lubrication cutoff (overdamped schemes).
+        self.resolve_cutoff = lubricated and interactions.resolve_cutoff
         self._relax_tau = relax_tau
         # With interactions the conservative forces are group 0, the lubrication force group
         # LUBRICATION_GROUP and the wake WAKE_GROUP, each read separately.
@@ -279,7 +282,9 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver)
         self.scheme = "overdamped" if scheme == "euler" else "heun"
         self._add_wake_velocity()
-        if scheme == "euler":
+        if self.resolve_cutoff:
+            self._add_split_step(heun=(scheme == "heun"))
+        elif scheme == "euler":
             self._add_velocity(f"{self._inflow} + {self._f}*mobility")
             self._add_wake_strength("v")
             self.addComputePerDof("x", "x + dt*v")
@@ -310,6 +315,49 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         self.addComputePerDof("v", "0.5*(k1 + v)")
         self.addComputePerDof("x", "x_start + dt*v")
 
+    def _add_split_step(self, heun):
+        """The step in sub-steps that end where a pair's gap crosses the lubrication cutoff
+        (``Interactions.resolve_cutoff``): each sub-step solves its first velocity k1, asks the
+        plugin force's crossing mode for the first crossing time along k1 within the rest of
+        the step, and goes to :func:`openmm_fibre.interactions.cutoff_substep` of it (an Euler
+        or Heun step of that length). The wake's source is the first sub-step's."""
+        for name in ("lub_remaining", "lub_h", "lub_cross", "lub_first", "lub_substeps"):
+            self.addGlobalVariable(name, 0.0)
+        self.addPerDofVariable("x_start", 0.0)
+        self.addPerDofVariable("k1", 0.0)
+        free = f"{self._inflow} + {self._f}*mobility"
+        margin = f"{CROSSING_MARGIN!r}*dt"
+        self.addComputeGlobal("lub_remaining", "dt")
+        self.addComputeGlobal("lub_first", "1")
+        self.beginWhileBlock("lub_remaining > 1e-9*dt")
+        self.addComputePerDof("x_start", "x")
+        self._add_velocity(free)
+        self.addComputePerDof("k1", "v")
+        if self.waked:
+            self.beginIfBlock("lub_first > 0.5")
+            self._add_wake_strength("k1")
+            self.endBlock()
+        self.addComputeGlobal("lub_first", "0")
+        # The crossing mode reads the velocities as the force does (relative to a linear flow).
+        self.addComputePerDof("v", "k1" if self._affine_expr is None else f"k1 - {self._affine_expr}")
+        self.addComputeGlobal(LUBRICATION_RATE, "rate")
+        self.addComputeGlobal(LUBRICATION_CROSSING, "lub_remaining")
+        self.addComputeGlobal("lub_cross", f"energy{LUBRICATION_GROUP}")
+        self.addComputeGlobal(LUBRICATION_CROSSING, "0")
+        self.addComputeGlobal("lub_h", f"select(step(lub_cross - lub_remaining), lub_remaining, "
+                                       f"select(step(lub_cross - 2*{margin}), lub_cross - {margin}, "
+                                       f"min(lub_remaining, lub_cross + {margin})))")
+        if heun:
+            self.addComputePerDof("x", "x_start + lub_h*k1")
+            self._add_velocity(free)
+            self.addComputePerDof("v", "0.5*(k1 + v)")
+        else:
+            self.addComputePerDof("v", "k1")
+        self.addComputePerDof("x", "x_start + lub_h*v")
+        self.addComputeGlobal("lub_remaining", "lub_remaining - lub_h")
+        self.addComputeGlobal("lub_substeps", "lub_substeps + 1")
+        self.endBlock()
+
 
 class InertialStokesIntegrator(_StokesIntegrator):
     """Subunit dynamics with inertia, m dv/dt = -6 pi eta a (v - v_inf(r)) + f (thesis eq. 5.15).
@@ -332,6 +380,8 @@ class InertialStokesIntegrator(_StokesIntegrator):
         if scheme == "trapezoidal" and interactions is not None and interactions.lubrication:
             raise ValueError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
                              "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
+        if interactions is not None and interactions.lubrication and interactions.resolve_cutoff:
+            raise ValueError(f"interactions resolve_cutoff needs the overdamped or heun scheme, not {scheme!r}")
         super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver, relax_tau)
         self.scheme = scheme
         self._add_wake_velocity()

@@ -30,6 +30,12 @@ integrator sets the velocities to the CG direction and reads the force); the Num
 engine solves the same system by a sparse direct factorisation. The inertial "exponential" scheme
 treats lubrication implicitly in the same way (its drag relaxation weights replace Z).
 
+**The cutoff jump.** With the thesis form the resistance jumps from 0 to 3 pi eta a^2 / L_lub
+when a gap crosses L_lub, and a fixed step across a jump is first-order accurate whatever the
+scheme. ``resolve_cutoff`` splits the overdamped schemes' steps there: :func:`cutoff_crossing_time`
+(the plugin force's crossing mode on the OpenMM engine) gives the first crossing along the step's
+first velocity, and :func:`cutoff_substep` the sub-step.
+
 **The Oseen wake** adds V'_n = sum_m Omega(r_n - r_m) . q_m to the imposed flow at each subunit,
 from the previous step's point forces q (see :class:`Interactions`, ``wake_sign``): the plugin
 force ``FibreWakeForce`` on the OpenMM engine, :func:`oseen_velocity` on the NumPy engine. The
@@ -44,7 +50,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "lubrication_pairs", "lubrication_matrix",
+__all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "LUBRICATION_CROSSING",
+           "CROSSING_MARGIN", "cutoff_crossing_time", "cutoff_substep", "lubrication_pairs", "lubrication_matrix",
            "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
 
 # Force group of the lubrication force: the integrators read conservative forces from group 0
@@ -58,6 +65,12 @@ LUBRICATION_RATE = "lubrication_flow_rate"
 LUBRICATION_PASS = "lubrication_solve_pass"
 # The force's solve-mode weight alpha (W = alpha / zeta; 1 overdamped, 1 - exp(-dt/tau) inertial).
 LUBRICATION_WEIGHT = "lubrication_weight"
+# Context parameter of the plugin force's crossing mode: a time H > 0 makes its energy the
+# earliest time within H at which a pair's gap reaches the cutoff (``resolve_cutoff``).
+LUBRICATION_CROSSING = "lubrication_crossing_horizon"
+# With ``resolve_cutoff`` a step ends this fraction of a step before the first crossing, and the
+# step across it is the crossing plus this fraction (see :class:`Interactions`).
+CROSSING_MARGIN = 1e-3
 # Force group and recompute trigger of the wake force (it reads point-force strengths from the
 # velocity array, loaded there by the integrator).
 WAKE_GROUP = 2
@@ -107,6 +120,15 @@ class Interactions:
         continuous (zero) at the cutoff, the same leading 1/g singularity. The jump makes every
         explicit step across the cutoff first-order accurate, which breaks time reversal by
         O(dt) per crossing (docs/VALIDATION.md); the shifted form keeps second order.
+    resolve_cutoff : bool
+        Split the overdamped schemes' steps where a pair's gap crosses the cutoff (default
+        False, the thesis's fixed steps). The first crossing time s along the step's first
+        velocity is found exactly for straight-line motion; the sub-step is cut to end m dt
+        before it (m = :data:`CROSSING_MARGIN`), the next one, which starts within 2 m dt of the
+        crossing, goes m dt past it, and the step goes on to its end (crossing again if needed). The
+        jump of the thesis form is then stepped across with an error of order m dt instead of
+        dt, and every other sub-step keeps the scheme's order. Reference and CPU platforms
+        (the plugin force's crossing mode) and the NumPy engine; euler and heun only.
     wake : bool
         The Oseen wake (eqs. 5.6-5.8): the imposed flow at each subunit gains
         V'_n = sum_m Omega(r_n - r_m) . q_m, Omega = (I + r r / r^2) / (8 pi eta r), from the
@@ -147,6 +169,7 @@ class Interactions:
     tolerance: float = 1e-10
     max_iterations: int = 1000
     solver: str = "auto"
+    resolve_cutoff: bool = False
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
@@ -169,6 +192,10 @@ class Interactions:
             raise ValueError(f"interactions wake_layers must be an integer in 0..10, got {self.wake_layers!r}")
         if self.tolerance >= 1e-2:
             raise ValueError(f"interactions tolerance must be below 1e-2, got {self.tolerance}")
+        if not isinstance(self.resolve_cutoff, (bool, np.bool_)):
+            raise ValueError(f"interactions resolve_cutoff must be true or false, got {self.resolve_cutoff!r}")
+        if self.resolve_cutoff and not self.lubrication:
+            raise ValueError("interactions resolve_cutoff needs lubrication on")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
             raise ValueError(f"interactions max_iterations must be a positive integer, got {self.max_iterations!r}")
 
@@ -267,6 +294,52 @@ def lubrication_pairs(x, bodies, radii, cutoff, cell=None, shear=0.0):
     gap = np.linalg.norm(d, axis=1) - radii[i] - radii[j]
     keep = gap <= cutoff
     return i[keep], j[keep], d[keep], gap[keep]
+
+
+def cutoff_crossing_time(x, v, bodies, radii, cutoff, horizon, cell=None, shear=0.0, gradient=None):
+    """The earliest time s in (0, horizon] at which the gap of a pair of different particles
+    reaches ``cutoff`` (entering or leaving) when the subunits move on straight lines at the
+    velocities v (absolute; the image j' of j in a sheared cell moves at v_j + G (r_j' - r_j)),
+    or ``horizon`` if none does. Written independently of the plugin's crossing mode."""
+    x, v, radii = np.asarray(x, float), np.asarray(v, float), np.asarray(radii, float)
+    G = np.zeros((3, 3)) if gradient is None else np.asarray(gradient, float)
+    # Pairs that can reach the cutoff within the horizon: |d'| <= 2 max|v - G x| + |G| |d|.
+    g = np.linalg.norm(G)
+    if horizon * g >= 0.5:
+        raise ValueError(f"crossing horizon {horizon} is over half a strain unit")
+    speed = 2 * np.linalg.norm(v - x @ G.T, axis=1).max() + g * (2 * radii.max() + cutoff)
+    extra = horizon * speed / (1 - horizon * g)
+    if cell is not None:
+        extra = min(extra, 0.5 * min(cell.size) - 2 * radii.max() - cutoff)
+    i, j, d, gap = lubrication_pairs(x, bodies, radii, cutoff + extra, cell, shear)
+    if not len(i):
+        return float(horizon)
+    rate = v[i] - v[j] - ((x[i] - x[j]) - d) @ G.T        # d(r_i - r_j')/dt
+    R = radii[i] + radii[j] + cutoff
+    # |d + s rate| = R: A s^2 + 2 B s + C = 0. Outside (C > 0) the first root ahead is the
+    # entry, inside the second one is the exit.
+    A = np.einsum("pk,pk->p", rate, rate)
+    B = np.einsum("pk,pk->p", d, rate)
+    C = np.einsum("pk,pk->p", d, d) - R * R
+    disc = B * B - A * C
+    real = (A > 0) & (disc >= 0)
+    A, B, C, root = A[real], B[real], C[real], np.sqrt(disc[real])
+    first, second = (-B - root) / A, (-B + root) / A
+    s = np.where(C > 0, np.where(first > 0, first, np.inf), np.where(second > 0, second, np.inf))
+    out = s.min() if len(s) else np.inf
+    return float(min(out, horizon))
+
+
+def cutoff_substep(crossing, remaining, dt):
+    """The length of the next sub-step with ``resolve_cutoff`` (see :class:`Interactions`):
+    the rest of the step if no crossing comes first, else up to ``CROSSING_MARGIN`` dt before the
+    crossing, or (within 2 margins of it) that margin past it."""
+    margin = CROSSING_MARGIN * dt
+    if crossing >= remaining:
+        return remaining
+    if crossing > 2 * margin:
+        return crossing - margin
+    return min(remaining, crossing + margin)
 
 
 def lubrication_matrix(x, bodies, radii, viscosity, interactions: Interactions, cell=None, shear=0.0, gradient=None):

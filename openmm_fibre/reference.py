@@ -20,7 +20,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
 from .forces import is_straight
-from .interactions import lubrication_matrix, oseen_velocity
+from .interactions import cutoff_crossing_time, cutoff_substep, lubrication_matrix, oseen_velocity
 
 __all__ = ["ReferenceEngine", "reference_forces"]
 
@@ -128,6 +128,8 @@ class ReferenceEngine:
         self.waked = interactions is not None and interactions.wake
         if self.lubricated and scheme == "trapezoidal":
             raise ValueError("lubrication needs the overdamped, heun or exponential scheme")
+        if self.lubricated and interactions.resolve_cutoff and scheme not in ("overdamped", "heun"):
+            raise ValueError(f"interactions resolve_cutoff needs the overdamped or heun scheme, not {scheme!r}")
         self.interactions = interactions
         # A Lees-Edwards cell (openmm_fibre.cell), and the signed shear its box has followed.
         self.cell = cell
@@ -153,6 +155,8 @@ class ReferenceEngine:
         self.wake_q = np.zeros_like(self.x)
         self._acc_prev = None
         self._v_prev = None
+        # Sub-steps taken with resolve_cutoff (one per step where no crossing comes).
+        self.substeps = 0
 
     # -- state ---------------------------------------------------------------
     def flow_velocity(self, x):
@@ -182,6 +186,35 @@ class ReferenceEngine:
         v = spsolve((W + L).tocsc(), winv * free.ravel() + g)
         return v.reshape(free.shape)
 
+    def _overdamped_step(self, dt, f, u, wake, sign):
+        """Euler or Heun over dt; with ``resolve_cutoff`` in sub-steps that end where a pair's gap
+        crosses the lubrication cutoff (:func:`cutoff_substep`). The wake keeps the step's start."""
+        remaining, first = dt, True
+        while remaining > 1e-9 * dt:
+            if not first:
+                f = self.ff.forces(self.x)
+                u = self.flow_velocity(self.x) + wake
+            k1 = self.coupled_velocity(self.x, u + f * self.mobility, self.mobility)
+            if first:
+                self.wake_q = sign * (k1 - u) / self.mobility
+            h = remaining
+            if self.lubricated and self.interactions.resolve_cutoff:
+                gradient = self.rate * self.flow.unit_gradient if hasattr(self.flow, "unit_gradient") else None
+                crossing = cutoff_crossing_time(self.x, k1, self.bodies, self.radii, self.interactions.cutoff,
+                                                remaining, self.cell, self.shear, gradient)
+                h = cutoff_substep(crossing, remaining, dt)
+                self.substeps += 1
+            if self.scheme == "overdamped":
+                self.v = k1
+            else:
+                xp = self.x + h * k1
+                k2 = self.coupled_velocity(xp, self.flow_velocity(xp) + wake + self.ff.forces(xp) * self.mobility,
+                                           self.mobility)
+                self.v = 0.5 * (k1 + k2)
+            self.x = self.x + h * self.v
+            remaining -= h
+            first = False
+
     def set_rate(self, rate):
         if not np.isfinite(rate) or rate == 0:
             raise ValueError(f"flow rate must be finite and non-zero, got {rate}")
@@ -194,7 +227,7 @@ class ReferenceEngine:
         buf = io.BytesIO()
         extra = {} if self._acc_prev is None else {"acc_prev": self._acc_prev, "v_prev": self._v_prev}
         np.savez(buf, x=self.x, v=self.v, strain=self.strain, rate=self.rate, shear=self.shear, wake_q=self.wake_q,
-                 **extra)
+                 substeps=self.substeps, **extra)
         return buf.getvalue()
 
     def restore(self, data: bytes):
@@ -203,6 +236,7 @@ class ReferenceEngine:
         self.strain, self.rate = float(z["strain"]), float(z["rate"])
         self.shear = float(z["shear"]) if "shear" in z else 0.0
         self.wake_q = z["wake_q"].copy() if "wake_q" in z else np.zeros_like(self.x)
+        self.substeps = int(z["substeps"]) if "substeps" in z else 0
         self._acc_prev = z["acc_prev"].copy() if "acc_prev" in z else None
         self._v_prev = z["v_prev"].copy() if "v_prev" in z else None
 
@@ -217,18 +251,8 @@ class ReferenceEngine:
                 wake = oseen_velocity(self.x, self.wake_q, self.viscosity, self.bodies, self.interactions, self.cell,
                                       self.shear)
             u = self.flow_velocity(self.x) + wake
-            if self.scheme == "overdamped":
-                self.v = self.coupled_velocity(self.x, u + f * self.mobility, self.mobility)
-                self.wake_q = sign * (self.v - u) / self.mobility
-                self.x = self.x + dt * self.v
-            elif self.scheme == "heun":
-                k1 = self.coupled_velocity(self.x, u + f * self.mobility, self.mobility)
-                self.wake_q = sign * (k1 - u) / self.mobility
-                xp = self.x + dt * k1
-                k2 = self.coupled_velocity(xp, self.flow_velocity(xp) + wake + self.ff.forces(xp) * self.mobility,
-                                           self.mobility)
-                self.v = 0.5 * (k1 + k2)
-                self.x = self.x + dt * self.v
+            if self.scheme in ("overdamped", "heun"):
+                self._overdamped_step(dt, f, u, wake, sign)
             elif self.scheme == "exponential":
                 w = u + f * self.mobility
                 decay = np.exp(-dt / (self.mass * self.mobility))

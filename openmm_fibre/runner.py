@@ -269,6 +269,11 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         obsw.set_attr("lubrication_cg_unconverged", stats["unconverged"])
         if "iterations_mean" in stats:
             obsw.set_attr("lubrication_cg_iterations_mean", stats["iterations_mean"])
+    if sim.interactions is not None and sim.interactions.resolve_cutoff:
+        # Sub-steps since the run began (one a step where no pair crossed the lubrication cutoff).
+        substeps = (sim.engine.substeps if sim.engine_name == "reference"
+                    else sim.engine.lubrication_statistics()["substeps"])
+        obsw.set_attr("lubrication_substeps", substeps)
     # This invocation's own cost (a resumed run: the part run now).
     obsw.set_attr("wall_seconds", wall)
     obsw.set_attr("steps_per_second", steps_run / wall if wall > 0 else 0.0)

@@ -452,6 +452,7 @@ def _interactions(top: "_Table", src: str):
     from .interactions import SOLVERS, WAKE_SIGNS
 
     solver = t.take("solver_method", str, defaults.solver, choices=SOLVERS)
+    resolve = t.take("resolve_cutoff", bool, defaults.resolve_cutoff)
 
     wake = t.take("wake", bool, False)
     wake_sign = t.take("wake_sign", str, defaults.wake_sign, choices=WAKE_SIGNS)
@@ -462,11 +463,13 @@ def _interactions(top: "_Table", src: str):
         raise t.err("contact_gap", f"must be smaller than lubrication_cutoff ({cutoff}), got {contact_gap}")
     if floor > contact_gap:
         raise t.err("contact_floor", f"must not exceed contact_gap ({contact_gap}), got {floor}")
+    if resolve and not lubrication:
+        raise t.err("resolve_cutoff", "needs lubrication = true")
     return Interactions(lubrication=lubrication, cutoff=cutoff, contact_gap=contact_gap, contact_floor=floor,
                         overlap_tolerance=overlap,
                         form=form, wake=wake, wake_sign=wake_sign, wake_layers=wake_layers,
                         wake_same_particle=wake_same, tolerance=tolerance, max_iterations=max_iterations,
-                        solver=solver)
+                        solver=solver, resolve_cutoff=resolve)
 
 
 def _suspension(raw, src: str, base: Path, cell, subunit_mass):

@@ -119,6 +119,9 @@ class OpenMMEngine:
         self.cell = cell
         self._tree = bond_tree(psys.layout) if cell is not None else None
         self._unit_gradient = getattr(flow, "unit_gradient", None)
+        if self.integrator.resolve_cutoff and self.platform not in ("Reference", "CPU"):
+            raise ValueError(f"interactions resolve_cutoff runs on the Reference and CPU platforms (the plugin "
+                             f"force's crossing mode), not on {self.platform}")
         if cell is not None and scheme in ("exponential", "trapezoidal") and self.platform in ("OpenCL", "CUDA"):
             raise CellError(f"inertial schemes in a periodic cell run on Reference or CPU only: {self.platform} wraps "
                             "positions without the Lees-Edwards velocity jump; use scheme overdamped or heun there")
@@ -167,17 +170,23 @@ class OpenMMEngine:
         if self.integrator.lubrication_solver is None:
             return None
         if self.integrator.lubrication_solver == "integrator":
-            return {"solver": "integrator",
-                    "iterations_max": self.integrator.getGlobalVariableByName("lub_iterations_max"),
-                    "unconverged": self.integrator.getGlobalVariableByName("lub_unconverged")}
+            return self._with_substeps({"solver": "integrator",
+                                        "iterations_max": self.integrator.getGlobalVariableByName("lub_iterations_max"),
+                                        "unconverged": self.integrator.getGlobalVariableByName("lub_unconverged")})
         from .interactions import plugin
 
         system = self.context.getSystem()
         force = next(plugin().FibreLubricationForce.cast(system.getForce(k)) for k in range(system.getNumForces())
                      if plugin().FibreLubricationForce.isinstance(system.getForce(k)))
         stat = [force.getSolverStatistic(self.context, k) for k in range(5)]
-        return {"solver": "force", "solves": stat[0], "iterations_mean": stat[1] / stat[0] if stat[0] else 0.0,
-                "iterations_max": stat[2], "unconverged": stat[3], "residual_max": stat[4]}
+        out = {"solver": "force", "solves": stat[0], "iterations_mean": stat[1] / stat[0] if stat[0] else 0.0,
+               "iterations_max": stat[2], "unconverged": stat[3], "residual_max": stat[4]}
+        return self._with_substeps(out)
+
+    def _with_substeps(self, stats):
+        if self.integrator.resolve_cutoff:
+            stats["substeps"] = self.integrator.getGlobalVariableByName("lub_substeps")
+        return stats
 
     def forces(self):
         s = self.context.getState(getForces=True)

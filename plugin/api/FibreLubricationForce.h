@@ -66,6 +66,15 @@ public:
     void setSolverMaxIterations(int value);
     int getSolverMaxIterations() const { return maxIterations; }
     static std::string Weight() { return "lubrication_weight"; }
+    // Crossing mode (Reference and CPU kernels only), while the Context parameter
+    // CrossingHorizon() holds a time H > 0: the force adds no forces, and its energy is the
+    // earliest time s in (0, H] at which the gap of a pair of different bodies reaches the cutoff
+    // gap (entering or leaving) when every subunit moves on a straight line at its Context
+    // velocity (relative to the flow when a gradient is set, the image of j then moving with the
+    // flow as above), or H when none does. An integrator uses it to end a step where a pair's
+    // resistance switches on or off (the thesis form jumps there). 0 (the default) is the
+    // ordinary force.
+    static std::string CrossingHorizon() { return "lubrication_crossing_horizon"; }
     // Counters of the solves done in a Context since it was made (solve mode; zero otherwise):
     // k = 0 solves, 1 iterations in all, 2 most iterations of one solve, 3 solves that stopped
     // at maxIterations, 4 largest relative residual at the end of a solve.

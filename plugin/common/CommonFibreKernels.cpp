@@ -126,6 +126,8 @@ public:
     double execute(ContextImpl& context, bool includeForces, bool includeEnergy) override {
         // The interaction itself runs later, inside the shared nonbonded kernel; it reads the
         // flow rate from the global parameter array, brought up to date here.
+        if (context.getParameter(FibreLubricationForce::CrossingHorizon()) != 0)
+            throw OpenMMException("FibreLubricationForce: crossing mode runs on the Reference and CPU platforms only");
         ContextSelector selector(cc);
         cc.updateGlobalParamValues();
         return 0.0;

@@ -49,14 +49,17 @@ public:
         }
     }
     double execute(ContextImpl& context, bool includeForces, bool includeEnergy) override {
-        if (!includeForces)
-            return 0.0;
         ReferencePlatform::PlatformData* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
         const std::vector<Vec3>& x = *data->positions;
         const std::vector<Vec3>& v = *data->velocities;
         std::vector<Vec3>& f = *data->forces;
         const Vec3* box = data->periodicBoxVectors;
         double rate = useGradient ? context.getParameter(FibreLubricationForce::FlowRate()) : 0.0;
+        double horizon = context.getParameter(FibreLubricationForce::CrossingHorizon());
+        if (horizon != 0)
+            return includeEnergy ? crossingTime(x, v, box, rate, horizon) : 0.0;
+        if (!includeForces)
+            return 0.0;
         // Between position updates (the integrator's CG evaluates this force many times at fixed
         // positions) the interacting pairs, their resistances and flow terms are reused.
         bool moved = (x.size() != cachedPositions.size());
@@ -65,7 +68,7 @@ public:
         for (int k = 0; !moved && periodic && k < 3; k++)
             moved = (box[k] != cachedBox[k]);
         if (moved) {
-            findPairs(x, box);
+            findPairs(x, box, maxDistance, pairs);
             cachedPositions = x;
             if (periodic)
                 for (int k = 0; k < 3; k++)
@@ -134,10 +137,11 @@ private:
     // w_k the box's width across the faces spanned by the other two vectors, so that the
     // neighbouring cells (+-1 along each vector) hold every partner. (OpenMM's voxel-hash list,
     // used before, took about 3 ms per call for 736 subunits in a development measurement.)
-    void findPairs(const std::vector<Vec3>& x, const Vec3* box) {
+    void findPairs(const std::vector<Vec3>& x, const Vec3* box, double reach, std::vector<std::pair<int, int> >& pairs) const {
         int n = (int) x.size();
         pairs.clear();
-        double cutoff2 = maxDistance * maxDistance;
+        double maxDistance = reach;
+        double cutoff2 = reach * reach;
         std::vector<Vec3> frac(n);
         int cells[3];
         if (periodic) {
@@ -172,8 +176,7 @@ private:
         for (int k = 0; k < 3; k++)
             cells[k] = std::min(cells[k], cap);
         int total = cells[0] * cells[1] * cells[2];
-        cellOf.resize(n);
-        cellStart.assign(total + 1, 0);
+        std::vector<int> cellOf(n), cellStart(total + 1, 0), cellAtoms(n);
         for (int i = 0; i < n; i++) {
             int id[3];
             for (int k = 0; k < 3; k++)
@@ -183,7 +186,6 @@ private:
         }
         for (int k = 0; k < total; k++)
             cellStart[k + 1] += cellStart[k];
-        cellAtoms.resize(n);
         std::vector<int> fill(cellStart.begin(), cellStart.end() - 1);
         for (int i = 0; i < n; i++)
             cellAtoms[fill[cellOf[i]]++] = i;
@@ -228,6 +230,63 @@ private:
                         }
                     }
         }
+    }
+    // The crossing mode of the force's header: the earliest s in (0, H] at which a pair's gap
+    // reaches the cutoff along d(s) = d + s d', d = r_j' - r_i, d' = v_j - v_i (+ rate G d with a
+    // gradient), i.e. |d(s)| = R = a_i + a_j + cutoff gap; H if no pair does. The candidates are
+    // the pairs that can come within R in time H: |d| (1 - H |rate G|) <= R + 2 H max|v|.
+    double crossingTime(const std::vector<Vec3>& x, const std::vector<Vec3>& v, const Vec3* box, double rate,
+                        double horizon) const {
+        if (!(horizon > 0))
+            throw OpenMMException("FibreLubricationForce: the crossing horizon must be positive");
+        double vmax = 0, gnorm = 0;
+        for (const Vec3& vi : v)
+            vmax = std::max(vmax, std::sqrt(vi.dot(vi)));
+        if (useGradient) {
+            for (double g : gradient)
+                gnorm += g * g;
+            gnorm = std::abs(rate) * std::sqrt(gnorm);
+        }
+        if (horizon * gnorm >= 0.5)
+            throw OpenMMException("FibreLubricationForce: the crossing horizon exceeds half a strain unit");
+        double reach = (maxDistance + 2 * horizon * vmax) / (1 - horizon * gnorm);
+        if (periodic) {
+            double minEdge = std::min(box[0][0], std::min(box[1][1], box[2][2]));
+            reach = std::min(reach, 0.5 * minEdge);
+        }
+        std::vector<std::pair<int, int> > candidates;
+        findPairs(x, box, reach, candidates);
+        double earliest = horizon;
+        double delta[ReferenceForce::LastDeltaRIndex];
+        for (const std::pair<int, int>& p : candidates) {
+            int i = p.first, j = p.second;
+            if (periodic)
+                ReferenceForce::getDeltaRPeriodic(x[i], x[j], box, delta);
+            else
+                ReferenceForce::getDeltaR(x[i], x[j], delta);
+            Vec3 d(delta[ReferenceForce::XIndex], delta[ReferenceForce::YIndex], delta[ReferenceForce::ZIndex]);
+            Vec3 dd = v[j] - v[i];
+            if (useGradient)
+                dd += Vec3(gradient[0] * d[0] + gradient[1] * d[1] + gradient[2] * d[2],
+                           gradient[3] * d[0] + gradient[4] * d[1] + gradient[5] * d[2],
+                           gradient[6] * d[0] + gradient[7] * d[1] + gradient[8] * d[2]) * rate;
+            double R = radii[i] + radii[j] + cutoffGap;
+            double A = dd.dot(dd), B = d.dot(dd), C = d.dot(d) - R * R;
+            double disc = B * B - A * C;
+            if (!(A > 0) || disc < 0)
+                continue;
+            double root = std::sqrt(disc), s;
+            if (C > 0) {                         // outside: the entering root, if approaching
+                if (B >= 0)
+                    continue;
+                s = C / (root - B);
+            }
+            else                                 // inside (or on the cutoff): the leaving root
+                s = B > 0 ? -C / (B + root) : (root - B) / A;
+            if (s > 0 && s < earliest)
+                earliest = s;
+        }
+        return earliest;
     }
     // y = (D + L) w
     void multiply(const std::vector<Vec3>& w, std::vector<Vec3>& y) const {
@@ -312,7 +371,6 @@ private:
     std::vector<double> radii, gradient;
     bool useGradient;
     std::vector<std::pair<int, int> > pairs;
-    std::vector<int> cellOf, cellStart, cellAtoms;
     std::vector<Vec3> cachedPositions;
     Vec3 cachedBox[3];
     double prefactor, cutoffGap, contactGap, maxDistance, shift;
