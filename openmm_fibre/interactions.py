@@ -143,6 +143,11 @@ class Interactions:
     wake_same_particle : bool
         Include the wake of the subunits of a subunit's own particle (the thesis sums over all
         other spheres, eq. 3.8: included by default).
+    wake_window : float
+        The window of influence (thesis section 3.3.5, Fig. 3.12), in subunit radii: only copies
+        whose centre lies within this distance of a subunit add to its wake (a sphere around it;
+        in free space too). Default inf: every copy of the image lattice. A window can only
+        narrow the lattice of ``wake_layers``, not extend it.
     tolerance : float
         Relative residual of the velocity solve (overdamped and exponential schemes).
     max_iterations : int
@@ -166,6 +171,7 @@ class Interactions:
     wake_sign: str = "physical"
     wake_layers: int = 1
     wake_same_particle: bool = True
+    wake_window: float = float("inf")
     tolerance: float = 1e-10
     max_iterations: int = 1000
     solver: str = "auto"
@@ -190,6 +196,9 @@ class Interactions:
             raise ValueError(f"interactions wake_sign must be one of {WAKE_SIGNS}, got {self.wake_sign!r}")
         if int(self.wake_layers) != self.wake_layers or not 0 <= self.wake_layers <= 10:
             raise ValueError(f"interactions wake_layers must be an integer in 0..10, got {self.wake_layers!r}")
+        if not (isinstance(self.wake_window, (int, float)) and not isinstance(self.wake_window, bool)
+                and self.wake_window > 0):
+            raise ValueError(f"interactions wake_window must be a distance > 0 (inf: no window), got {self.wake_window!r}")
         if self.tolerance >= 1e-2:
             raise ValueError(f"interactions tolerance must be below 1e-2, got {self.tolerance}")
         if not isinstance(self.resolve_cutoff, (bool, np.bool_)):
@@ -237,6 +246,7 @@ def wake_force(layout, interactions: Interactions, viscosity: float, *, periodic
         f.addParticle(int(body), float(a))
     f.setLayers(int(interactions.wake_layers))
     f.setExcludeSameBody(not interactions.wake_same_particle)
+    f.setWindow(float(interactions.wake_window) if np.isfinite(interactions.wake_window) else 0.0)
     f.setUsesPeriodicBoundaryConditions(bool(periodic))
     f.setForceGroup(WAKE_GROUP)
     f.setName("OseenWake")
@@ -262,11 +272,12 @@ def oseen_velocity(x, q, viscosity, bodies, interactions: Interactions, cell=Non
     if not interactions.wake_same_particle:
         bodies = np.asarray(bodies)
         primary_skip |= bodies[:, None] == bodies[None, :]
+    window2 = float(interactions.wake_window) ** 2
     v = np.zeros((n, 3))
     for s in shifts:
         d = d0 + s
         r2 = np.einsum("ijk,ijk->ij", d, d)
-        skip = primary_skip if not np.any(s) else (r2 == 0)
+        skip = (primary_skip if not np.any(s) else (r2 == 0)) | (r2 > window2)
         r2 = np.where(skip, 1.0, r2)
         w = np.where(skip, 0.0, 1.0 / (8 * np.pi * viscosity * np.sqrt(r2)))
         dq = np.einsum("ijk,jk->ij", d, q) / r2

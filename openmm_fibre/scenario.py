@@ -458,6 +458,7 @@ def _interactions(top: "_Table", src: str):
     wake_sign = t.take("wake_sign", str, defaults.wake_sign, choices=WAKE_SIGNS)
     wake_layers = t.take("wake_layers", int, defaults.wake_layers, lo=0, hi=10)
     wake_same = t.take("wake_same_particle", bool, defaults.wake_same_particle)
+    wake_window = t.take("wake_window", float, defaults.wake_window, lo=0, lo_open=True)
     t.finish()
     if contact_gap >= cutoff:
         raise t.err("contact_gap", f"must be smaller than lubrication_cutoff ({cutoff}), got {contact_gap}")
@@ -468,7 +469,7 @@ def _interactions(top: "_Table", src: str):
     return Interactions(lubrication=lubrication, cutoff=cutoff, contact_gap=contact_gap, contact_floor=floor,
                         overlap_tolerance=overlap,
                         form=form, wake=wake, wake_sign=wake_sign, wake_layers=wake_layers,
-                        wake_same_particle=wake_same, tolerance=tolerance, max_iterations=max_iterations,
+                        wake_same_particle=wake_same, wake_window=wake_window, tolerance=tolerance, max_iterations=max_iterations,
                         solver=solver, resolve_cutoff=resolve)
 
 

@@ -293,12 +293,14 @@ class FibreSimulation:
             if waked:
                 # The wake lags a step behind the forces it comes from (stability.wake_factor:
                 # the exact linear limit of each particle with its own wake, or a sufficient bound).
-                factors = [wake_factor(p, interactions.wake_sign, scheme) for p in self.particles]
+                # Only the particle's own subunits within the window couple (none if excluded).
+                own = interactions.wake_window if interactions.wake_same_particle else 0.0
+                factors = [wake_factor(p, interactions.wake_sign, scheme, own) for p in self.particles]
                 kw = int(np.argmin(factors))
                 if factors[kw] <= 0:
                     from .stability import oseen_coupling_range
 
-                    g_min = oseen_coupling_range(self.particles[kw])[0]
+                    g_min = oseen_coupling_range(self.particles[kw], own)[0]
                     why = (f"between its nearby subunits the point-force Oseen tensor has a negative mobility (smallest "
                            f"eigenvalue of zeta Omega {g_min:.3f}, below -1)" if g_min <= -1 else
                            f"its linearised two-step recursion has a growing mode (smallest eigenvalue of zeta Omega "

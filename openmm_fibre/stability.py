@@ -147,14 +147,14 @@ def stable_time_step(particles, viscosity, scheme, rate=1.0) -> tuple[float, int
     return best, which
 
 
-def oseen_coupling_range(species: Species) -> tuple[float, float]:
+def oseen_coupling_range(species: Species, window: float = np.inf) -> tuple[float, float]:
     """(smallest, largest) eigenvalue of zeta Omega over the particle's own subunits: the wake
     mobility of each mode relative to the free-draining 1/zeta (Omega the Oseen tensor of eq. 5.7
-    between distinct subunits; independent of the viscosity)."""
+    between distinct subunits within the window of influence; independent of the viscosity)."""
     n = species.n_subunits
     if n < 2:
         return 0.0, 0.0
-    Z = _zeta_oseen(species)
+    Z = _zeta_oseen(species, window)
     if 3 * n <= 3000:
         ev = np.linalg.eigvalsh(0.5 * (Z + Z.T))
         return float(ev[0]), float(ev[-1])
@@ -163,8 +163,9 @@ def oseen_coupling_range(species: Species) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def _zeta_oseen(species: Species) -> np.ndarray:
-    """zeta Omega (3n x 3n) between distinct subunits of one particle: 6 pi eta a / (8 pi eta r) (I + r r / r^2)."""
+def _zeta_oseen(species: Species, window: float = np.inf) -> np.ndarray:
+    """zeta Omega (3n x 3n) between distinct subunits of one particle closer than ``window``:
+    6 pi eta a / (8 pi eta r) (I + r r / r^2)."""
     x = np.asarray(species.positions, float)
     n = len(x)
     d = x[:, None, :] - x[None, :, :]
@@ -174,6 +175,7 @@ def _zeta_oseen(species: Species) -> np.ndarray:
     blocks = (np.eye(3)[None, None] + d[..., :, None] * d[..., None, :] / r2[..., None, None]) \
         * (0.75 * species.radius / r)[..., None, None]
     blocks[np.arange(n), np.arange(n)] = 0.0
+    blocks[r2 > window * window] = 0.0
     return blocks.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
 
 
@@ -199,7 +201,8 @@ def _wake_recursion(scheme, dt, A, B):
     return np.vstack([top, np.hstack([eye, np.zeros((n, n))])])
 
 
-def exact_wake_factor(species: Species, sign: str = "physical", scheme: str = "overdamped") -> float:
+def exact_wake_factor(species: Species, sign: str = "physical", scheme: str = "overdamped",
+                      window: float = np.inf) -> float:
     """The lagged wake's stability limit over the free-draining one, exactly for the linearised
     particle: the largest dt at which the spectral radius of :func:`_wake_recursion` stays 1 (the
     rigid modes sit at 1; a 1e-9 margin), relative to 2 zeta / lambda_max. For Euler the first
@@ -207,7 +210,7 @@ def exact_wake_factor(species: Species, sign: str = "physical", scheme: str = "o
     matrix just below and above it; otherwise (Heun, or when the check fails) bisection. 0 if some
     mode grows at every step (a negative wake mobility: the thesis's sign, or touching subunits,
     where the bare Oseen tensor has eigenvalues of zeta Omega below -1)."""
-    key = _species_key(species) + (sign, scheme)
+    key = _species_key(species) + (sign, scheme, float(window))
     if key in _WAKE_CACHE:
         return _WAKE_CACHE[key]
     K = _hessian(species)
@@ -217,7 +220,7 @@ def exact_wake_factor(species: Species, sign: str = "physical", scheme: str = "o
     s = 1.0 if sign == "physical" else -1.0
     # In units where zeta = 1 (the factor does not depend on the viscosity): A = K, B = s zeta Omega K.
     A = K
-    B = s * (_zeta_oseen(species) @ K)
+    B = s * (_zeta_oseen(species, window) @ K)
     free = 2.0 / lam
 
     def stable(dt):
@@ -256,9 +259,10 @@ def _species_key(species: Species) -> tuple:
             np.asarray(species.bending_E, float).tobytes(), float(species.radius))
 
 
-def wake_factor(species: Species, sign: str, scheme: str = "overdamped") -> float:
+def wake_factor(species: Species, sign: str, scheme: str = "overdamped", window: float = np.inf) -> float:
     """Fraction of the free-draining overdamped limit that stays stable with the wake lagged one
-    step behind the forces it comes from; 0 if no step is stable.
+    step behind the forces it comes from; 0 if no step is stable. ``window``: the wake's window of
+    influence (only subunits closer than it couple).
 
     Physical sign, particles of up to :data:`WAKE_EXACT_MAX_SUBUNITS` subunits: the exact linear
     limit, :func:`exact_wake_factor` (Euler: 0.71 for the square rods of Table 5.2, whatever their
@@ -275,8 +279,8 @@ def wake_factor(species: Species, sign: str, scheme: str = "overdamped") -> floa
     if sign == "thesis":
         return 0.5
     if species.n_subunits <= WAKE_EXACT_MAX_SUBUNITS:
-        return min(1.0, exact_wake_factor(species, sign, scheme))
-    g_min, g_max = oseen_coupling_range(species)
+        return min(1.0, exact_wake_factor(species, sign, scheme, window))
+    g_min, g_max = oseen_coupling_range(species, window)
     if g_min <= -1.0:
         return 0.0
     bound = min(2.0 / (1.0 + max(0.0, -g_min)), 1.0 / g_max if g_max > 0 else np.inf)

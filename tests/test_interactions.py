@@ -328,6 +328,9 @@ strain = 0.01
     ('[cell]\nsize = [6, 6, 6]\n[interactions]\nlubrication_cutoff = 2.0\n[[particles]]\nspecies = "chain"\nn = 2',
      "cell edge"),
     ('[interactions]\nsolver_method = "direct"\n[[particles]]\nspecies = "chain"\nn = 2', "solver_method"),
+    ('[interactions]\nwake = true\nwake_window = 0\n[[particles]]\nspecies = "chain"\nn = 2', "wake_window"),
+    ('[interactions]\nlubrication = false\nresolve_cutoff = true\n[[particles]]\nspecies = "chain"\nn = 2',
+     "resolve_cutoff"),
 ])
 def test_bad_interaction_and_suspension_keys_are_refused_with_one_message(extra, message):
     with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
@@ -383,8 +386,12 @@ def _wake_context(x, q, bodies, platform, precision, inter, cell=None, shear=0.0
     return ctx
 
 
-@pytest.mark.parametrize("periodic,layers,same", [(False, 0, True), (False, 0, False), (True, 1, True), (True, 2, False)])
-def test_wake_force_equals_the_oseen_sum_written_in_numpy(periodic, layers, same):
+@pytest.mark.parametrize("periodic,layers,same,window", [(False, 0, True, np.inf), (False, 0, False, np.inf),
+                                                         (True, 1, True, np.inf), (True, 2, False, np.inf),
+                                                         (False, 0, True, 4.0), (True, 1, True, 7.5)])
+def test_wake_force_equals_the_oseen_sum_written_in_numpy(periodic, layers, same, window):
+    """Every platform against the NumPy sum, with image layers and a window of influence (the
+    System goes through XML first, so the window's serialisation is checked too)."""
     from openmm_fibre.interactions import oseen_velocity
 
     rng = np.random.default_rng(5)
@@ -392,14 +399,51 @@ def test_wake_force_equals_the_oseen_sum_written_in_numpy(periodic, layers, same
     x = rng.uniform(0, 9, (36, 3))
     q = rng.normal(size=(36, 3))
     bodies = np.arange(36) // 4
-    inter = Interactions(wake=True, wake_layers=layers, wake_same_particle=same)
+    inter = Interactions(wake=True, wake_layers=layers, wake_same_particle=same, wake_window=window)
     expected = 6 * np.pi * ETA * oseen_velocity(x, q, ETA, bodies, inter, cell, 0.31)
+    if np.isfinite(window):
+        # the window drops copies: the sum differs from the full lattice's
+        full = 6 * np.pi * ETA * oseen_velocity(x, q, ETA, bodies, Interactions(wake=True, wake_layers=layers,
+                                                                                 wake_same_particle=same), cell, 0.31)
+        assert np.abs(full - expected).max() > 0.05 * np.abs(full).max()
     runs = [("Reference", None, 1e-12), ("CPU", None, 1e-12)]
     if "OpenCL" in PLATFORMS:
         runs += [("OpenCL", "double", 1e-10), ("OpenCL", "single", 1e-5)]
     for platform, precision, tol in runs:
         F = _forces(_wake_context(x, q, bodies, platform, precision, inter, cell, 0.31))
         assert np.abs(F - expected).max() / np.abs(expected).max() < tol, (platform, precision)
+
+
+def test_the_window_of_influence_keeps_exactly_the_copies_within_it():
+    """Closed form: two subunits at distance 3 in free space see each other's Stokeslet only if the
+    window reaches 3; a window beyond every distance is the full sum."""
+    from openmm_fibre.interactions import oseen_velocity
+
+    x = np.array([[0.0, 0, 0], [3.0, 0, 0]])
+    q = np.array([[0.0, 1.0, 0], [1.0, 0, 0]])
+    bodies = [0, 1]
+    near = oseen_velocity(x, q, ETA, bodies, Interactions(wake=True, wake_window=3.01))
+    far = oseen_velocity(x, q, ETA, bodies, Interactions(wake=True, wake_window=2.99))
+    w = 1 / (8 * np.pi * ETA * 3.0)
+    assert np.allclose(near, [[2 * w, 0, 0], [0, w, 0]], rtol=1e-14) and not far.any()
+    for platform in ("Reference", "CPU"):
+        for window, expected in ((3.01, near), (2.99, far)):
+            F = _forces(_wake_context(x, q, bodies, platform, None, Interactions(wake=True, wake_window=window)))
+            assert np.allclose(F, 6 * np.pi * ETA * expected, rtol=1e-12, atol=1e-15)
+
+
+def test_a_window_narrower_than_the_subunit_spacing_lifts_the_wake_step_limit():
+    """The lagged wake's stable step (stability.wake_factor) couples only subunits within the
+    window: below the 4-level rod's smallest spacing there is no coupling and the free-draining
+    limit returns (1.0); a window beyond the rod is the full value."""
+    from openmm_fibre.stability import wake_factor
+
+    rod = builders.square_rod(levels=4, E=8000, G=8000)
+    full = wake_factor(rod, "physical", "overdamped")
+    assert 0.6 < full < 0.8
+    assert wake_factor(rod, "physical", "overdamped", 5.9) == 1.0
+    assert wake_factor(rod, "physical", "overdamped", 1e3) == pytest.approx(full, rel=1e-12)
+    assert full < wake_factor(rod, "physical", "overdamped", 6.5) <= 1.0
 
 
 def _relaxing_dumbbell(sign, engine, platform, dt=1e-4, strain=0.4):
@@ -664,3 +708,11 @@ def test_the_force_solver_is_refused_where_it_cannot_run():
             _dense_rods("overdamped", "force", platform="OpenCL")
     with pytest.raises(ValueError, match="solver"):
         Interactions(lubrication=True, solver="magic")
+
+
+def test_the_window_of_influence_is_a_scenario_key():
+    text = BASE.format(kind="shear") + '[interactions]\nwake = true\nwake_window = 12.5\n[[particles]]\nspecies = "chain"\nn = 2'
+    assert parse_scenario(text).interactions.wake_window == 12.5
+    assert parse_scenario(text.replace("wake_window = 12.5\n", "")).interactions.wake_window == np.inf
+    with pytest.raises(ValueError, match="wake_window"):
+        Interactions(wake=True, wake_window=-1.0)

@@ -83,6 +83,7 @@ public:
         node.setDoubleProperty("viscosity", force.getViscosity());
         node.setIntProperty("layers", force.getLayers());
         node.setBoolProperty("excludeSameBody", force.getExcludeSameBody());
+        node.setDoubleProperty("window", force.getWindow());
         node.setBoolProperty("periodic", force.usesPeriodicBoundaryConditions());
         serializeParticles(force, node);
     }
@@ -94,6 +95,7 @@ public:
         force->setName(node.getStringProperty("name", "FibreWakeForce"));
         force->setLayers(node.getIntProperty("layers", 1));
         force->setExcludeSameBody(node.getBoolProperty("excludeSameBody", false));
+        force->setWindow(node.getDoubleProperty("window", 0.0));
         force->setUsesPeriodicBoundaryConditions(node.getBoolProperty("periodic", false));
         deserializeParticles(node, *force);
         return force;

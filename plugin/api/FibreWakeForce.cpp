@@ -9,7 +9,7 @@
 using namespace FibrePlugin;
 using namespace OpenMM;
 
-FibreWakeForce::FibreWakeForce(double viscosity) : viscosity(viscosity), layers(1), excludeSameBody(false), usePeriodic(false) {
+FibreWakeForce::FibreWakeForce(double viscosity) : viscosity(viscosity), window(0), layers(1), excludeSameBody(false), usePeriodic(false) {
     if (!(viscosity > 0) || !std::isfinite(viscosity))
         throw OpenMMException("FibreWakeForce: viscosity must be > 0");
 }
@@ -32,6 +32,12 @@ void FibreWakeForce::setLayers(int value) {
     if (value < 0 || value > 10)
         throw OpenMMException("FibreWakeForce: image layers must be 0..10");
     layers = value;
+}
+
+void FibreWakeForce::setWindow(double radius) {
+    if (!(radius >= 0) || !std::isfinite(radius))
+        throw OpenMMException("FibreWakeForce: the window of influence must be a finite distance >= 0 (0: none)");
+    window = radius;
 }
 
 ForceImpl* FibreWakeForce::createImpl() const {

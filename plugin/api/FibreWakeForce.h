@@ -11,7 +11,9 @@
 // of every subunit, arranged around the copy nearest to it (L = layers; the thesis's window of
 // influence with one layer of image cells, a 3x3x3 lattice); the subunit's own images count, the
 // subunit itself does not. Subunits of the same particle (in the same image) are included unless
-// excluded. No energy.
+// excluded. A window of influence (setWindow, thesis section 3.3.5, Fig. 3.12) keeps only the
+// copies within that centre distance of the subunit (a sphere around it, in free space too);
+// 0 (the default) keeps every copy of the lattice. No energy.
 
 #include "openmm/Force.h"
 #include <string>
@@ -29,6 +31,9 @@ public:
     void setLayers(int value);
     int getLayers() const { return layers; }
     void setExcludeSameBody(bool value) { excludeSameBody = value; }
+    // Window of influence: the largest centre distance a copy contributes from (> 0), or 0 for none.
+    void setWindow(double radius);
+    double getWindow() const { return window; }
     bool getExcludeSameBody() const { return excludeSameBody; }
     void setUsesPeriodicBoundaryConditions(bool periodic) { usePeriodic = periodic; }
     bool usesPeriodicBoundaryConditions() const override { return usePeriodic; }
@@ -37,7 +42,7 @@ public:
 protected:
     OpenMM::ForceImpl* createImpl() const override;
 private:
-    double viscosity;
+    double viscosity, window;
     int layers;
     bool excludeSameBody, usePeriodic;
     std::vector<int> bodies;

@@ -174,6 +174,10 @@ KERNEL void computeWake(GLOBAL const real4* RESTRICT posq, GLOBAL const mixed4* 
                         real r2 = ex*ex + ey*ey + ez*ez;
                         if (r2 == 0)
                             continue;
+#if WINDOW
+                        if (r2 > WINDOW2)
+                            continue;
+#endif
                         real invR = RSQRT(r2);
                         real dq = (ex*qx + ey*qy + ez*qz)*invR*invR;
                         real w = OSEEN*invR;
@@ -204,6 +208,8 @@ public:
         defines["PERIODIC"] = periodic ? "1" : "0";
         defines["LAYERS"] = cc.intToString(periodic ? force.getLayers() : 0);
         defines["EXCLUDE"] = force.getExcludeSameBody() ? "1" : "0";
+        defines["WINDOW"] = force.getWindow() > 0 ? "1" : "0";
+        defines["WINDOW2"] = literal(force.getWindow() * force.getWindow());
         defines["OSEEN"] = literal(1.0 / (8 * M_PI * force.getViscosity()));
         defines["DRAG"] = literal(6 * M_PI * force.getViscosity());
         ComputeProgram program = cc.compileProgram(wakeSource, defines);

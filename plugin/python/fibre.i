@@ -74,6 +74,8 @@ public:
     int getLayers() const;
     void setExcludeSameBody(bool value);
     bool getExcludeSameBody() const;
+    void setWindow(double radius);
+    double getWindow() const;
     void setUsesPeriodicBoundaryConditions(bool periodic);
     bool usesPeriodicBoundaryConditions() const;
 

@@ -393,6 +393,7 @@ public:
         periodic = force.usesPeriodicBoundaryConditions();
         layers = periodic ? force.getLayers() : 0;
         exclude = force.getExcludeSameBody();
+        window2 = force.getWindow() > 0 ? force.getWindow() * force.getWindow() : HUGE_VAL;
     }
     double execute(ContextImpl& context, bool includeForces, bool includeEnergy) override {
         if (!includeForces)
@@ -421,7 +422,7 @@ public:
                                 continue;
                             Vec3 d = d0 + box[0] * a + box[1] * b + box[2] * c;
                             double r2 = d.dot(d);
-                            if (r2 == 0)
+                            if (r2 == 0 || r2 > window2)
                                 continue;
                             double r = std::sqrt(r2);
                             v += (q[j] + d * (d.dot(q[j]) / r2)) * (oseen / r);
@@ -434,7 +435,7 @@ public:
 private:
     std::vector<int> bodies;
     std::vector<double> zeta;
-    double oseen;
+    double oseen, window2;
     bool periodic, exclude;
     int layers;
 };
