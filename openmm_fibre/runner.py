@@ -143,7 +143,10 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         attrs["flow_kind"] = "linear"
         attrs["flow_unit_gradient"] = scenario.flow.unit_gradient
     if sim.interactions is not None:
-        attrs["interactions"] = json.dumps(dataclasses.asdict(sim.interactions))
+        # Standard JSON: no window of influence (inf) is written as null.
+        settings = {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                    for k, v in dataclasses.asdict(sim.interactions).items()}
+        attrs["interactions"] = json.dumps(settings, allow_nan=False)
     if scenario.cell is not None:
         attrs["cell_size"] = list(scenario.cell.size)
         attrs["volume_fraction"] = volume_fraction(scenario.particles, scenario.cell.size)
