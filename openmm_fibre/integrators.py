@@ -43,8 +43,8 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from .interactions import (CROSSING_MARGIN, LUBRICATION_CROSSING, LUBRICATION_GROUP, LUBRICATION_PASS,
-                           LUBRICATION_RATE, LUBRICATION_WEIGHT, WAKE_GROUP, WAKE_PASS)
+from .interactions import (CROSSING_MARGIN, LUBRICATION_CROSSING, LUBRICATION_ELAPSED, LUBRICATION_GROUP,
+                           LUBRICATION_PASS, LUBRICATION_RATE, LUBRICATION_WEIGHT, WAKE_GROUP, WAKE_PASS)
 
 
 __all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
@@ -310,10 +310,18 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         self.addComputePerDof("k1", "v")
         self._add_wake_strength("k1")
         self.addComputePerDof("x", "x_start + dt*k1")
-        # The wake velocity stays the one of the step's start (it is lagged by a step anyway).
+        # The wake velocity stays the one of the step's start (it is lagged by a step anyway). The
+        # lubrication force sees a Lees-Edwards box carried on by dt, where the predictor is.
+        self._set_elapsed("dt")
         self._add_velocity(f"{self._inflow} + {self._f}*mobility")
+        self._set_elapsed("0")
         self.addComputePerDof("v", "0.5*(k1 + v)")
         self.addComputePerDof("x", "x_start + dt*v")
+
+    def _set_elapsed(self, expression):
+        """Tell the lubrication force how long since the box was set (it moves once a step)."""
+        if self.lubricated:
+            self.addComputeGlobal(LUBRICATION_ELAPSED, expression)
 
     def _add_split_step(self, heun):
         """The step in sub-steps that end where a pair's gap crosses the lubrication cutoff
@@ -331,6 +339,7 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         self.addComputeGlobal("lub_first", "1")
         self.beginWhileBlock("lub_remaining > 1e-9*dt")
         self.addComputePerDof("x_start", "x")
+        self._set_elapsed("dt - lub_remaining")
         self._add_velocity(free)
         self.addComputePerDof("k1", "v")
         if self.waked:
@@ -349,6 +358,7 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
                                        f"min(lub_remaining, lub_cross + {margin})))")
         if heun:
             self.addComputePerDof("x", "x_start + lub_h*k1")
+            self._set_elapsed("dt - lub_remaining + lub_h")
             self._add_velocity(free)
             self.addComputePerDof("v", "0.5*(k1 + v)")
         else:
@@ -357,6 +367,7 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         self.addComputeGlobal("lub_remaining", "lub_remaining - lub_h")
         self.addComputeGlobal("lub_substeps", "lub_substeps + 1")
         self.endBlock()
+        self._set_elapsed("0")
 
 
 class InertialStokesIntegrator(_StokesIntegrator):

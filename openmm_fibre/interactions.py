@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "LUBRICATION_CROSSING",
+__all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "LUBRICATION_CROSSING", "LUBRICATION_ELAPSED",
            "CROSSING_MARGIN", "cutoff_crossing_time", "cutoff_substep", "lubrication_pairs", "lubrication_matrix",
            "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
 
@@ -68,6 +68,12 @@ LUBRICATION_WEIGHT = "lubrication_weight"
 # Context parameter of the plugin force's crossing mode: a time H > 0 makes its energy the
 # earliest time within H at which a pair's gap reaches the cutoff (``resolve_cutoff``).
 LUBRICATION_CROSSING = "lubrication_crossing_horizon"
+# Context parameter of the plugin force: the time elapsed in a step since the periodic box was
+# set (the integrators move a Lees-Edwards box once a step; the force carries its images with the
+# flow over that time, for Heun's predictor and the sub-steps).
+LUBRICATION_ELAPSED = "lubrication_elapsed"
+# On OpenCL/CUDA the images may move by this fraction of L_y within a step (a strain step up to it).
+MOVING_IMAGE_MARGIN = 0.05
 # With ``resolve_cutoff`` a step ends this fraction of a step before the first crossing, and the
 # step across it is the crossing plus this fraction (see :class:`Interactions`).
 CROSSING_MARGIN = 1e-3
@@ -203,6 +209,7 @@ class Interactions:
             raise ValueError(f"interactions tolerance must be below 1e-2, got {self.tolerance}")
         if not isinstance(self.resolve_cutoff, (bool, np.bool_)):
             raise ValueError(f"interactions resolve_cutoff must be true or false, got {self.resolve_cutoff!r}")
+        object.__setattr__(self, "resolve_cutoff", bool(self.resolve_cutoff))
         if self.resolve_cutoff and not self.lubrication:
             raise ValueError("interactions resolve_cutoff needs lubrication on")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
@@ -314,15 +321,20 @@ def cutoff_crossing_time(x, v, bodies, radii, cutoff, horizon, cell=None, shear=
     or ``horizon`` if none does. Written independently of the plugin's crossing mode."""
     x, v, radii = np.asarray(x, float), np.asarray(v, float), np.asarray(radii, float)
     G = np.zeros((3, 3)) if gradient is None else np.asarray(gradient, float)
-    # Pairs that can reach the cutoff within the horizon: |d'| <= 2 max|v - G x| + |G| |d|.
+    # Pairs that can reach the cutoff within the horizon H: |d'| <= 2 max|v - G x| + |G| |d|, so
+    # |d| (1 - H |G|) <= 2 a_max + cutoff + 2 H max|v - G x|.
     g = np.linalg.norm(G)
     if horizon * g >= 0.5:
         raise ValueError(f"crossing horizon {horizon} is over half a strain unit")
-    speed = 2 * np.linalg.norm(v - x @ G.T, axis=1).max() + g * (2 * radii.max() + cutoff)
-    extra = horizon * speed / (1 - horizon * g)
-    if cell is not None:
-        extra = min(extra, 0.5 * min(cell.size) - 2 * radii.max() - cutoff)
-    i, j, d, gap = lubrication_pairs(x, bodies, radii, cutoff + extra, cell, shear)
+    wmax = np.linalg.norm(v - x @ G.T, axis=1).max()
+    base = 2 * radii.max() + cutoff
+    reach = (base + 2 * horizon * wmax) / (1 - horizon * g)
+    if cell is not None and reach > 0.4 * min(cell.size):
+        # Beyond 0.4 of the smallest edge the nearest image is not unique: look only as far ahead
+        # as pairs within that distance can reach the cutoff.
+        reach = 0.4 * min(cell.size)
+        horizon = max(0.0, (reach - base) / (2 * wmax + g * reach))
+    i, j, d, gap = lubrication_pairs(x, bodies, radii, reach - base + cutoff, cell, shear)
     if not len(i):
         return float(horizon)
     rate = v[i] - v[j] - ((x[i] - x[j]) - d) @ G.T        # d(r_i - r_j')/dt
@@ -335,8 +347,11 @@ def cutoff_crossing_time(x, v, bodies, radii, cutoff, horizon, cell=None, shear=
     disc = B * B - A * C
     real = (A > 0) & (disc >= 0)
     A, B, C, root = A[real], B[real], C[real], np.sqrt(disc[real])
-    first, second = (-B - root) / A, (-B + root) / A
-    s = np.where(C > 0, np.where(first > 0, first, np.inf), np.where(second > 0, second, np.inf))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # the roots (-B -+ root) / A, each in the form without cancellation
+        first = np.where(B < 0, C / (root - B), (-B - root) / A)
+        second = np.where(B > 0, -C / (B + root), (root - B) / A)
+    s = np.where(C > 0, np.where((first > 0) & (B < 0), first, np.inf), np.where(second > 0, second, np.inf))
     out = s.min() if len(s) else np.inf
     return float(min(out, horizon))
 

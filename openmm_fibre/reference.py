@@ -170,15 +170,16 @@ class ReferenceEngine:
                                        f"field at strain {self.strain:.6g}")
         return self.rate * self.flow.unit_velocity(x)
 
-    def coupled_velocity(self, x, free, weight):
+    def coupled_velocity(self, x, free, weight, elapsed=0.0):
         """The velocity v solving (W^-1 + L(x)) v = W^-1 free (W the per-subunit ``weight``, a
         mobility; L the lubrication resistance, F_lub = -L v), by a sparse direct solve; without
-        lubrication, ``free`` itself."""
+        lubrication, ``free`` itself. ``elapsed``: the time since the step began, over which a
+        Lees-Edwards cell's images have moved on with the flow."""
         if not self.lubricated:
             return free
         gradient = self.rate * self.flow.unit_gradient if hasattr(self.flow, "unit_gradient") else None
         L, g = lubrication_matrix(x, self.bodies, self.radii, self.viscosity, self.interactions, self.cell,
-                                  self.shear, gradient)
+                                  self.shear + elapsed * self.rate, gradient)
         if L.nnz == 0:
             return free
         winv = (1.0 / np.broadcast_to(weight, free.shape)).ravel()
@@ -194,14 +195,15 @@ class ReferenceEngine:
             if not first:
                 f = self.ff.forces(self.x)
                 u = self.flow_velocity(self.x) + wake
-            k1 = self.coupled_velocity(self.x, u + f * self.mobility, self.mobility)
+            elapsed = dt - remaining
+            k1 = self.coupled_velocity(self.x, u + f * self.mobility, self.mobility, elapsed)
             if first:
                 self.wake_q = sign * (k1 - u) / self.mobility
             h = remaining
             if self.lubricated and self.interactions.resolve_cutoff:
                 gradient = self.rate * self.flow.unit_gradient if hasattr(self.flow, "unit_gradient") else None
                 crossing = cutoff_crossing_time(self.x, k1, self.bodies, self.radii, self.interactions.cutoff,
-                                                remaining, self.cell, self.shear, gradient)
+                                                remaining, self.cell, self.shear + elapsed * self.rate, gradient)
                 h = cutoff_substep(crossing, remaining, dt)
                 self.substeps += 1
             if self.scheme == "overdamped":
@@ -209,7 +211,7 @@ class ReferenceEngine:
             else:
                 xp = self.x + h * k1
                 k2 = self.coupled_velocity(xp, self.flow_velocity(xp) + wake + self.ff.forces(xp) * self.mobility,
-                                           self.mobility)
+                                           self.mobility, elapsed + h)
                 self.v = 0.5 * (k1 + k2)
             self.x = self.x + h * self.v
             remaining -= h
@@ -269,6 +271,6 @@ class ReferenceEngine:
                 self._v_prev, self._acc_prev = self.v, acc
                 self.v = v_next
             self.strain += dt * abs(self.rate)
-            # The cell's box moves with the flow after each step (both evaluations of a Heun
-            # step use the box at its start, as the OpenMM engine does).
+            # The cell's box moves with the flow after each step; within it, each evaluation
+            # takes the images where the flow has carried them (coupled_velocity's elapsed).
             self.shear += dt * self.rate

@@ -118,6 +118,49 @@ def test_the_crossing_time_is_where_the_set_of_lubricated_pairs_first_changes(pe
     assert cutoff_crossing_time(x, v, bodies, np.ones(len(x)), L_LUB, 0.5 * s, cell, shear, G) == 0.5 * s
 
 
+def _crossing_context(x, w, bodies, platform, cell=None, shear=0.0, rate=0.0):
+    n = len(x)
+    layout = {"particle_of": np.asarray(bodies), "radius": np.ones(n)}
+    system = mm.System()
+    for _ in range(n):
+        system.addParticle(1.0)
+    if cell is not None:
+        system.setDefaultPeriodicBoxVectors(*(mm.Vec3(*r) for r in cell.box_vectors(shear)))
+    system.addForce(lubrication_force(layout, Interactions(lubrication=True, cutoff=L_LUB), ETA,
+                                      flow=SimpleShear() if cell is not None else None, periodic=cell is not None))
+    ctx = mm.Context(system, mm.VerletIntegrator(1e-3), mm.Platform.getPlatformByName(platform))
+    ctx.setPositions(x)
+    ctx.setVelocities(w)
+    ctx.setParameter("lubrication_flow_rate", rate)
+    return ctx
+
+
+def _kernel_crossing(ctx, horizon):
+    ctx.setParameter(LUBRICATION_CROSSING, horizon)
+    state = ctx.getState(getEnergy=True, getForces=True, groups={LUBRICATION_GROUP})
+    ctx.setParameter(LUBRICATION_CROSSING, 0.0)
+    return state.getPotentialEnergy().value_in_unit(mm.unit.kilojoule_per_mole), state
+
+
+@pytest.mark.parametrize("platform", ["Reference", "CPU"])
+def test_entering_and_leaving_pairs_cross_when_the_closed_form_says(platform):
+    # two unit spheres along x: gap 0.6 closing at speed 1 enters L_lub = 0.5 at s = 0.1; gap 0.4
+    # opening at speed 2 leaves it at s = 0.05; each pair alone, then both (the earlier one wins)
+    entering = (np.array([[0.0, 0, 0], [2.6, 0, 0]]), np.array([[0.5, 0, 0], [-0.5, 0, 0]]), 0.1)
+    leaving = (np.array([[0.0, 0, 0], [2.4, 0, 0]]), np.array([[-1.0, 0, 0], [1.0, 0, 0]]), 0.05)
+    for x, v, s in (entering, leaving):
+        numpy_s = cutoff_crossing_time(x, v, [0, 1], np.ones(2), L_LUB, 1.0)
+        kernel_s, _ = _kernel_crossing(_crossing_context(x, v, [0, 1], platform), 1.0)
+        assert numpy_s == pytest.approx(s, rel=1e-12) and kernel_s == pytest.approx(s, rel=1e-12)
+        # within a shorter horizon nothing crosses, and the same particle never counts
+        assert cutoff_crossing_time(x, v, [0, 1], np.ones(2), L_LUB, 0.5 * s) == 0.5 * s
+        assert cutoff_crossing_time(x, v, [0, 0], np.ones(2), L_LUB, 1.0) == 1.0
+    x = np.vstack([entering[0], leaving[0] + [0, 20, 0]])
+    v = np.vstack([entering[1], leaving[1]])
+    kernel_s, _ = _kernel_crossing(_crossing_context(x, v, [0, 1, 2, 3], platform), 1.0)
+    assert kernel_s == pytest.approx(0.05, rel=1e-12)
+
+
 @pytest.mark.parametrize("platform", ["Reference", "CPU"])
 @pytest.mark.parametrize("periodic", [False, True])
 def test_the_plugin_crossing_mode_equals_the_numpy_crossing_time(platform, periodic):
@@ -142,6 +185,8 @@ def test_the_plugin_crossing_mode_equals_the_numpy_crossing_time(platform, perio
         kernel = state.getPotentialEnergy().value_in_unit(mm.unit.kilojoule_per_mole)
         expected = cutoff_crossing_time(x, w + x @ G.T, bodies, np.ones(n), L_LUB, horizon, cell, shear, G)
         assert abs(kernel - expected) < 1e-10 * horizon, (horizon, kernel, expected)
+        if horizon == 0.3:
+            assert expected < horizon                          # a crossing was found and compared
         # the crossing mode adds no forces
         assert np.abs(state.getForces(asNumpy=True)._value).max() == 0
     ctx.setParameter(LUBRICATION_CROSSING, 0.0)

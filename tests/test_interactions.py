@@ -160,11 +160,11 @@ def test_plugin_force_equals_the_numpy_formula_on_every_platform_in_a_sheared_ce
         assert err < tol, (platform, precision, err)
 
 
-def _run_pair(parts, cell, engine, platform, inter, frames=10):
+def _run_pair(parts, cell, engine, platform, inter, frames=10, scheme="overdamped"):
     kw = {"engine": engine, "interactions": inter, "cell": cell}
     if platform:
         kw.update(platform=platform, precision="double" if platform == "OpenCL" else None)
-    sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "overdamped", **kw)
+    sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, scheme, **kw)
     out = []
     for k in range(frames):
         sim.run_to(0.2 * (k + 1))
@@ -177,17 +177,26 @@ LE_RUNS = [("reference", None), ("openmm", "Reference"), ("openmm", "CPU"),
            pytest.param("openmm", "OpenCL", marks=needs_opencl)]
 
 
+SCHEMES_ACROSS = [("overdamped", False), ("heun", False), ("heun", True)]
+
+
+@pytest.mark.parametrize("scheme,resolve", SCHEMES_ACROSS)
 @pytest.mark.parametrize("engine,platform", LE_RUNS)
-def test_pair_forces_across_the_sheared_boundary_equal_those_with_the_explicit_image(engine, platform):
+def test_pair_forces_across_the_sheared_boundary_equal_those_with_the_explicit_image(engine, platform, scheme, resolve):
+    """Euler, Heun (whose predictor sees the images the flow has moved on within the step) and
+    Heun with steps split at the cutoff: the pair across the sheared boundary moves as the pair
+    with the explicit image in free space."""
+    if resolve and platform == "OpenCL":
+        pytest.skip("split steps run on Reference, CPU and the NumPy engine")
     side = 14.0
     cell = PeriodicCell((side, side, side))
     rod = builders.chain(n=3, E=500, bending_E=500)
     a = rod.oriented([1, 0, 0]).centred_at([4.0, side - 1.1, 7.0])
     b = rod.oriented([0, 0, 1]).centred_at([7.0, 0.8, 7.2])        # its image b + (0, L, 0) lies just above a
-    inter = Interactions(lubrication=True, cutoff=1.0)
-    in_cell = _run_pair([a, b], cell, engine, platform, inter)
-    explicit = _run_pair([a, b.translated([0, side, 0])], None, "reference", None, inter)
-    alone = _run_pair([a, b.translated([0, side, 0])], None, "reference", None, None)
+    inter = Interactions(lubrication=True, cutoff=1.0, resolve_cutoff=resolve)
+    in_cell = _run_pair([a, b], cell, engine, platform, inter, scheme=scheme)
+    explicit = _run_pair([a, b.translated([0, side, 0])], None, "reference", None, inter, scheme=scheme)
+    alone = _run_pair([a, b.translated([0, side, 0])], None, "reference", None, None, scheme=scheme)
     moved = max(np.abs(e[0] - f[0]).max() for e, f in zip(explicit, alone))
     assert moved > 0.3                               # lubrication changed the motion substantially
     for (x, v, shear), (xe, ve, _) in zip(in_cell, explicit):
@@ -716,3 +725,15 @@ def test_the_window_of_influence_is_a_scenario_key():
     assert parse_scenario(text.replace("wake_window = 12.5\n", "")).interactions.wake_window == np.inf
     with pytest.raises(ValueError, match="wake_window"):
         Interactions(wake=True, wake_window=-1.0)
+
+
+@needs_opencl
+def test_a_strain_step_beyond_the_moving_image_margin_is_refused_on_opencl():
+    cell = PeriodicCell((14.0, 14.0, 14.0))
+    parts = [sphere().centred_at([3.0, 3.0, 3.0]), sphere().centred_at([9.0, 9.0, 9.0])]
+    inter = Interactions(lubrication=True, cutoff=0.5)
+    with pytest.raises(ValueError, match="strain step of at most"):
+        FibreSimulation(parts, SimpleShear(), 1.0, 0.06, "overdamped", interactions=inter, cell=cell, platform="OpenCL",
+                        precision="double")
+    FibreSimulation(parts, SimpleShear(), 1.0, 0.04, "overdamped", interactions=inter, cell=cell, platform="OpenCL",
+                    precision="double").step(2)

@@ -75,6 +75,12 @@ public:
     // resistance switches on or off (the thesis form jumps there). 0 (the default) is the
     // ordinary force.
     static std::string CrossingHorizon() { return "lubrication_crossing_horizon"; }
+    // The time tau elapsed since the periodic box was set, with a gradient in a periodic box: the
+    // force then takes the lattice as carried by the flow, each box vector k + tau rate G k, so
+    // that an integrator that moves the box once a step sees the Lees-Edwards images where the
+    // flow has taken them at its intermediate stages (Heun's predictor, sub-steps). Reference and
+    // CPU exactly; OpenCL/CUDA for simple shear (G k zero but for the y vector). Default 0.
+    static std::string Elapsed() { return "lubrication_elapsed"; }
     // Counters of the solves done in a Context since it was made (solve mode; zero otherwise):
     // k = 0 solves, 1 iterations in all, 2 most iterations of one solve, 3 solves that stopped
     // at maxIterations, 4 largest relative residual at the end of a solve.

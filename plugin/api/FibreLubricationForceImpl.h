@@ -20,7 +20,8 @@ public:
     double calcForcesAndEnergy(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy, int groups) override;
     std::map<std::string, double> getDefaultParameters() override {
         return {{FibreLubricationForce::FlowRate(), 1.0}, {FibreLubricationForce::SolvePass(), 0.0},
-                {FibreLubricationForce::Weight(), 1.0}, {FibreLubricationForce::CrossingHorizon(), 0.0}};
+                {FibreLubricationForce::Weight(), 1.0}, {FibreLubricationForce::CrossingHorizon(), 0.0},
+                {FibreLubricationForce::Elapsed(), 0.0}};
     }
     std::vector<std::string> getKernelNames() override;
     double getSolverStatistic(int k);

@@ -65,6 +65,10 @@ void uploadBodyRadius(ComputeContext& cc, const FORCE& force, ComputeArray& arra
     array.upload(params);
 }
 
+// The Lees-Edwards images' move within a step that the OpenCL/CUDA neighbour list allows for, as
+// a fraction of L_y: a strain step of up to this much (the Python layer refuses larger ones).
+const double MOVING_IMAGE_MARGIN = 0.05;
+
 std::string literal(double value) {
     std::stringstream s;
     s.precision(17);
@@ -85,13 +89,41 @@ public:
         double cutoff = force.getMaxInteractionDistance();
         const std::vector<double>& g = force.getFlowGradient();
         bool useGradient = force.usesFlowGradient();
-        std::string rate;
+        std::string rate, elapsed;
+        bool periodic = force.usesPeriodicBoundaryConditions();
+        // Lees-Edwards images moved by the flow since the box was set (FibreLubricationForce::
+        // Elapsed()): for simple shear only the images across y move, by n_y tau rate G (0, L_y, 0).
+        // The neighbour list is built with a margin for that move, and the cutoff applied after it.
+        bool moving = periodic && useGradient;
+        double margin = 0.0, ly = 0.0;
         if (useGradient) {
             int index = cc.registerGlobalParam(FibreLubricationForce::FlowRate());
             rate = "fibreGlobals[" + cc.intToString(index) + "]";
         }
+        if (moving) {
+            int index = cc.registerGlobalParam(FibreLubricationForce::Elapsed());
+            elapsed = "fibreGlobals[" + cc.intToString(index) + "]";
+            Vec3 a, b, c;
+            system.getDefaultPeriodicBoxVectors(a, b, c);
+            ly = b[1];
+            margin = MOVING_IMAGE_MARGIN * ly;
+        }
         std::stringstream src;
-        src << "if (atom1 != atom2 && atom1 < NUM_ATOMS && atom2 < NUM_ATOMS && r2 < " << literal(cutoff * cutoff) << ") {\n"
+        src << "if (atom1 != atom2 && atom1 < NUM_ATOMS && atom2 < NUM_ATOMS) {\n";
+        if (moving) {
+            // the image's lattice row n_y from the pair's periodic shift, then the flow's move of it
+            src << "    real fibreShift = " << elapsed << "*" << rate << ";\n"
+                << "    if (fibreShift != 0) {\n"
+                << "        real fibreRow = round((delta.y - (fibrePos2.y - fibrePos1.y))/" << literal(ly) << ");\n";
+            const char* comp[3] = {"x", "y", "z"};
+            for (int i = 0; i < 3; i++)
+                src << "        delta." << comp[i] << " += fibreRow*fibreShift*" << literal(g[3 * i + 1] * ly) << ";\n";
+            src << "        r2 = delta.x*delta.x + delta.y*delta.y + delta.z*delta.z;\n"
+                << "        invR = RSQRT(r2);\n"
+                << "        r = r2*invR;\n"
+                << "    }\n";
+        }
+        src << "  if (r2 < " << literal(cutoff * cutoff) << ") {\n"
             << "    float2 br1 = fibreBodyRadius1, br2 = fibreBodyRadius2;\n"
             << "    real gap = r - (real) br1.y - (real) br2.y;\n"
             << "    if (br1.x != br2.x && gap <= " << literal(force.getCutoffGap()) << ") {\n"
@@ -109,16 +141,19 @@ public:
         src
             << "        dEdR += c*(delta.x*dvx + delta.y*dvy + delta.z*dvz)*invR*invR;\n"
             << "    }\n"
+            << "  }\n"
             << "}\n";
         int n = force.getNumParticles();
         std::vector<std::vector<int> > exclusions(n);
         for (int i = 0; i < n; i++)
             exclusions[i].push_back(i);
         NonbondedUtilities& nb = cc.getNonbondedUtilities();
-        nb.addInteraction(true, force.usesPeriodicBoundaryConditions(), false, cutoff, exclusions, src.str(), force.getForceGroup());
+        nb.addInteraction(true, periodic, false, cutoff + margin, exclusions, src.str(), force.getForceGroup());
         nb.addParameter(ComputeParameterInfo(bodyRadius, "fibreBodyRadius", "float", 2));
         bool doubleVel = cc.getUseDoublePrecision() || cc.getUseMixedPrecision();
         nb.addParameter(ComputeParameterInfo(cc.getVelm(), "fibreVel", doubleVel ? "double" : "float", 4));
+        if (moving)
+            nb.addParameter(ComputeParameterInfo(cc.getPosq(), "fibrePos", "real", 4));
         if (useGradient)
             nb.addArgument(ComputeParameterInfo(cc.getGlobalParamValues(), "fibreGlobals", "real", 1));
         cc.addForce(new BodyForceInfo<FibreLubricationForce>(force));

@@ -53,8 +53,19 @@ public:
         const std::vector<Vec3>& x = *data->positions;
         const std::vector<Vec3>& v = *data->velocities;
         std::vector<Vec3>& f = *data->forces;
-        const Vec3* box = data->periodicBoxVectors;
         double rate = useGradient ? context.getParameter(FibreLubricationForce::FlowRate()) : 0.0;
+        // The lattice at the time elapsed since the box was set: each vector carried by the flow,
+        // k' = k + tau rate G k (the Lees-Edwards image layers move with the flow within a step).
+        double elapsed = context.getParameter(FibreLubricationForce::Elapsed());
+        Vec3 box[3];
+        for (int k = 0; k < 3; k++) {
+            const Vec3& e = data->periodicBoxVectors[k];
+            box[k] = e;
+            if (periodic && useGradient && elapsed != 0)
+                box[k] += Vec3(gradient[0] * e[0] + gradient[1] * e[1] + gradient[2] * e[2],
+                               gradient[3] * e[0] + gradient[4] * e[1] + gradient[5] * e[2],
+                               gradient[6] * e[0] + gradient[7] * e[1] + gradient[8] * e[2]) * (elapsed * rate);
+        }
         double horizon = context.getParameter(FibreLubricationForce::CrossingHorizon());
         if (horizon != 0)
             return includeEnergy ? crossingTime(x, v, box, rate, horizon) : 0.0;
@@ -251,8 +262,13 @@ private:
             throw OpenMMException("FibreLubricationForce: the crossing horizon exceeds half a strain unit");
         double reach = (maxDistance + 2 * horizon * vmax) / (1 - horizon * gnorm);
         if (periodic) {
-            double minEdge = std::min(box[0][0], std::min(box[1][1], box[2][2]));
-            reach = std::min(reach, 0.5 * minEdge);
+            // The nearest image is unique within 0.4 of the smallest edge in a sheared box: beyond
+            // that, look only as far ahead as pairs that close can reach the cutoff.
+            double limit = 0.4 * std::min(box[0][0], std::min(box[1][1], box[2][2]));
+            if (reach > limit) {
+                horizon = std::max(0.0, (limit - maxDistance) / (2 * vmax + gnorm * limit));
+                reach = limit;
+            }
         }
         std::vector<std::pair<int, int> > candidates;
         findPairs(x, box, reach, candidates);
@@ -283,6 +299,7 @@ private:
             }
             else                                 // inside (or on the cutoff): the leaving root
                 s = B > 0 ? -C / (B + root) : (root - B) / A;
+            // (a pair exactly on the cutoff and leaving gives s = 0: it leaves at once, ignored)
             if (s > 0 && s < earliest)
                 earliest = s;
         }
