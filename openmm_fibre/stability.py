@@ -180,9 +180,10 @@ def _zeta_oseen(species: Species, window: float = np.inf) -> np.ndarray:
 
 
 # Particles up to this many subunits get the exact linear bound (dense eigenvalues of a 6n x 6n
-# two-step matrix, two to about twenty of them; ~1 min at 400 subunits, once per particle shape);
-# larger ones the sufficient modal bound.
-WAKE_EXACT_MAX_SUBUNITS = 400
+# two-step matrix, two to about twenty of them, once per particle shape; measured 41 s for the
+# 560-subunit and 105 s for the 720-subunit rod of Table 5.2 on 2 cores); larger ones the
+# sufficient modal bound (several times smaller steps).
+WAKE_EXACT_MAX_SUBUNITS = 800
 
 
 def _wake_recursion(scheme, dt, A, B):

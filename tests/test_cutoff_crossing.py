@@ -16,7 +16,6 @@ from openmm_fibre.cell import PeriodicCell
 from openmm_fibre.flows import PlanarExtension, SimpleShear
 from openmm_fibre.interactions import (CROSSING_MARGIN, LUBRICATION_CROSSING, LUBRICATION_GROUP, Interactions,
                                        cutoff_crossing_time, cutoff_substep, lubrication_force, lubrication_pairs)
-from openmm_fibre.scenario import ScenarioError, parse_scenario
 from openmm_fibre.simulation import FibreSimulation
 from openmm_fibre.species import Species
 from openmm_fibre.stability import stable_time_step
@@ -231,10 +230,10 @@ def test_engines_and_solvers_split_the_same_steps(scheme, wake):
         assert np.abs(cell.minimum_image(runs[key] - runs["numpy"], 3.0)).max() < 1e-9, key
 
 
-def _reversal(parts, cell, resolve, strain=10.0, frames=10):
-    """Strain ``strain`` and back with the thesis law: (return error, contact events, closest
-    gap, sub-steps beyond one a step)."""
-    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=1e-3, resolve_cutoff=resolve)
+def _reversal(parts, cell, resolve, strain=10.0, frames=10, form="thesis"):
+    """Strain ``strain`` and back with the lubrication law ``form``: (return error, contact
+    events, closest gap, sub-steps beyond one a step)."""
+    inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=1e-3, resolve_cutoff=resolve, form=form)
     dt = 0.9 * stable_time_step(parts, 1.0, "heun", 1.0)[0]
     sim = FibreSimulation(parts, SimpleShear(), 1.0, dt, "heun", interactions=inter, cell=cell,
                           platform="Reference", rates=(-1.0,))
@@ -250,6 +249,24 @@ def _reversal(parts, cell, resolve, strain=10.0, frames=10):
     error = np.abs(cell.minimum_image(sim.state()[0] - x0, sim.engine.shear)).max()
     extra = sim.engine.lubrication_statistics().get("substeps", 0) - int(round(2 * strain / dt))
     return error, contacts, gap, extra
+
+
+def test_with_the_shifted_law_the_time_reversal_error_is_the_particles_elasticity():
+    """Strain 10 and back, the shifted (continuous) law and fixed steps: without contacts the
+    dumbbells' return error is their elastic lag, proportional to 1/E (a stiffer pair halves it);
+    E = 5e4 meets 1e-3 a (slow test below)."""
+    e1, n1, g1, _ = _reversal(*_dumbbells(5000.0), False, form="shifted")
+    e2, n2, g2, _ = _reversal(*_dumbbells(10000.0), False, form="shifted")
+    assert n1 == n2 == 0 and min(g1, g2) < 0.1          # close approaches, but no contact events
+    assert 1.8 < e1 / e2 < 2.2
+    assert e1 * 5000.0 / 5e4 < 1e-3
+
+
+@pytest.mark.slow
+def test_time_reversal_of_twenty_stiff_dumbbells_with_the_shifted_law_within_1e_3():
+    error, contacts, gap, _ = _reversal(*_dumbbells(5e4), False, form="shifted")
+    assert contacts == 0 and gap < 0.1
+    assert error < 1e-3
 
 
 def test_with_split_steps_the_thesis_law_reverses_to_the_elastic_lag():
@@ -285,29 +302,3 @@ def test_split_steps_are_refused_where_they_cannot_run():
     if "OpenCL" in PLATFORMS:
         with pytest.raises(ValueError, match="Reference and CPU"):
             FibreSimulation(parts, SimpleShear(), 1.0, 1e-4, "heun", interactions=inter, cell=cell, platform="OpenCL")
-
-
-SCENARIO = """
-[fluid]
-viscosity = 1.0
-[flow]
-kind = "shear"
-[integrator]
-kind = "overdamped"
-scheme = "heun"
-dt = 0.001
-strain = 0.1
-[[particles]]
-species = "chain"
-n = 2
-[interactions]
-lubrication = true
-resolve_cutoff = {value}
-"""
-
-
-def test_the_scenario_key_resolve_cutoff():
-    assert parse_scenario(SCENARIO.format(value="true")).interactions.resolve_cutoff is True
-    assert parse_scenario(SCENARIO.format(value="false")).interactions.resolve_cutoff is False
-    with pytest.raises(ScenarioError, match="resolve_cutoff"):
-        parse_scenario(SCENARIO.format(value="3"))

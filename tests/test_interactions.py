@@ -215,45 +215,6 @@ def test_a_lone_particle_straddling_the_sheared_boundary_moves_as_in_free_space(
         assert np.abs(x - xf).max() < 1e-8 and np.abs(v - vf).max() < 1e-7
 
 
-def _reversal(E, strain=10.0):
-    """20 dumbbells in a Lees-Edwards cell with the shifted (continuous) lubrication law, sheared
-    to ``strain`` and back: (return error, contact events, closest gap)."""
-    cell = PeriodicCell((14.0, 14.0, 14.0))
-    rods = random_suspension(builders.chain(n=2, E=E), cell.size, count=20, seed=1, margin=0.2)
-    inter = Interactions(lubrication=True, cutoff=0.5, contact_gap=1e-3, form="shifted")
-    dt = 0.9 * stable_time_step(rods, 1.0, "heun", 1.0)[0]
-    sim = FibreSimulation(rods, SimpleShear(), 1.0, dt, "heun", interactions=inter, cell=cell,
-                          platform="Reference", rates=(-1.0,))
-    x0 = sim.state()[0]
-    contacts, gap = 0, np.inf
-    for rate in (1.0, -1.0):
-        sim.set_rate(rate)
-        start = sim.strain
-        for k in range(10):
-            sim.run_to(start + strain * (k + 1) / 10)
-            n, g = sim.contacts()
-            contacts, gap = contacts + n, min(gap, g)
-    error = np.abs(cell.minimum_image(sim.state()[0] - x0, sim.engine.shear)).max()
-    return error, contacts, gap
-
-
-def test_time_reversal_error_is_the_particles_elasticity():
-    """Strain 10 and back: without contacts the return error of the dumbbells is their elastic lag,
-    proportional to 1/E (a stiffer pair halves it); E = 5e4 meets 1e-3 a (slow test below)."""
-    e1, n1, g1 = _reversal(5000.0)
-    e2, n2, g2 = _reversal(10000.0)
-    assert n1 == n2 == 0 and min(g1, g2) < 0.1          # close approaches, but no contact events
-    assert 1.8 < e1 / e2 < 2.2
-    assert e1 * 5000.0 / 5e4 < 1e-3
-
-
-@pytest.mark.slow
-def test_time_reversal_of_twenty_stiff_dumbbells_within_1e_3():
-    error, contacts, gap = _reversal(5e4)
-    assert contacts == 0 and gap < 0.1
-    assert error < 1e-3
-
-
 SUSPENSION = """
 [fluid]
 viscosity = 1.0
@@ -719,10 +680,15 @@ def test_the_force_solver_is_refused_where_it_cannot_run():
         Interactions(lubrication=True, solver="magic")
 
 
-def test_the_window_of_influence_is_a_scenario_key():
+def test_the_window_of_influence_and_split_steps_are_scenario_keys():
     text = BASE.format(kind="shear") + '[interactions]\nwake = true\nwake_window = 12.5\n[[particles]]\nspecies = "chain"\nn = 2'
     assert parse_scenario(text).interactions.wake_window == 12.5
     assert parse_scenario(text.replace("wake_window = 12.5\n", "")).interactions.wake_window == np.inf
+    split = text.replace("wake = true\nwake_window = 12.5", "lubrication = true\nresolve_cutoff = {}")
+    assert parse_scenario(split.format("true")).interactions.resolve_cutoff is True
+    assert parse_scenario(split.format("false")).interactions.resolve_cutoff is False
+    with pytest.raises(ScenarioError, match="resolve_cutoff"):
+        parse_scenario(split.format("3"))
     with pytest.raises(ValueError, match="wake_window"):
         Interactions(wake=True, wake_window=-1.0)
 
