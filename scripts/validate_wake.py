@@ -24,7 +24,8 @@ Writes docs/validation/wake.md, wake.json and docs/figures/wake_periods.png.
 Usage::
 
     python3 scripts/validate_wake.py                   # rods of 2..40 levels and the image series, ~10 min on 2 cores
-    python3 scripts/validate_wake.py --max-levels 100  # and the rods of 70 and 100 levels, ~35 min on 2 cores
+    python3 scripts/validate_wake.py --max-levels 180  # all 22 rods (the long ones until they fold), ~50 min on 2 cores
+    python3 scripts/validate_wake.py --levels 140 180  # only these rods, replaced in wake.json (~15 min)
     python3 scripts/validate_wake.py --max-levels 8    # a quick look
     python3 scripts/validate_wake.py --merge --layers 3    # add a cell run with 3 image layers (~15 min)
 """
@@ -108,7 +109,7 @@ def run(levels, variant, layers=None):
     length0 = np.linalg.norm(r.positions[-1] - r.positions[0])
     b = r.bonds
     rest = np.linalg.norm(r.positions[b[:, 0]] - r.positions[b[:, 1]], axis=1)
-    stretch, shortest = 0.0, 1.0
+    stretch, shortest, folded_at = 0.0, 1.0, None
     while sim.strain < strain:
         x = sim.state()[0]
         S.append(sim.strain)
@@ -118,6 +119,10 @@ def run(levels, variant, layers=None):
             stretch = max(stretch, bond if np.isfinite(bond) else np.inf)
             shortest = min(shortest, np.linalg.norm(x[-1] - x[0]) / length0)
         if not np.all(np.isfinite(x)) or stretch > UNSTABLE_STRETCH:
+            break
+        if shortest < FOLDED:
+            # Folded: no Jeffery period can come from this run any more, so it stops here.
+            folded_at = float(sim.strain)
             break
         sim.run_to(sim.strain + interval)
     try:
@@ -130,7 +135,7 @@ def run(levels, variant, layers=None):
     g_min, g_max = oseen_coupling_range(r)
     return {"levels": levels, "variant": variant, "layers": layers, "dt": dt, "strain": float(S[-1]),
             "period": float("nan") if unstable else float(period), "max_stretch": float(stretch),
-            "end_to_end_min": float(shortest),
+            "end_to_end_min": float(shortest), "folded_at": folded_at,
             "unstable": bool(unstable), "g_min": g_min, "g_max": g_max, "seconds": time.time() - t0}
 
 
@@ -147,7 +152,7 @@ def report(rows, out_md, out_json, out_png):
             e2e = r.get("end_to_end_min", 1.0)
             table.setdefault(r["levels"], {})[r["variant"]] = float("nan") if ran_away or e2e < FOLDED else r["period"]
             if not ran_away and e2e < FOLDED:
-                folded.setdefault(r["levels"], {})[r["variant"]] = e2e
+                folded.setdefault(r["levels"], {})[r["variant"]] = (e2e, r.get("folded_at"))
             elif not ran_away and e2e < BENT:
                 bent.setdefault(r["levels"], {})[r["variant"]] = e2e
             coupling[r["levels"]] = (r["g_min"], r["g_max"])
@@ -169,7 +174,8 @@ def report(rows, out_md, out_json, out_png):
 
         def value(v):
             if v in folded.get(lv, {}):
-                return f"folds ({folded[lv][v]:.3f})"
+                e, at = folded[lv][v]
+                return f"folds ({e:.3f})" if at is None else f"folds (strain {at:.0f})"
             if lv in unstable.get(v, []):
                 return "ran away"
             T = t.get(v, float("nan"))
@@ -202,9 +208,16 @@ def report(rows, out_md, out_json, out_png):
                      "length falling to e of its rest value at the least; its period is that elastic rod's, and the "
                      "ratio compares two bent rods, not Jeffery's rigid ones.")
     if folded:
-        lines.append(f"- folds (e): the rod folds up as it tumbles, its end-to-end length falling to e of its rest value "
-                     f"(below {FOLDED:g}): at E = {E_SIM:g} the rods of {', '.join(map(str, sorted(folded)))} levels are "
-                     "no longer rods, and no Jeffery period is taken from them.")
+        old = any(at is None for f in folded.values() for _, at in f.values())
+        lines.append(f"- folds (strain s): the rod folds up as it tumbles, its end-to-end length falling below {FOLDED:g} "
+                     f"of its rest value at strain s, where the run stops"
+                     + (" (folds (e): a run that went on, e its least end-to-end length)" if old else "")
+                     + f": at E = {E_SIM:g} " + "; ".join(
+                         f"{name} the rods of {', '.join(str(lv) for lv in sorted(folded) if v in folded[lv])} levels"
+                         for v, name in (("free", "free-draining"), ("physical", "with the physical wake"))
+                         if any(v in folded[lv] for lv in folded))
+                     + " fold during their first tumble and are no longer rods; no Jeffery period is taken from them. "
+                     "The rigid model below gives those rods' periods.")
     if missing:
         lines.append(f"- Not run (cost): the rods of {', '.join(map(str, missing))} levels.")
     # The exact rigid-body bead model (Kirkwood-Riseman, the wake solved, not lagged) for all 22 rods.
@@ -279,14 +292,20 @@ def main(argv=None):
     ap.add_argument("--report-only", action="store_true", help="rewrite the report from docs/validation/wake.json")
     ap.add_argument("--merge", action="store_true",
                     help="run only the cell series and add it to the existing docs/validation/wake.json")
+    ap.add_argument("--levels", type=int, nargs="+",
+                    help="run only these rods (all three variants) and replace them in docs/validation/wake.json")
     args = ap.parse_args(argv)
-    cases = [] if args.merge else [(lv, v) for lv in LEVELS if lv <= args.max_levels for v in VARIANTS]
-    cases += [(CELL_LEVELS, "physical", L) for L in args.layers]
+    if args.levels:
+        cases = [(lv, v) for lv in args.levels for v in VARIANTS]
+    else:
+        cases = [] if args.merge else [(lv, v) for lv in LEVELS if lv <= args.max_levels for v in VARIANTS]
+        cases += [(CELL_LEVELS, "physical", L) for L in args.layers]
     cases.sort(key=lambda c: -(c[0] ** 3) * (1 if c[1] == "free" else 3) * (1 + (2 * (c[2] if len(c) > 2 else 0) + 1) ** 3 / 8))
     rows = []
-    if args.merge or args.report_only:
+    if args.merge or args.report_only or args.levels:
         old = json.loads((ROOT / "docs/validation/wake.json").read_text())
-        rows = [r for r in old if not (r["layers"] is not None and r["layers"] in args.layers and args.merge)]
+        rows = [r for r in old if not (r["layers"] is not None and r["layers"] in args.layers and args.merge)
+                and not (args.levels and r["layers"] is None and r["levels"] in args.levels)]
     if args.report_only:
         cases = []
     with mp.Pool(max(1, args.jobs)) as pool:
