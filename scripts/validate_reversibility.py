@@ -20,7 +20,7 @@ Writes docs/validation/reversibility.md, reversibility.json and docs/figures/rev
 
 Usage::
 
-    python3 scripts/validate_reversibility.py     # 18 cases, about 4 min on 2 cores
+    python3 scripts/validate_reversibility.py     # 19 cases, about 25 min on 2 cores (one takes 22)
 """
 
 from __future__ import annotations
@@ -74,6 +74,7 @@ CASES = [
     ("4-subunit rods", 4, 16.0, 2.0, "thesis", 2e4, 0.9, True, False),
     ("4-subunit rods", 4, 40.0, 0.5, "thesis", 5e3, 0.9, True, True),
     ("4-subunit rods", 4, 40.0, 0.5, "thesis", 2e4, 0.9, True, True),
+    ("4-subunit rods", 4, 40.0, 0.5, "thesis", 1e6, 0.9, True, True),   # 3.2 million steps, ~22 min
 ]
 
 
@@ -195,14 +196,17 @@ def report(results, out_md, out_json, out_png):
                      f"c / k), and the return error is {trend(sparse)}"
                      + (f" ({sparse[0]['return_error'] / sparse[-1]['return_error']:.2f} times closer for "
                         f"{sparse[-1]['E'] / sparse[0]['E']:g} times the modulus)" if len(sparse) > 1 else "")
-                     + ": the elastic lag, falling as 1/E, not the time stepping. Without contact events the 1e-3 a "
-                     "of time reversal therefore needs particles stiff enough for their closest approach, as the "
-                     "three-subunit rods show.")
+                     + ": the elastic lag, falling as 1/E, not the time stepping"
+                     + (f"; within 1e-3 a at E = {sparse[-1]['E']:g} ({sparse[-1]['steps']} steps)"
+                        if sparse[-1]["return_error"] < 1e-3 and sparse[-1]["contact_events"] == 0 else "")
+                     + ". Without contact events the 1e-3 a of time reversal therefore needs particles stiff enough "
+                     "for their closest approach.")
     lines += ["", "Reproduce: `python3 scripts/validate_reversibility.py`", ""]
     out_md.write_text("\n".join(lines))
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(9, 3.8))
     for series, style, name in ((shifted, "o-", "dumbbells, shifted"), (split, "s-", "dumbbells, thesis, split"),
-                                (rods3, "^-", "3-subunit rods, thesis, split")):
+                                (rods3, "^-", "3-subunit rods, thesis, split"),
+                                (sparse, "v-", "4-subunit rods (side 40), thesis, split")):
         if series:
             ax.loglog([r["E"] for r in series], [r["return_error"] for r in series], style, label=name)
     if rods3:
