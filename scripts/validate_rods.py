@@ -652,8 +652,10 @@ def write_markdown(path, meta, rows, fits, cross, side):
         "- The thesis reports no qualitative difference between its two series and deformation only for "
         f"140 and 180 levels; here every rod from {deformed[0]['levels'] if deformed else '-'} levels deforms "
         "measurably and from 70 levels folds. The wake lowers the drag per unit length of a slender rod "
-        "(by a factor growing logarithmically with a_r), hence its compressive load, which may be why the "
-        "thesis's rods stayed straighter; whether its no-wake rods buckled is not stated. Reproducing "
+        "(by a factor growing logarithmically with a_r), hence its compressive load: with the physical wake "
+        "(docs/validation/wake.md) the rods of 35 and 40 levels only bend where the free-draining ones fold, "
+        "but those of 70 levels and more still fold at E = 8000, so the wake alone does not explain the "
+        "thesis's straight long rods; whether its no-wake rods buckled is not stated. Reproducing "
         "Fig. 5.9 beyond ~20 levels without the wake needs stiffer bonds (see the stiffness check) or "
         "the wake.\n")
     L.append("Figures: `docs/figures/fig5_9_period_vs_aspect.png`, `docs/figures/fig5_10_lambda_fit.png`, "
