@@ -309,14 +309,19 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         self._add_velocity(f"{self._inflow} + {self._f}*mobility")
         self.addComputePerDof("k1", "v")
         self._add_wake_strength("k1")
-        self.addComputePerDof("x", "x_start + dt*k1")
-        # The wake velocity stays the one of the step's start (it is lagged by a step anyway). The
-        # lubrication force sees a Lees-Edwards box carried on by dt, where the predictor is.
-        self._set_elapsed("dt")
-        self._add_velocity(f"{self._inflow} + {self._f}*mobility")
+        self._add_heun_corrector("dt", "dt")
         self._set_elapsed("0")
+
+    def _add_heun_corrector(self, h, elapsed):
+        """From x_start and k1: the predictor x_start + h k1, the velocity there, and the step
+        x_start + h (k1 + k2) / 2. The wake velocity stays the one of the step's start (it is lagged
+        by a step anyway); the lubrication force sees a Lees-Edwards box carried on by ``elapsed``,
+        the time of the predicted point since the box was set."""
+        self.addComputePerDof("x", f"x_start + {h}*k1")
+        self._set_elapsed(elapsed)
+        self._add_velocity(f"{self._inflow} + {self._f}*mobility")
         self.addComputePerDof("v", "0.5*(k1 + v)")
-        self.addComputePerDof("x", "x_start + dt*v")
+        self.addComputePerDof("x", f"x_start + {h}*v")
 
     def _set_elapsed(self, expression):
         """Tell the lubrication force how long since the box was set (it moves once a step)."""
@@ -349,7 +354,6 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         self.addComputeGlobal("lub_first", "0")
         # The crossing mode reads the velocities as the force does (relative to a linear flow).
         self.addComputePerDof("v", "k1" if self._affine_expr is None else f"k1 - {self._affine_expr}")
-        self.addComputeGlobal(LUBRICATION_RATE, "rate")
         self.addComputeGlobal(LUBRICATION_CROSSING, "lub_remaining")
         self.addComputeGlobal("lub_cross", f"energy{LUBRICATION_GROUP}")
         self.addComputeGlobal(LUBRICATION_CROSSING, "0")
@@ -357,13 +361,10 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
                                        f"select(step(lub_cross - 2*{margin}), lub_cross - {margin}, "
                                        f"min(lub_remaining, lub_cross + {margin})))")
         if heun:
-            self.addComputePerDof("x", "x_start + lub_h*k1")
-            self._set_elapsed("dt - lub_remaining + lub_h")
-            self._add_velocity(free)
-            self.addComputePerDof("v", "0.5*(k1 + v)")
+            self._add_heun_corrector("lub_h", "dt - lub_remaining + lub_h")
         else:
             self.addComputePerDof("v", "k1")
-        self.addComputePerDof("x", "x_start + lub_h*v")
+            self.addComputePerDof("x", "x_start + lub_h*v")
         self.addComputeGlobal("lub_remaining", "lub_remaining - lub_h")
         self.addComputeGlobal("lub_substeps", "lub_substeps + 1")
         self.endBlock()

@@ -50,6 +50,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .cell import MAX_REACH_FRACTION
+
 __all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "LUBRICATION_CROSSING", "LUBRICATION_ELAPSED",
            "CROSSING_MARGIN", "cutoff_crossing_time", "cutoff_substep", "lubrication_pairs", "lubrication_matrix",
            "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
@@ -72,8 +74,6 @@ LUBRICATION_CROSSING = "lubrication_crossing_horizon"
 # set (the integrators move a Lees-Edwards box once a step; the force carries its images with the
 # flow over that time, for Heun's predictor and the sub-steps).
 LUBRICATION_ELAPSED = "lubrication_elapsed"
-# On OpenCL/CUDA the images may move by this fraction of L_y within a step (a strain step up to it).
-MOVING_IMAGE_MARGIN = 0.05
 # With ``resolve_cutoff`` a step ends this fraction of a step before the first crossing, and the
 # step across it is the crossing plus this fraction (see :class:`Interactions`).
 CROSSING_MARGIN = 1e-3
@@ -329,10 +329,10 @@ def cutoff_crossing_time(x, v, bodies, radii, cutoff, horizon, cell=None, shear=
     wmax = np.linalg.norm(v - x @ G.T, axis=1).max()
     base = 2 * radii.max() + cutoff
     reach = (base + 2 * horizon * wmax) / (1 - horizon * g)
-    if cell is not None and reach > 0.4 * min(cell.size):
-        # Beyond 0.4 of the smallest edge the nearest image is not unique: look only as far ahead
-        # as pairs within that distance can reach the cutoff.
-        reach = 0.4 * min(cell.size)
+    if cell is not None and reach > MAX_REACH_FRACTION * min(cell.size):
+        # Beyond this fraction of the smallest edge the nearest image is not unique: look only as
+        # far ahead as pairs within that distance can reach the cutoff.
+        reach = MAX_REACH_FRACTION * min(cell.size)
         horizon = max(0.0, (reach - base) / (2 * wmax + g * reach))
     i, j, d, gap = lubrication_pairs(x, bodies, radii, reach - base + cutoff, cell, shear)
     if not len(i):

@@ -217,6 +217,16 @@ class ReferenceEngine:
             remaining -= h
             first = False
 
+    def lubrication_statistics(self):
+        """``solver`` "direct" (a sparse direct solve per velocity, no iterations) and, with
+        ``resolve_cutoff``, ``substeps``; None without lubrication (as the OpenMM engine's)."""
+        if not self.lubricated:
+            return None
+        stats = {"solver": "direct"}
+        if self.interactions.resolve_cutoff:
+            stats["substeps"] = self.substeps
+        return stats
+
     def set_rate(self, rate):
         if not np.isfinite(rate) or rate == 0:
             raise ValueError(f"flow rate must be finite and non-zero, got {rate}")

@@ -263,20 +263,18 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         bar.close()
         traj.close()
     wall = time.perf_counter() - t0
-    if sim.interactions is not None and sim.interactions.lubrication and sim.engine_name == "openmm":
-        # The velocity solve's diagnostics: the most CG iterations one solve took, and how many
-        # solves stopped at the iteration limit instead of the tolerance.
-        stats = sim.engine.lubrication_statistics()
+    stats = sim.engine.lubrication_statistics()
+    if stats is not None:
+        # The velocity solve's diagnostics (CG: the most iterations one solve took, and how many
+        # solves stopped at the iteration limit instead of the tolerance) and, with split steps,
+        # the sub-steps since the run began (one a step where no pair crossed the cutoff).
         obsw.set_attr("lubrication_solver", stats["solver"])
-        obsw.set_attr("lubrication_cg_iterations_max", stats["iterations_max"])
-        obsw.set_attr("lubrication_cg_unconverged", stats["unconverged"])
-        if "iterations_mean" in stats:
-            obsw.set_attr("lubrication_cg_iterations_mean", stats["iterations_mean"])
-    if sim.interactions is not None and sim.interactions.resolve_cutoff:
-        # Sub-steps since the run began (one a step where no pair crossed the lubrication cutoff).
-        substeps = (sim.engine.substeps if sim.engine_name == "reference"
-                    else sim.engine.lubrication_statistics()["substeps"])
-        obsw.set_attr("lubrication_substeps", substeps)
+        for key, attr in (("iterations_max", "lubrication_cg_iterations_max"),
+                          ("unconverged", "lubrication_cg_unconverged"),
+                          ("iterations_mean", "lubrication_cg_iterations_mean"),
+                          ("substeps", "lubrication_substeps")):
+            if key in stats:
+                obsw.set_attr(attr, stats[key])
     # This invocation's own cost (a resumed run: the part run now).
     obsw.set_attr("wall_seconds", wall)
     obsw.set_attr("steps_per_second", steps_run / wall if wall > 0 else 0.0)

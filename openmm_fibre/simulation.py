@@ -14,7 +14,7 @@ import openmm as mm
 from .flows import LinearFlow
 from .integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
 from .cell import CellError, bond_tree
-from .interactions import MOVING_IMAGE_MARGIN, contact_statistics, lubrication_force, wake_force
+from .interactions import contact_statistics, lubrication_force, plugin, wake_force
 from .reference import ReferenceEngine
 from .stability import TimeStepError, stable_time_step, wake_factor
 from .system import build_system
@@ -119,10 +119,10 @@ class OpenMMEngine:
         self.cell = cell
         self._tree = bond_tree(psys.layout) if cell is not None else None
         self._unit_gradient = getattr(flow, "unit_gradient", None)
-        if (cell is not None and self.integrator.lubricated and self.platform in ("OpenCL", "CUDA")
-                and dt > MOVING_IMAGE_MARGIN):
+        margin = plugin().FibreLubricationForce.MovingImageMargin() if self.integrator.lubricated else np.inf
+        if cell is not None and self.platform in ("OpenCL", "CUDA") and dt > margin:
             raise ValueError(f"lubrication in a periodic cell on {self.platform} needs a strain step of at most "
-                             f"{MOVING_IMAGE_MARGIN} (its neighbour list allows the sheared images to move that much "
+                             f"{margin} (its neighbour list allows the sheared images to move that much "
                              f"of the cell height within a step), got dt = {dt}")
         if self.integrator.resolve_cutoff and self.platform not in ("Reference", "CPU"):
             raise ValueError(f"interactions resolve_cutoff runs on the Reference and CPU platforms (the plugin "

@@ -221,8 +221,7 @@ def test_engines_and_solvers_split_the_same_steps(scheme, wake):
                               interactions=Interactions(solver=solver, **inter_kw), **kw)
         sim.run_to(3.0)
         runs[key] = sim.state()[0]
-        substeps[key] = (sim.engine.substeps if engine == "reference"
-                         else sim.engine.lubrication_statistics()["substeps"])
+        substeps[key] = sim.engine.lubrication_statistics()["substeps"]
     steps = int(round(3.0 / dt))
     assert substeps["numpy"] > steps + 10                       # pairs crossed the cutoff
     for key in list(runs)[1:]:

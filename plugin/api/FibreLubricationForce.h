@@ -81,6 +81,9 @@ public:
     // flow has taken them at its intermediate stages (Heun's predictor, sub-steps). Reference and
     // CPU exactly; OpenCL/CUDA for simple shear (G k zero but for the y vector). Default 0.
     static std::string Elapsed() { return "lubrication_elapsed"; }
+    // How far, as a fraction of L_y, the OpenCL/CUDA neighbour list lets the images move within a
+    // step: strain steps up to this (the Python layer refuses larger ones there).
+    static double MovingImageMargin() { return 0.05; }
     // Counters of the solves done in a Context since it was made (solve mode; zero otherwise):
     // k = 0 solves, 1 iterations in all, 2 most iterations of one solve, 3 solves that stopped
     // at maxIterations, 4 largest relative residual at the end of a solve.

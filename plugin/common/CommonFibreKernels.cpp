@@ -65,10 +65,6 @@ void uploadBodyRadius(ComputeContext& cc, const FORCE& force, ComputeArray& arra
     array.upload(params);
 }
 
-// The Lees-Edwards images' move within a step that the OpenCL/CUDA neighbour list allows for, as
-// a fraction of L_y: a strain step of up to this much (the Python layer refuses larger ones).
-const double MOVING_IMAGE_MARGIN = 0.05;
-
 std::string literal(double value) {
     std::stringstream s;
     s.precision(17);
@@ -106,7 +102,7 @@ public:
             Vec3 a, b, c;
             system.getDefaultPeriodicBoxVectors(a, b, c);
             ly = b[1];
-            margin = MOVING_IMAGE_MARGIN * ly;
+            margin = FibreLubricationForce::MovingImageMargin() * ly;
         }
         std::stringstream src;
         src << "if (atom1 != atom2 && atom1 < NUM_ATOMS && atom2 < NUM_ATOMS) {\n";

@@ -34,6 +34,7 @@ public:
     void setShifted(bool value);
     bool getShifted() const;
     bool usesFlowGradient() const;
+    static double MovingImageMargin();
     void setSolve(bool value);
     bool getSolve() const;
     void setSolverTolerance(double value);

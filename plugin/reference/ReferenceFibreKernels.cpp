@@ -62,9 +62,7 @@ public:
             const Vec3& e = data->periodicBoxVectors[k];
             box[k] = e;
             if (periodic && useGradient && elapsed != 0)
-                box[k] += Vec3(gradient[0] * e[0] + gradient[1] * e[1] + gradient[2] * e[2],
-                               gradient[3] * e[0] + gradient[4] * e[1] + gradient[5] * e[2],
-                               gradient[6] * e[0] + gradient[7] * e[1] + gradient[8] * e[2]) * (elapsed * rate);
+                box[k] += flowOf(e) * (elapsed * rate);
         }
         double horizon = context.getParameter(FibreLubricationForce::CrossingHorizon());
         if (horizon != 0)
@@ -101,6 +99,12 @@ public:
         return statistics[k];
     }
 private:
+    // K d, the unit flow gradient applied to a displacement.
+    Vec3 flowOf(const Vec3& d) const {
+        return Vec3(gradient[0] * d[0] + gradient[1] * d[1] + gradient[2] * d[2],
+                    gradient[3] * d[0] + gradient[4] * d[1] + gradient[5] * d[2],
+                    gradient[6] * d[0] + gradient[7] * d[1] + gradient[8] * d[2]);
+    }
     struct Pair {
         int i, j;
         double c, affine;   // resistance; u . (rate G d), the imposed flow's squeeze velocity
@@ -134,10 +138,7 @@ private:
             q.u = d / r;
             q.affine = 0;
             if (useGradient) {
-                Vec3 gd(gradient[0] * d[0] + gradient[1] * d[1] + gradient[2] * d[2],
-                        gradient[3] * d[0] + gradient[4] * d[1] + gradient[5] * d[2],
-                        gradient[6] * d[0] + gradient[7] * d[1] + gradient[8] * d[2]);
-                q.affine = rate * q.u.dot(gd);
+                q.affine = rate * q.u.dot(flowOf(d));
             }
             active.push_back(q);
         }
@@ -264,6 +265,7 @@ private:
         if (periodic) {
             // The nearest image is unique within 0.4 of the smallest edge in a sheared box: beyond
             // that, look only as far ahead as pairs that close can reach the cutoff.
+            // (0.4: cell.MAX_REACH_FRACTION on the Python side)
             double limit = 0.4 * std::min(box[0][0], std::min(box[1][1], box[2][2]));
             if (reach > limit) {
                 horizon = std::max(0.0, (limit - maxDistance) / (2 * vmax + gnorm * limit));
@@ -283,9 +285,7 @@ private:
             Vec3 d(delta[ReferenceForce::XIndex], delta[ReferenceForce::YIndex], delta[ReferenceForce::ZIndex]);
             Vec3 dd = v[j] - v[i];
             if (useGradient)
-                dd += Vec3(gradient[0] * d[0] + gradient[1] * d[1] + gradient[2] * d[2],
-                           gradient[3] * d[0] + gradient[4] * d[1] + gradient[5] * d[2],
-                           gradient[6] * d[0] + gradient[7] * d[1] + gradient[8] * d[2]) * rate;
+                dd += flowOf(d) * rate;
             double R = radii[i] + radii[j] + cutoffGap;
             double A = dd.dot(dd), B = d.dot(dd), C = d.dot(d) - R * R;
             double disc = B * B - A * C;
