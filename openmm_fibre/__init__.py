@@ -7,8 +7,8 @@ subunit radius a = 1, time in strain units, moduli E_sim = E / (shear rate * vis
 
 __version__ = "0.1.0"
 
-from .flows import LinearFlow, PlanarExtension, SimpleShear, UniaxialExtension, flow_from_gradient  # noqa: E402
-from .species import Species  # noqa: E402
+from openmm_fibre.flows.linear import LinearFlow, PlanarExtension, SimpleShear, UniaxialExtension, flow_from_gradient  # noqa: E402
+from openmm_fibre.particles.species import Species  # noqa: E402
 
 __all__ = ["__version__", "Species", "LinearFlow", "SimpleShear", "PlanarExtension", "UniaxialExtension",
            "flow_from_gradient"]

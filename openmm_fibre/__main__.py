@@ -3,6 +3,6 @@ not on PATH, e.g. under pyenv shims before a rehash)."""
 
 import sys
 
-from .cli import main
+from openmm_fibre.cli import main
 
 sys.exit(main())

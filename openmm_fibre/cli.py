@@ -22,8 +22,8 @@ def _fail(msg, code=EXIT_USAGE):
 
 
 def _cmd_run(args):
-    from .runner import RunError, SimulationBlowUp, run_scenario
-    from .scenario import load_scenario
+    from openmm_fibre.runner import RunError, SimulationBlowUp, run_scenario
+    from openmm_fibre.scenario import load_scenario
 
     try:
         scenario = load_scenario(args.config)
@@ -53,8 +53,8 @@ def _geometry_options(fn):
 
 
 def _cmd_flow(args, extra):
-    from .field import FieldError
-    from .fieldio import read_field, write_field
+    from openmm_fibre.flows.field import FieldError
+    from openmm_fibre.flows.fieldio import read_field, write_field
 
     if args.action == "check":
         if extra:
@@ -70,7 +70,7 @@ def _cmd_flow(args, extra):
               f"reference rate {f.reference_rate:.6g} ({f.reference})"
               + (f", periodic in x over {f.periodic_x}" if f.periodic_x else ""))
         return 0
-    from .stokes import GEOMETRIES
+    from openmm_fibre.flows.stokes import GEOMETRIES
 
     if args.target not in GEOMETRIES:
         return _fail(f"unknown geometry {args.target!r} (geometries: {', '.join(sorted(GEOMETRIES))})")
@@ -108,7 +108,7 @@ def _cmd_flow(args, extra):
 
 
 def _cmd_plot(args):
-    from .plots import plot_run
+    from openmm_fibre.io.plots import plot_run
 
     p = Path(args.folder) / "observables.h5"
     if not p.is_file():
@@ -142,7 +142,7 @@ def _parse_builder_options(name, tokens):
     """``--key value`` pairs (values parsed as TOML scalars) -> builder keyword arguments."""
     import tomllib
 
-    from .scenario import ScenarioError, builder_kwargs
+    from openmm_fibre.scenario import ScenarioError, builder_kwargs
 
     raw = {}
     try:
@@ -158,8 +158,8 @@ def _parse_builder_options(name, tokens):
 
 
 def _cmd_species(args, extra):
-    from .builders import BUILDERS
-    from .primitive import write_primitive
+    from openmm_fibre.particles.builders import BUILDERS
+    from openmm_fibre.particles.primitive import write_primitive
 
     if args.name not in BUILDERS:
         return _fail(f"unknown species {args.name!r} (builders: {', '.join(sorted(BUILDERS))})")
@@ -194,7 +194,7 @@ def build_parser():
     f = sub.add_parser("flow", help="solve a 2D flow field (couette, channel, diverging, y4) or check a field file",
                        description="flow solve GEOMETRY --output FIELD.vtu [--option value ...]; "
                                    "flow check FIELD.vtu. Geometry options are the keyword arguments of the "
-                                   "functions in openmm_fibre.stokes (e.g. --n-radial 24 --r-outer 3.717).")
+                                   "functions in openmm_fibre.flows.stokes (e.g. --n-radial 24 --r-outer 3.717).")
     f.add_argument("action", choices=("solve", "check"))
     f.add_argument("target", help="geometry name (solve) or field file (check)")
     f.add_argument("--output", "-o", help="field file to write (.vtu)")

@@ -10,27 +10,20 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .observables import FrameObservables
-from .output import (ObservablesWriter, TrajectoryWriter, load_checkpoint, save_checkpoint, write_topology)
-from .progress import Progress
-from .scenario import Scenario
-from .simulation import FibreSimulation
-from .suspension import volume_fraction
+from openmm_fibre.errors import RunError, SimulationBlowUp
+from openmm_fibre import __version__
+from openmm_fibre.analysis.observables import FrameObservables
+from openmm_fibre.io.output import (ObservablesWriter, TrajectoryWriter, load_checkpoint, save_checkpoint, write_topology)
+from openmm_fibre.io.progress import Progress
+from openmm_fibre.scenario import Scenario
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.particles.suspension import volume_fraction
 
 __all__ = ["run_scenario", "RunResult", "SimulationBlowUp", "RunError"]
 
 FILES = ("topology.pdb", "trajectory.dcd", "observables.h5", "checkpoint.npz", "scenario.toml")
 BOND_STRAIN_LIMIT = 1.0  # |r - d| / d beyond which a bond has been "stretched past sense"
 ESCAPE_FACTOR = 20.0  # a subunit this many particle sizes from its centre has escaped
-
-
-class RunError(ValueError):
-    """A run that cannot start (output folder, resume mismatch)."""
-
-
-class SimulationBlowUp(RuntimeError):
-    """The integration diverged; the message names the strain and the particle."""
 
 
 @dataclass
@@ -118,7 +111,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
             if paths[name].exists():
                 paths[name].unlink()
     layout = sim.layout
-    offsets = layout["offsets"]
+    offsets = layout.offsets
     sizes = np.array([max(2.0 * p.radius, np.ptp(p.positions, axis=0).max()) for p in scenario.particles])
     observe = FrameObservables(scenario.particles, layout, scenario.viscosity)
     spf = scenario.steps_per_frame
@@ -280,7 +273,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     obsw.set_attr("steps_per_second", steps_run / wall if wall > 0 else 0.0)
     obsw.set_attr("complete", True)
     if plots:
-        from .plots import plot_run
+        from openmm_fibre.io.plots import plot_run
 
         plot_run(out)
     return RunResult(out, frame + 1, sim.strain, wall, steps_run / wall if wall > 0 else 0.0, sim.engine_name,

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .flows import LinearFlow, PlanarExtension, SimpleShear, UniaxialExtension, flow_from_gradient
-from .species import Species
+from openmm_fibre.errors import ScenarioError
+from openmm_fibre.flows.linear import LinearFlow, PlanarExtension, SimpleShear, UniaxialExtension, flow_from_gradient
+from openmm_fibre.particles.species import Species
 
 __all__ = ["Scenario", "ScenarioError", "load_scenario", "parse_scenario", "build_particle", "builder_kwargs"]
 
@@ -26,10 +27,6 @@ INTEGRATOR_KINDS = ("inertial", "overdamped")
 INERTIAL_SCHEMES = ("exponential", "trapezoidal")
 OVERDAMPED_SCHEMES = ("euler", "heun")
 MAX_COUNT = 1e12  # steps per frame or frames per run: beyond this a number is surely a typo
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot run, with the offending key in the message."""
 
 
 @dataclass
@@ -50,8 +47,8 @@ class Scenario:
     precision: str | None = None
     text: str = ""
     source: str = "<string>"
-    interactions: object = None  # openmm_fibre.interactions.Interactions, or None
-    cell: object = None  # openmm_fibre.cell.PeriodicCell, or None (free space)
+    interactions: object = None  # openmm_fibre.interactions.pairs.Interactions, or None
+    cell: object = None  # openmm_fibre.flows.cell.PeriodicCell, or None (free space)
 
     @property
     def steps_per_frame(self) -> int:
@@ -145,7 +142,7 @@ def _coerce(v, kind, err):
 
 def builder_kwargs(name, raw: dict, err) -> dict:
     """Validate builder keyword arguments against the builder's signature (types and names)."""
-    from .builders import BUILDERS
+    from openmm_fibre.particles.builders import BUILDERS
 
     fn = BUILDERS[name]
     params = {k: p for k, p in inspect.signature(fn).parameters.items() if p.kind is p.KEYWORD_ONLY}
@@ -164,8 +161,8 @@ def builder_kwargs(name, raw: dict, err) -> dict:
 
 def build_particle(entry: dict, where: str, src: str, base: Path) -> Species:
     """One [[particles]] table -> a placed, oriented Species."""
-    from .builders import BUILDERS
-    from .primitive import read_primitive
+    from openmm_fibre.particles.builders import BUILDERS
+    from openmm_fibre.particles.primitive import read_primitive
 
     t = _Table(dict(entry), where, src)
     species = t.take("species", str)
@@ -211,9 +208,9 @@ def _field_flow(ft: "_Table", base: Path):
     (``geometry`` with its options in ``[flow.geometry_options]``), scaled into particle units."""
     import inspect
 
-    from .field import FieldError
-    from .fieldflow import FieldFlow
-    from .fieldio import read_field
+    from openmm_fibre.flows.field import FieldError
+    from openmm_fibre.flows.fieldflow import FieldFlow
+    from openmm_fibre.flows.fieldio import read_field
 
     if ("file" in ft.data) == ("geometry" in ft.data):
         raise ft.err("file", 'give either file = "FIELD.vtu" or geometry = "couette" | "channel" | "diverging" | "y4"')
@@ -231,7 +228,7 @@ def _field_flow(ft: "_Table", base: Path):
         except FieldError as e:
             raise ScenarioError(f"{ft.src}: [flow] file: {e}") from None
     else:
-        from .stokes import GEOMETRIES
+        from openmm_fibre.flows.stokes import GEOMETRIES
 
         name = ft.take("geometry", str, choices=tuple(sorted(GEOMETRIES)))
         fn = GEOMETRIES[name]
@@ -332,7 +329,7 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
                             f"(>= 1) of output intervals ({interval})")
 
     et = _Table(top.take("engine", dict, {}), "[engine]", src)
-    from .simulation import ENGINES, PLATFORMS
+    from openmm_fibre.engines.simulation import ENGINES, PLATFORMS
 
     engine = et.take("name", str, "openmm", choices=ENGINES)
     platform = et.take("platform", str, "auto", choices=PLATFORMS)
@@ -399,7 +396,7 @@ def parse_scenario(text: str, source: str = "<string>", base: Path | None = None
         raise ScenarioError(f'{src}: [integrator] scheme: lubrication needs scheme "exponential" (inertial) or '
                             '"euler"/"heun" (overdamped); the explicit trapezoidal scheme is unstable near contact')
     if interactions is not None and cell is not None:
-        from .cell import CellError
+        from openmm_fibre.flows.cell import CellError
 
         try:
             cell.check_reach(2 * max(p.radius for p in particles) + interactions.cutoff, "[interactions] lubrication")
@@ -417,7 +414,7 @@ def _cell(top: "_Table", src: str, flow_kind: str):
     raw = top.take("cell", dict, None)
     if raw is None:
         return None
-    from .cell import PeriodicCell
+    from openmm_fibre.flows.cell import PeriodicCell
 
     t = _Table(raw, "[cell]", src)
     size = t.take("size", "vec3")
@@ -435,7 +432,7 @@ def _interactions(top: "_Table", src: str):
     raw = top.take("interactions", dict, None)
     if raw is None:
         return None
-    from .interactions import Interactions
+    from openmm_fibre.interactions.pairs import Interactions
 
     t = _Table(raw, "[interactions]", src)
     defaults = Interactions()
@@ -444,12 +441,12 @@ def _interactions(top: "_Table", src: str):
     contact_gap = t.take("contact_gap", float, defaults.contact_gap, lo=0, lo_open=True)
     floor = t.take("contact_floor", float, min(defaults.contact_floor, contact_gap), lo=0, lo_open=True)
     overlap = t.take("overlap_tolerance", float, defaults.overlap_tolerance, lo=0, lo_open=True)
-    from .interactions import FORMS
+    from openmm_fibre.interactions.pairs import FORMS
 
     form = t.take("lubrication_form", str, defaults.form, choices=FORMS)
     tolerance = t.take("solver_tolerance", float, defaults.tolerance, lo=0, lo_open=True, hi=1e-3)
     max_iterations = t.take("solver_max_iterations", int, defaults.max_iterations, lo=1)
-    from .interactions import SOLVERS, WAKE_SIGNS
+    from openmm_fibre.interactions.pairs import SOLVERS, WAKE_SIGNS
 
     solver = t.take("solver_method", str, defaults.solver, choices=SOLVERS)
     resolve = t.take("resolve_cutoff", bool, defaults.resolve_cutoff)
@@ -475,7 +472,7 @@ def _interactions(top: "_Table", src: str):
 
 def _suspension(raw, src: str, base: Path, cell, subunit_mass):
     """[suspension]: copies of one species at random positions and orientations in the cell."""
-    from .suspension import SuspensionError, random_suspension
+    from openmm_fibre.particles.suspension import SuspensionError, random_suspension
 
     if cell is None:
         raise ScenarioError(f"{src}: [suspension]: needs a periodic [cell] (size = [Lx, Ly, Lz])")

@@ -40,9 +40,9 @@ sys.path.insert(0, str(ROOT))
 
 import openmm as mm  # noqa: E402
 
-from openmm_fibre.builders import BUILDERS  # noqa: E402
-from openmm_fibre.flows import SimpleShear  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.particles.builders import BUILDERS  # noqa: E402
+from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
 
 TABLE_5_2_LEVELS = (2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 16, 18, 20, 25, 30, 35, 40, 70, 100, 140, 180)
 START = np.array([math.sin(math.pi / 3), 0.0, math.cos(math.pi / 3)])

@@ -2,7 +2,7 @@
 
 Each subunit samples the imposed flow at its own position every step. Here the same particles
 are stepped in simple shear (a linear flow: a few multiply-adds per subunit) and in the Couette
-field of thesis ch. 6 (the tabulated bicubic spline, :mod:`openmm_fibre.fieldflow`), side by side
+field of thesis ch. 6 (the tabulated bicubic spline, :mod:`openmm_fibre.flows.fieldflow`), side by side
 in one run, on the NumPy reference engine and the OpenMM platforms. Two particle sets:
 
 * free subunits (no bonds): the step is almost only the flow, so the difference is the sampling;
@@ -29,12 +29,12 @@ import numpy as np
 import openmm as mm
 
 from _sections import write_section  # noqa: E402
-from openmm_fibre.builders import BUILDERS
-from openmm_fibre.fieldflow import FieldFlow
-from openmm_fibre.fieldio import read_field
-from openmm_fibre.flows import SimpleShear
-from openmm_fibre.simulation import FibreSimulation
-from openmm_fibre.species import Species
+from openmm_fibre.particles.builders import BUILDERS
+from openmm_fibre.flows.fieldflow import FieldFlow
+from openmm_fibre.flows.fieldio import read_field
+from openmm_fibre.flows.linear import SimpleShear
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.particles.species import Species
 
 ROOT = Path(__file__).resolve().parent.parent
 FIELD = ROOT / "systems" / "fields" / "couette.vtu"

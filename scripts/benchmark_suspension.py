@@ -35,13 +35,13 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from _sections import write_section  # noqa: E402
-from openmm_fibre import builders  # noqa: E402
-from openmm_fibre.cell import PeriodicCell  # noqa: E402
-from openmm_fibre.flows import SimpleShear  # noqa: E402
-from openmm_fibre.interactions import Interactions  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.stability import stable_time_step, wake_factor  # noqa: E402
-from openmm_fibre.suspension import particle_volume, random_suspension  # noqa: E402
+from openmm_fibre.particles import builders  # noqa: E402
+from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
+from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
+from openmm_fibre.interactions.pairs import Interactions  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.engines.stability import stable_time_step, wake_factor  # noqa: E402
+from openmm_fibre.particles.suspension import particle_volume, random_suspension  # noqa: E402
 
 PHI, DT, SECONDS, WARMUP = 0.08, 1e-3, float(os.environ.get("BENCH_SECONDS", 8.0)), 2
 # (engine, platform, precision, lubrication solver): "force" is the plugin force's own solve

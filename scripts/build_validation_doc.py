@@ -34,7 +34,7 @@ convention itself (its y^4 example: m = eta = a = 1, |v| = 19.44, Re = 4.641). T
 C is eq. 2.4 evaluated with each particle's free-draining equivalent aspect ratio.
 
 Chapters 6 and 7 (particles in 2D finite-element fields: the Couette cell, the y^4 channel, the
-diverging channel) use fields solved by `openmm_fibre.stokes` (P2/P1 Taylor-Hood; the Couette
+diverging channel) use fields solved by `openmm_fibre.flows.stokes` (P2/P1 Taylor-Hood; the Couette
 field's accuracy and convergence rate against the exact solution are checked by
 `tests/test_stokes.py`) and sampled through the tabulated
 spline both engines share; each section states the spline's error against the FE solution. Strain

@@ -68,10 +68,10 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from openmm_fibre.analysis import orientation_vector, subunit_reynolds  # noqa: E402
+from openmm_fibre.analysis.orientation import orientation_vector, subunit_reynolds  # noqa: E402
 from openmm_fibre.scenario import load_scenario  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.theory import jeffery_period  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.analysis.theory import jeffery_period  # noqa: E402
 
 SYSTEMS = ROOT / "systems"
 SAMPLE = 0.2  # strain between samples (a whole number of steps for every dt used)
@@ -121,7 +121,7 @@ def run_job(job):
     else:
         sim = FibreSimulation(parts, sc.flow, eta, job["dt"], job["scheme"], engine="openmm",
                               platform="Reference")
-    off = sim.layout["offsets"]
+    off = sim.layout.offsets
     far = [int(np.argmax(np.linalg.norm(p.positions - p.positions[0], axis=1))) for p in parts]
     n = int(round(job["strain"] / SAMPLE))
     rec = {k: [] for k in ("strain", "com", "tracer", "far", "axis", "speed")}
@@ -172,8 +172,8 @@ SHEAR_CHECK_STRAIN = 60.0  # covers the first flip (at about half a Jeffery peri
 def run_shear_job(job):
     """Rigidity check: the scenario's rod alone in simple shear at rate job['rate'] (the local shear rate
     at the innermost rod) with viscosity job['viscosity'], started along the gradient; creeping limit."""
-    from openmm_fibre.flows import SimpleShear
-    from openmm_fibre.stability import stable_time_step
+    from openmm_fibre.flows.linear import SimpleShear
+    from openmm_fibre.engines.stability import stable_time_step
 
     t0 = time.perf_counter()
     sp = load_scenario(SYSTEMS / job["scenario"]).particles[0].oriented([0.0, 1.0, 0.0]).centred_at([0.0, 0.0, 0.0])
@@ -205,7 +205,7 @@ def tilted(species, deg):
 def make_jobs(cap, m_low, dt_low):
     """The simulations, longest first. ``cap``: an upper bound on every series' strain (None: STRAINS).
     ``dt_low``: the inertial low-Re time step (tau = 0.0017 is of the order of dt; see the dt checks)."""
-    from openmm_fibre.stability import stable_time_step
+    from openmm_fibre.engines.stability import stable_time_step
 
     hi = load_scenario(SYSTEMS / SC_HIGH)
     lo = load_scenario(SYSTEMS / SC_RIGID)
@@ -690,7 +690,7 @@ def exact_flow_lines(ex):
     if not ex:
         return []
     L = ["**Is the migration the model's own?** The innermost rod (rod 1) of the creeping series again, alone, on the "
-         "NumPy engine (`openmm_fibre.reference`) in the analytic Couette flow v_theta(r) (`ExactCouetteFlow` in the "
+         "NumPy engine (`openmm_fibre.engines.reference.engine`) in the analytic Couette flow v_theta(r) (`ExactCouetteFlow` in the "
          "script: no mesh, no spline, no OpenMM), same scheme:", "",
          "| rod 1 of | dt | strain | drift vs r_0, exact flow (NumPy) | drift vs r_0, FE field (OpenMM) | "
          "max abs COM radius difference / r_0 | min end-to-end / rest |", "|---|---|---|---|---|---|---|"]
@@ -1164,7 +1164,7 @@ def report(out, md, command):
 
 # ---------------------------------------------------------------------------- main
 def main(argv=None):
-    from openmm_fibre.stability import stable_time_step
+    from openmm_fibre.engines.stability import stable_time_step
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strain", type=float, default=None,

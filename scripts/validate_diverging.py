@@ -15,7 +15,7 @@ below the trajectory ray (clockwise from it), so alpha_initial = beta - theta, a
 Each rod is run as in systems/diverging_beta15.toml (creeping limit: overdamped Heun, eta = 5,
 dt = 4e-3 strain, OpenMM Reference platform) until its centre of mass passes the end of the
 divergence (x = 17.32 w) or a subunit leaves the mesh. Beside each rod, the director model
-(openmm_fibre.director: Jeffery's equation for one vector carried along the streamline through the
+(openmm_fibre.analysis.director: Jeffery's equation for one vector carried along the streamline through the
 centre, the flow gradient sampled there only, the approach of Vincent and Agassant) is integrated
 from the same start and orientation to the same x, with the rod's free-draining effective aspect
 ratio a_e and with the nominal a_r = 17.72.
@@ -52,10 +52,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from openmm_fibre.analysis import orientation_vector  # noqa: E402
-from openmm_fibre.director import director_path  # noqa: E402
+from openmm_fibre.analysis.orientation import orientation_vector  # noqa: E402
+from openmm_fibre.analysis.director import director_path  # noqa: E402
 from openmm_fibre.scenario import load_scenario  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEMS = ROOT / "systems"
@@ -491,7 +491,7 @@ def report(out, md, command):
         "walls at 30 deg from x = 1.732 w to half-width 10 w, then a straight outlet; scale 375; strain = inlet",
         "centreline speed / w times t. The thesis does not define its strain unit (its axis runs to ~4000), so",
         "strain values are not compared, only shapes and angles.",
-        "Beside each rod, the **director model** (`openmm_fibre.director`: Jeffery's equation for one vector carried",
+        "Beside each rod, the **director model** (`openmm_fibre.analysis.director`: Jeffery's equation for one vector carried",
         "along the streamline through the centre, the FE velocity gradient sampled there only; the Vincent-Agassant",
         "approach) from the same start and orientation to the same x, with a_e (the Jeffery ratio the rigid",
         "free-draining rod follows in a linear flow) and with the nominal a_r = 17.72.",

@@ -43,11 +43,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from openmm_fibre.analysis import THESIS_REYNOLDS_FACTOR, subunit_reynolds  # noqa: E402
-from openmm_fibre.flows import SimpleShear  # noqa: E402
+from openmm_fibre.analysis.orientation import THESIS_REYNOLDS_FACTOR, subunit_reynolds  # noqa: E402
+from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
 from openmm_fibre.scenario import load_scenario  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.stability import stable_time_step  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.engines.stability import stable_time_step  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEMS = ROOT / "systems"

@@ -40,14 +40,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from openmm_fibre.builders import BUILDERS  # noqa: E402
-from openmm_fibre.analysis import (THESIS_REYNOLDS_FACTOR, orbit_constant, orbit_period,  # noqa: E402
+from openmm_fibre.particles.builders import BUILDERS  # noqa: E402
+from openmm_fibre.analysis.orientation import (THESIS_REYNOLDS_FACTOR, orbit_constant, orbit_period,  # noqa: E402
                                    orientation_vector, subunit_reynolds)
-from openmm_fibre.flows import SimpleShear  # noqa: E402
+from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
 from openmm_fibre.scenario import load_scenario  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.stability import stable_time_step  # noqa: E402
-from openmm_fibre.theory import integrate_jeffery, integrate_rigid_free_draining, jeffery_period  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.engines.stability import stable_time_step  # noqa: E402
+from openmm_fibre.analysis.theory import integrate_jeffery, integrate_rigid_free_draining, jeffery_period  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SYSTEMS = ROOT / "systems"

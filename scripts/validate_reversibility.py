@@ -42,13 +42,13 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from openmm_fibre import builders  # noqa: E402
-from openmm_fibre.cell import PeriodicCell  # noqa: E402
-from openmm_fibre.flows import SimpleShear  # noqa: E402
-from openmm_fibre.interactions import Interactions, contact_statistics  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.stability import stable_time_step  # noqa: E402
-from openmm_fibre.suspension import random_suspension, volume_fraction  # noqa: E402
+from openmm_fibre.particles import builders  # noqa: E402
+from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
+from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
+from openmm_fibre.interactions.pairs import Interactions, contact_statistics  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.engines.stability import stable_time_step  # noqa: E402
+from openmm_fibre.particles.suspension import random_suspension, volume_fraction  # noqa: E402
 
 STRAIN = 10.0
 N_PARTICLES = 20
@@ -103,7 +103,7 @@ def reversal(label, n, side, cutoff, form, E, dt_fraction, lubrication, resolve=
         for k in range(frames):
             sim.run_to(start + strain * (k + 1) / frames)
             if lubrication:
-                n_c, g = contact_statistics(sim.state()[0], sim.layout["particle_of"], sim.layout["radius"], inter,
+                n_c, g = contact_statistics(sim.state()[0], sim.layout.particle_of, sim.layout.radius, inter,
                                             cell, sim.engine.shear)
                 contacts, min_gap = contacts + n_c, min(min_gap, g)
     x1 = sim.state()[0]

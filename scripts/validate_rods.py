@@ -52,14 +52,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import openmm  # noqa: E402
 
-from openmm_fibre.analysis import (  # noqa: E402
+from openmm_fibre.analysis.orientation import (  # noqa: E402
     THESIS_REYNOLDS_FACTOR, axial_spin_angle, orbit_constant, orbit_period, orientation_vector,
     spins_per_orbit, subunit_reynolds)
-from openmm_fibre.builders import BUILDERS  # noqa: E402
-from openmm_fibre.flows import SimpleShear  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.stability import stable_time_step  # noqa: E402
-from openmm_fibre import theory  # noqa: E402
+from openmm_fibre.particles.builders import BUILDERS  # noqa: E402
+from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.engines.stability import stable_time_step  # noqa: E402
+from openmm_fibre.analysis import theory  # noqa: E402
 
 # ---------------------------------------------------------------------------- the thesis set-up
 #: Levels of the 22 rods and Table 5.2's aspect ratio and Re_max for each.

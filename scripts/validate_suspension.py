@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from openmm_fibre.output import read_observables  # noqa: E402
+from openmm_fibre.io.output import read_observables  # noqa: E402
 from openmm_fibre.runner import run_scenario  # noqa: E402
 from openmm_fibre.scenario import load_scenario, parse_scenario  # noqa: E402
 
@@ -50,7 +50,7 @@ def main(argv=None):
         sc = parse_scenario(text, str(SCENARIO), SCENARIO.parent)
     t0 = time.time()
     if args.report_only:
-        from openmm_fibre.plots import plot_run
+        from openmm_fibre.io.plots import plot_run
 
         plot_run(args.output)
         platform, rate = "CPU", float("nan")

@@ -50,14 +50,14 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from openmm_fibre.analysis import orbit_period, orientation_vector  # noqa: E402
-from openmm_fibre.builders import square_rod  # noqa: E402
-from openmm_fibre.cell import PeriodicCell  # noqa: E402
-from openmm_fibre.flows import SimpleShear  # noqa: E402
-from openmm_fibre.interactions import Interactions  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.stability import oseen_coupling_range, stable_time_step, wake_factor  # noqa: E402
-from openmm_fibre.theory import jeffery_period, oseen_rigid_aspect_ratio  # noqa: E402
+from openmm_fibre.analysis.orientation import orbit_period, orientation_vector  # noqa: E402
+from openmm_fibre.particles.builders import square_rod  # noqa: E402
+from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
+from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
+from openmm_fibre.interactions.pairs import Interactions  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.engines.stability import oseen_coupling_range, stable_time_step, wake_factor  # noqa: E402
+from openmm_fibre.analysis.theory import jeffery_period, oseen_rigid_aspect_ratio  # noqa: E402
 
 LEVELS = (2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 16, 18, 20, 25, 30, 35, 40, 70, 100, 140, 180)
 MAX_LEVELS = 40

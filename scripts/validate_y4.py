@@ -49,11 +49,11 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from openmm_fibre.analysis import subunit_reynolds  # noqa: E402
+from openmm_fibre.analysis.orientation import subunit_reynolds  # noqa: E402
 from openmm_fibre.scenario import load_scenario  # noqa: E402
-from openmm_fibre.simulation import FibreSimulation  # noqa: E402
-from openmm_fibre.stability import stable_time_step  # noqa: E402
-from openmm_fibre.theory import jeffery_period  # noqa: E402
+from openmm_fibre.engines.simulation import FibreSimulation  # noqa: E402
+from openmm_fibre.engines.stability import stable_time_step  # noqa: E402
+from openmm_fibre.analysis.theory import jeffery_period  # noqa: E402
 
 SYSTEMS = ROOT / "systems"
 SAMPLE = 0.2  # strain between samples

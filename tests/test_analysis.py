@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from openmm_fibre import analysis, theory
+from openmm_fibre.analysis import orientation as analysis, theory
 
 SHEAR = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # v = (y, 0, 0)
 

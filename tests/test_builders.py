@@ -9,7 +9,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.distance import pdist
 
-from openmm_fibre.builders import (
+from openmm_fibre.particles.builders import (
     BUILDERS,
     big_ball,
     build,

@@ -139,7 +139,7 @@ def test_other_commands_refuse_bad_input(tmp_path, capsys):
 
 
 def test_species_command_writes_a_readable_file(tmp_path, capsys):
-    from openmm_fibre.primitive import read_primitive
+    from openmm_fibre.particles.primitive import read_primitive
 
     code, _ = run_cli(capsys, "species", "square_rod", "--levels", "5", "--E", "1000", "--output", tmp_path / "r.prim")
     assert code == 0

@@ -11,15 +11,16 @@ import numpy as np
 import openmm as mm
 import pytest
 
-from openmm_fibre import builders
-from openmm_fibre.cell import PeriodicCell
-from openmm_fibre.flows import PlanarExtension, SimpleShear
-from openmm_fibre.interactions import (CROSSING_MARGIN, LUBRICATION_CROSSING, LUBRICATION_GROUP, Interactions,
+from openmm_fibre.particles import builders
+from openmm_fibre.particles.layout import SubunitLayout
+from openmm_fibre.flows.cell import PeriodicCell
+from openmm_fibre.flows.linear import PlanarExtension, SimpleShear
+from openmm_fibre.interactions.pairs import (CROSSING_MARGIN, LUBRICATION_CROSSING, LUBRICATION_GROUP, Interactions,
                                        cutoff_crossing_time, cutoff_substep, lubrication_force, lubrication_pairs)
-from openmm_fibre.simulation import FibreSimulation
-from openmm_fibre.species import Species
-from openmm_fibre.stability import stable_time_step
-from openmm_fibre.suspension import random_suspension
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.particles.species import Species
+from openmm_fibre.engines.stability import stable_time_step
+from openmm_fibre.particles.suspension import random_suspension
 
 PLATFORMS = [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())]
 
@@ -119,7 +120,7 @@ def test_the_crossing_time_is_where_the_set_of_lubricated_pairs_first_changes(pe
 
 def _crossing_context(x, w, bodies, platform, cell=None, shear=0.0, rate=0.0):
     n = len(x)
-    layout = {"particle_of": np.asarray(bodies), "radius": np.ones(n)}
+    layout = SubunitLayout.free_spheres(bodies)
     system = mm.System()
     for _ in range(n):
         system.addParticle(1.0)
@@ -165,7 +166,7 @@ def test_entering_and_leaving_pairs_cross_when_the_closed_form_says(platform):
 def test_the_plugin_crossing_mode_equals_the_numpy_crossing_time(platform, periodic):
     cell, shear, rate, G, x, w, bodies = _crossing_case(periodic)
     n = len(x)
-    layout = {"particle_of": bodies, "radius": np.ones(n)}
+    layout = SubunitLayout.free_spheres(bodies)
     inter = Interactions(lubrication=True, cutoff=L_LUB)
     system = mm.System()
     for _ in range(n):

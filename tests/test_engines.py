@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from openmm_fibre.flows import PlanarExtension, SimpleShear, flow_from_gradient
-from openmm_fibre.simulation import FibreSimulation
-from openmm_fibre.species import Species
-from openmm_fibre.stability import TimeStepError, max_stiffness_eigenvalue, scheme_limit, stable_time_step
+from openmm_fibre.flows.linear import PlanarExtension, SimpleShear, flow_from_gradient
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.particles.species import Species
+from openmm_fibre.engines.stability import TimeStepError, max_stiffness_eigenvalue, scheme_limit, stable_time_step
 
 
 def flexible_particles():
@@ -61,7 +61,7 @@ def test_bonded_forces_agree_between_engines():
 def test_bending_stiffness_matches_thesis_for_small_deflection():
     """The conservative joint's torque for a small deflection d is k_b d, k_b = pi a^3 E / 8
     (thesis eqs. 5.9b, 5.10b): check the energy of a bent three-bead chain, both joint forms."""
-    from openmm_fibre.reference import _ForceField
+    from openmm_fibre.engines.reference.engine import _ForceField
 
     E = 100.0
     kb = np.pi / 8 * E
@@ -105,7 +105,7 @@ def test_bent_joint_torque_is_the_thesis_law_at_large_deflection():
     """A bent joint's energy is k_b (theta - theta_eq)^2 / 2 exactly (torque k_b (theta - theta_eq),
     eq. 5.10b) even far from its rest angle, in both engines' force fields (energies and forces
     from the OpenMM System agree with the NumPy one)."""
-    from openmm_fibre.reference import _ForceField
+    from openmm_fibre.engines.reference.engine import _ForceField
 
     kb = np.pi / 8 * 100.0
     theta0 = np.pi - 0.05  # a nearly straight rest angle, as on a slightly curved fibre

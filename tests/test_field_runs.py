@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from openmm_fibre.cli import main
-from openmm_fibre.fieldflow import FieldFlow
-from openmm_fibre.fieldio import write_field
-from openmm_fibre.output import read_observables
+from openmm_fibre.flows.fieldflow import FieldFlow
+from openmm_fibre.flows.fieldio import write_field
+from openmm_fibre.io.output import read_observables
 from openmm_fibre.runner import RunError, run_scenario
 from openmm_fibre.scenario import ScenarioError, parse_scenario
-from openmm_fibre.simulation import FibreSimulation
-from openmm_fibre.species import Species
-from openmm_fibre.stokes import channel_field, couette_field
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.particles.species import Species
+from openmm_fibre.flows.stokes import channel_field, couette_field
 
 R_I, R_O = 1.0, 3.717
 

@@ -6,12 +6,12 @@ import openmm as mm
 import pytest
 import skfem
 
-from openmm_fibre.builders import BUILDERS
-from openmm_fibre.field import FlowField, MeshSampler
-from openmm_fibre.fieldflow import FieldDomainError, FieldFlow, GridSpline
-from openmm_fibre.flows import LinearFlow, SimpleShear
-from openmm_fibre.simulation import FibreSimulation
-from openmm_fibre.species import Species
+from openmm_fibre.particles.builders import BUILDERS
+from openmm_fibre.flows.field import FlowField, MeshSampler
+from openmm_fibre.flows.fieldflow import FieldDomainError, FieldFlow, GridSpline
+from openmm_fibre.flows.linear import LinearFlow, SimpleShear
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.particles.species import Species
 
 
 def square_field(fn, lo=(-1.0, -1.0), hi=(1.0, 1.0), n=21, periodic_x=None, order=2, name="square"):
@@ -164,8 +164,8 @@ def test_director_model_follows_jeffery_in_a_linear_field():
     """Exact limit: in a field that is simple shear, the director model is Jeffery's orbit (the
     independent closed-form integration in theory.integrate_jeffery), and its centre moves along
     the streamline at the local speed."""
-    from openmm_fibre.director import director_path
-    from openmm_fibre.theory import integrate_jeffery
+    from openmm_fibre.analysis.director import director_path
+    from openmm_fibre.analysis.theory import integrate_jeffery
 
     field = square_field(lambda x, y: (y, 0 * y), lo=(-2.0, -2.0), hi=(2.0, 2.0), n=9, order=2)
     flow = FieldFlow(field, scale=100.0)

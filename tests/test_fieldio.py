@@ -7,9 +7,9 @@ import meshio
 import numpy as np
 import pytest
 
-from openmm_fibre.field import FieldError, FlowField, MeshSampler
-from openmm_fibre.fieldio import METADATA_KEY, read_field, write_field
-from openmm_fibre.stokes import couette_field, y4_channel_field
+from openmm_fibre.flows.field import FieldError, FlowField, MeshSampler
+from openmm_fibre.flows.fieldio import METADATA_KEY, read_field, write_field
+from openmm_fibre.flows.stokes import couette_field, y4_channel_field
 
 
 @pytest.fixture(scope="module")

@@ -9,16 +9,17 @@ import openmm as mm
 import pytest
 from scipy.integrate import solve_ivp
 
-from openmm_fibre import builders
-from openmm_fibre.cell import PeriodicCell
-from openmm_fibre.flows import PlanarExtension, SimpleShear
-from openmm_fibre.interactions import Interactions, contact_statistics, lubrication_force, lubrication_matrix
+from openmm_fibre.particles import builders
+from openmm_fibre.particles.layout import SubunitLayout
+from openmm_fibre.flows.cell import PeriodicCell
+from openmm_fibre.flows.linear import PlanarExtension, SimpleShear
+from openmm_fibre.interactions.pairs import Interactions, contact_statistics, lubrication_force, lubrication_matrix
 from openmm_fibre.runner import run_scenario
 from openmm_fibre.scenario import ScenarioError, parse_scenario
-from openmm_fibre.simulation import FibreSimulation
-from openmm_fibre.species import Species, combine
-from openmm_fibre.stability import TimeStepError, max_stiffness_eigenvalue, stable_time_step
-from openmm_fibre.suspension import random_suspension
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.particles.species import Species, combine
+from openmm_fibre.engines.stability import TimeStepError, max_stiffness_eigenvalue, stable_time_step
+from openmm_fibre.particles.suspension import random_suspension
 
 PLATFORMS = [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())]
 needs_opencl = pytest.mark.skipif("OpenCL" not in PLATFORMS, reason="no OpenCL platform (install PoCL)")
@@ -80,7 +81,7 @@ def test_two_spheres_squeezed_on_the_compression_axis_follow_the_two_body_equati
 
 def _plugin_context(x, v, bodies, platform, precision=None, cell=None, shear=0.0, gradient=None, form="thesis"):
     n = len(x)
-    layout = {"particle_of": np.asarray(bodies), "radius": np.ones(n)}
+    layout = SubunitLayout.free_spheres(bodies)
     inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, contact_floor=0.01, form=form)
     flow = None
     if gradient is not None:
@@ -323,7 +324,7 @@ def test_contact_statistics_counts_pairs_below_the_contact_gap():
     parts = [sphere().centred_at([0, 0, 0]), sphere().centred_at([2.0005, 0, 0]), sphere().centred_at([0, 2.1, 0])]
     lay = combine(parts)
     inter = Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3)
-    n, gap = contact_statistics(lay["positions"], lay["particle_of"], lay["radius"], inter)
+    n, gap = contact_statistics(lay.positions, lay.particle_of, lay.radius, inter)
     assert n == 1 and abs(gap - 0.0005) < 1e-12
 
 
@@ -339,9 +340,9 @@ def test_the_plugin_kernels_loaded_for_every_platform_present():
 # --- The Oseen wake -------------------------------------------------------------------------------
 
 def _wake_context(x, q, bodies, platform, precision, inter, cell=None, shear=0.0):
-    from openmm_fibre.interactions import wake_force
+    from openmm_fibre.interactions.pairs import wake_force
 
-    layout = {"particle_of": np.asarray(bodies), "radius": np.ones(len(x))}
+    layout = SubunitLayout.free_spheres(bodies)
     system = mm.System()
     for _ in range(len(x)):
         system.addParticle(1.0)
@@ -362,7 +363,7 @@ def _wake_context(x, q, bodies, platform, precision, inter, cell=None, shear=0.0
 def test_wake_force_equals_the_oseen_sum_written_in_numpy(periodic, layers, same, window):
     """Every platform against the NumPy sum, with image layers and a window of influence (the
     System goes through XML first, so the window's serialisation is checked too)."""
-    from openmm_fibre.interactions import oseen_velocity
+    from openmm_fibre.interactions.pairs import oseen_velocity
 
     rng = np.random.default_rng(5)
     cell = PeriodicCell((9.0, 10.0, 9.5)) if periodic else None
@@ -387,7 +388,7 @@ def test_wake_force_equals_the_oseen_sum_written_in_numpy(periodic, layers, same
 def test_the_window_of_influence_keeps_exactly_the_copies_within_it():
     """Closed form: two subunits at distance 3 in free space see each other's Stokeslet only if the
     window reaches 3; a window beyond every distance is the full sum."""
-    from openmm_fibre.interactions import oseen_velocity
+    from openmm_fibre.interactions.pairs import oseen_velocity
 
     x = np.array([[0.0, 0, 0], [3.0, 0, 0]])
     q = np.array([[0.0, 1.0, 0], [1.0, 0, 0]])
@@ -406,7 +407,7 @@ def test_a_window_narrower_than_the_subunit_spacing_lifts_the_wake_step_limit():
     """The lagged wake's stable step (stability.wake_factor) couples only subunits within the
     window: below the 4-level rod's smallest spacing there is no coupling and the free-draining
     limit returns (1.0); a window beyond the rod is the full value."""
-    from openmm_fibre.stability import wake_factor
+    from openmm_fibre.engines.stability import wake_factor
 
     rod = builders.square_rod(levels=4, E=8000, G=8000)
     full = wake_factor(rod, "physical", "overdamped")
@@ -455,7 +456,7 @@ def test_a_stretched_dumbbell_relaxes_at_the_rate_the_oseen_tensor_gives(sign, e
 def test_oseen_coupling_range_of_two_subunits_is_the_closed_form():
     """Two subunits at distance r: zeta Omega has eigenvalues +-1.5 a / r along the line of centres
     and +-0.75 a / r across it (Omega = (I + n n) / (8 pi eta r), zeta = 6 pi eta a)."""
-    from openmm_fibre.stability import oseen_coupling_range, wake_factor
+    from openmm_fibre.engines.stability import oseen_coupling_range, wake_factor
 
     db = Species("pair", np.array([[0, 0, 0], [5.0, 0, 0]]), np.array([[0, 1]]), np.array([10.0]), np.zeros(1))
     lo, hi = oseen_coupling_range(db)
@@ -475,7 +476,7 @@ def test_the_exact_lagged_wake_limit_is_where_simulations_start_to_diverge(schem
     engine run just below and just above it: a 4-level square rod in shear with its own wake.
     Euler loses about 30 % of its free-draining step to the wake; Heun (wake frozen over the
     step) keeps all of it."""
-    from openmm_fibre.stability import exact_wake_factor
+    from openmm_fibre.engines.stability import exact_wake_factor
 
     rod = builders.square_rod(levels=4, E=8000.0, G=8000.0).oriented([np.sin(np.pi / 3), 0, np.cos(np.pi / 3)])
     f = exact_wake_factor(rod, "physical", scheme)
@@ -507,9 +508,9 @@ def test_a_wake_on_touching_subunits_is_refused_as_unstable_at_any_step():
 def test_a_stiff_rod_with_the_lagged_wake_orbits_with_the_exact_rigid_bead_model_period(sign):
     """The Jeffery period of a 4-level square rod with its own wake (dynamic, lagged a step)
     against the rigid Kirkwood-Riseman bead model solved exactly (theory.oseen_rigid_aspect_ratio)."""
-    from openmm_fibre.analysis import orbit_period, orientation_vector
-    from openmm_fibre.theory import jeffery_period, oseen_rigid_aspect_ratio
-    from openmm_fibre.stability import wake_factor
+    from openmm_fibre.analysis.orientation import orbit_period, orientation_vector
+    from openmm_fibre.analysis.theory import jeffery_period, oseen_rigid_aspect_ratio
+    from openmm_fibre.engines.stability import wake_factor
 
     rod = builders.square_rod(levels=4, E=8000.0, G=8000.0).oriented([np.sin(np.pi / 3), 0, np.cos(np.pi / 3)])
     exact = jeffery_period(oseen_rigid_aspect_ratio(rod.positions, wake_sign=sign))
@@ -550,7 +551,7 @@ def test_engines_agree_with_wake_and_lubrication_in_a_sheared_cell(platform):
 # -- the force's own velocity solve (Reference and CPU) --------------------------------------
 def _solve_context(x, b, bodies, platform, cell=None, shear=0.0, rate=None, alpha=1.0, max_iterations=1000):
     n = len(x)
-    layout = {"particle_of": np.asarray(bodies), "radius": np.ones(n)}
+    layout = SubunitLayout.free_spheres(bodies)
     # A tight tolerance: the solution's error is about the residual's times the condition number
     # (~1e4 with resistances held at gaps of 1e-4).
     inter = Interactions(lubrication=True, cutoff=L_LUB, contact_gap=0.01, contact_floor=1e-4, tolerance=1e-12,
@@ -597,7 +598,7 @@ def test_the_force_solve_returns_the_lubrication_force_of_the_direct_solution(pl
     assert np.abs(F - expected).max() < 1e-7 * np.abs(expected).max()
     system = ctx.getSystem()
     force = next(system.getForce(k) for k in range(system.getNumForces()))
-    from openmm_fibre.interactions import plugin
+    from openmm_fibre.interactions.pairs import plugin
 
     force = plugin().FibreLubricationForce.cast(force)
     assert force.getSolve() and force.getSolverTolerance() == 1e-12       # survived the XML round trip

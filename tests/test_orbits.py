@@ -9,11 +9,11 @@ stiff bonds; the two must agree within the acceptance tolerances.
 import numpy as np
 import pytest
 
-from openmm_fibre.analysis import orbit_constant, orbit_period, orientation_vector
-from openmm_fibre.builders import BUILDERS
-from openmm_fibre.flows import SimpleShear
-from openmm_fibre.simulation import FibreSimulation
-from openmm_fibre.theory import integrate_rigid_free_draining
+from openmm_fibre.analysis.orientation import orbit_constant, orbit_period, orientation_vector
+from openmm_fibre.particles.builders import BUILDERS
+from openmm_fibre.flows.linear import SimpleShear
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.analysis.theory import integrate_rigid_free_draining
 
 START = [np.sin(np.pi / 3), 0.0, np.cos(np.pi / 3)]  # 60 degrees from z towards x (thesis 5.3.1)
 

@@ -6,7 +6,7 @@ import numpy as np
 import openmm as mm
 import pytest
 
-from openmm_fibre.simulation import FibreSimulation
+from openmm_fibre.engines.simulation import FibreSimulation
 from test_engines import GENERAL_FLOW, flexible_particles
 
 AVAILABLE = {mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())}

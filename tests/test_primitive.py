@@ -5,8 +5,8 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from openmm_fibre.builders import BUILDERS, chain
-from openmm_fibre.primitive import (
+from openmm_fibre.particles.builders import BUILDERS, chain
+from openmm_fibre.particles.primitive import (
     COLUMNS,
     SLOTS,
     PrimitiveFileError,
@@ -15,7 +15,7 @@ from openmm_fibre.primitive import (
     read_primitive,
     write_primitive,
 )
-from openmm_fibre.species import Species
+from openmm_fibre.particles.species import Species
 
 
 def row(sid, xyz, bonds=(), tail=""):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from openmm_fibre.output import load_checkpoint, read_observables
+from openmm_fibre.io.output import load_checkpoint, read_observables
 from openmm_fibre.runner import SimulationBlowUp, run_scenario
 from openmm_fibre.scenario import parse_scenario
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from openmm_fibre.builders import BUILDERS
-from openmm_fibre.species import Species, combine, rotation_between
+from openmm_fibre.particles.builders import BUILDERS
+from openmm_fibre.particles.species import Species, combine, rotation_between
 
 
 @pytest.mark.parametrize("levels", [3, 8, 40])
@@ -60,8 +60,8 @@ def test_invalid_species_rejected():
 def test_combine_global_arrays():
     a, b = BUILDERS["square_rod"](levels=3), BUILDERS["chain"](n=4, E=100.0)
     g = combine([a, b])
-    assert list(g["offsets"]) == [0, 12, 16]
-    assert g["bonds"].max() == 15 and len(g["bonds"]) == len(a.bonds) + len(b.bonds)
-    np.testing.assert_allclose(g["k_bond"][-1], np.pi / 2 * 100.0)
-    np.testing.assert_allclose(g["k_angle"], np.pi / 8 * 100.0)
-    assert g["angles"].min() >= 12
+    assert list(g.offsets) == [0, 12, 16]
+    assert g.bonds.max() == 15 and len(g.bonds) == len(a.bonds) + len(b.bonds)
+    np.testing.assert_allclose(g.k_bond[-1], np.pi / 2 * 100.0)
+    np.testing.assert_allclose(g.k_angle, np.pi / 8 * 100.0)
+    assert g.angles.min() >= 12

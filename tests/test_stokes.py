@@ -5,8 +5,8 @@ import inspect
 import numpy as np
 import pytest
 
-from openmm_fibre.field import FieldError, MeshSampler
-from openmm_fibre.stokes import (GEOMETRIES, channel_field, couette_field, diverging_field, solve_stokes,
+from openmm_fibre.flows.field import FieldError, MeshSampler
+from openmm_fibre.flows.stokes import (GEOMETRIES, channel_field, couette_field, diverging_field, solve_stokes,
                                  triangle_mesh, y4_channel_field)
 
 R_I, R_O = 1.0, 3.717

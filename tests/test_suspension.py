@@ -11,9 +11,9 @@ import re
 import numpy as np
 import pytest
 
-from openmm_fibre.analysis import orientation_tensors
-from openmm_fibre.builders import chain
-from openmm_fibre.suspension import (
+from openmm_fibre.analysis.orientation import orientation_tensors
+from openmm_fibre.particles.builders import chain
+from openmm_fibre.particles.suspension import (
     MAX_VOLUME_FRACTION,
     SuspensionError,
     particle_volume,

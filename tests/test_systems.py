@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from openmm_fibre.analysis import orientation_vector
-from openmm_fibre.builders import torus
+from openmm_fibre.analysis.orientation import orientation_vector
+from openmm_fibre.particles.builders import torus
 from openmm_fibre.scenario import load_scenario
-from openmm_fibre.simulation import FibreSimulation
+from openmm_fibre.engines.simulation import FibreSimulation
 
 SYSTEMS = Path(__file__).resolve().parent.parent / "systems"
 FILES = sorted(SYSTEMS.glob("*.toml"))

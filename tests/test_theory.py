@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import simpson
 
-from openmm_fibre import theory
-from openmm_fibre.analysis import orbit_constant, orbit_period
+from openmm_fibre.analysis import theory
+from openmm_fibre.analysis.orientation import orbit_constant, orbit_period
 
 SHEAR = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # v = (y, 0, 0)
 

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from openmm_fibre.analysis import orbit_constant, orientation_vector
-from openmm_fibre.builders import plate
-from openmm_fibre.flows import SimpleShear
+from openmm_fibre.analysis.orientation import orbit_constant, orientation_vector
+from openmm_fibre.particles.builders import plate
+from openmm_fibre.flows.linear import SimpleShear
 from openmm_fibre.scenario import load_scenario
-from openmm_fibre.simulation import FibreSimulation
-from openmm_fibre.stability import stable_time_step
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.engines.stability import stable_time_step
 
 pytestmark = pytest.mark.slow
 

@@ -2,7 +2,7 @@
 
 A :class:`Species` holds the geometry (subunit centres), the bonds with their per-bond moduli
 (thesis eq. 5.1, 5.9) and optional bending terms. It is plain data: transformations return
-copies, and turning it into an OpenMM System is a separate step (:mod:`openmm_fibre.system`).
+copies, and turning it into an OpenMM System is a separate step (:mod:`openmm_fibre.engines.openmm.system`).
 
 All quantities are non-dimensional (thesis section 5.2.2): lengths in subunit radii a, moduli
 E_sim = E / (shear rate * viscosity).
@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from openmm_fibre.errors import ParameterError
+
 __all__ = ["Species", "rotation_between", "combine"]
 
 ORIENTATION_KINDS = ("axis", "normal", "end_to_end")
@@ -25,7 +27,7 @@ def _frozen(a, dtype, shape_tail, name):
     if arr.size == 0:
         arr = arr.reshape((0,) + shape_tail)
     if arr.shape[1:] != shape_tail:
-        raise ValueError(f"{name} must have shape (n, {', '.join(map(str, shape_tail))}), got {arr.shape}")
+        raise ParameterError(f"{name} must have shape (n, {', '.join(map(str, shape_tail))}), got {arr.shape}")
     arr.setflags(write=False)
     return arr
 
@@ -33,7 +35,7 @@ def _frozen(a, dtype, shape_tail, name):
 def _vector(a, n, name, dtype=float):
     arr = np.array(a, dtype=dtype, copy=True).reshape(-1)
     if arr.shape != (n,):
-        raise ValueError(f"{name} must have {n} entries, got {arr.shape[0]}")
+        raise ParameterError(f"{name} must have {n} entries, got {arr.shape[0]}")
     arr.setflags(write=False)
     return arr
 
@@ -121,16 +123,16 @@ class Species:
         pos = _frozen(self.positions, float, (3,), "positions")
         n = len(pos)
         if n == 0:
-            raise ValueError("a species needs at least one subunit")
+            raise ParameterError("a species needs at least one subunit")
         if not np.all(np.isfinite(pos)):
-            raise ValueError("subunit positions must be finite")
+            raise ParameterError("subunit positions must be finite")
         set_("positions", pos)
         bonds = _frozen(self.bonds, np.int64, (2,), "bonds")
         if len(bonds):
             if bonds.min() < 0 or bonds.max() >= n:
-                raise ValueError(f"a bond names a subunit outside 0..{n - 1}")
+                raise ParameterError(f"a bond names a subunit outside 0..{n - 1}")
             if np.any(bonds[:, 0] == bonds[:, 1]):
-                raise ValueError("a bond joins a subunit to itself")
+                raise ParameterError("a bond joins a subunit to itself")
             bonds = np.sort(bonds, axis=1)
             bonds.setflags(write=False)
         set_("bonds", bonds)
@@ -138,7 +140,7 @@ class Species:
         set_("E", _vector(np.broadcast_to(self.E, (nb,)) if np.ndim(self.E) == 0 else self.E, nb, "E"))
         set_("G", _vector(np.broadcast_to(self.G, (nb,)) if np.ndim(self.G) == 0 else self.G, nb, "G"))
         if np.any(self.E < 0) or np.any(self.G < 0):
-            raise ValueError("bond moduli E and G must be >= 0")
+            raise ParameterError("bond moduli E and G must be >= 0")
         if self.rest_lengths is None:
             d = np.linalg.norm(pos[bonds[:, 1]] - pos[bonds[:, 0]], axis=1) if nb else np.zeros(0)
             set_("rest_lengths", _vector(d, nb, "rest_lengths"))
@@ -146,27 +148,27 @@ class Species:
             set_("rest_lengths", _vector(self.rest_lengths, nb, "rest_lengths"))
         angles = _frozen(np.zeros((0, 3)) if self.angles is None else self.angles, np.int64, (3,), "angles")
         if len(angles) and (angles.min() < 0 or angles.max() >= n):
-            raise ValueError(f"a bending triplet names a subunit outside 0..{n - 1}")
+            raise ParameterError(f"a bending triplet names a subunit outside 0..{n - 1}")
         set_("angles", angles)
         na = len(angles)
         bE = np.zeros(na) if self.bending_E is None else self.bending_E
         set_("bending_E", _vector(np.broadcast_to(bE, (na,)) if np.ndim(bE) == 0 else bE, na, "bending_E"))
         if np.any(self.bending_E < 0):
-            raise ValueError("bending moduli must be >= 0")
+            raise ParameterError("bending moduli must be >= 0")
         if self.rest_angles is None:
             set_("rest_angles", _vector(_angles_of(pos, angles), na, "rest_angles"))
         else:
             set_("rest_angles", _vector(self.rest_angles, na, "rest_angles"))
         if not (self.radius > 0):
-            raise ValueError(f"subunit radius must be > 0, got {self.radius}")
+            raise ParameterError(f"subunit radius must be > 0, got {self.radius}")
         if not (self.mass > 0):
-            raise ValueError(f"subunit mass must be > 0, got {self.mass}")
+            raise ParameterError(f"subunit mass must be > 0, got {self.mass}")
         if self.orientation_kind not in ORIENTATION_KINDS:
-            raise ValueError(f"orientation_kind must be one of {ORIENTATION_KINDS}")
+            raise ParameterError(f"orientation_kind must be one of {ORIENTATION_KINDS}")
         ref = tuple(int(i) % n for i in self.orientation_ref)
         need = 3 if self.orientation_kind == "normal" else 2
         if len(ref) != need:
-            raise ValueError(f"orientation_ref for {self.orientation_kind!r} needs {need} subunits")
+            raise ParameterError(f"orientation_ref for {self.orientation_kind!r} needs {need} subunits")
         set_("orientation_ref", ref)
         set_("metadata", dict(self.metadata))
 
@@ -208,7 +210,7 @@ class Species:
 
     def orientation(self, positions=None) -> np.ndarray:
         """The orientation unit vector of this species for the given (n, 3) subunit positions."""
-        from .analysis import orientation_vector
+        from openmm_fibre.analysis.orientation import orientation_vector
 
         x = self.positions if positions is None else positions
         return orientation_vector(x, self.orientation_kind, self.orientation_ref)
@@ -234,7 +236,7 @@ class Species:
         """A copy rotated by ``matrix`` about ``about`` (default: the centroid)."""
         R = np.asarray(matrix, float)
         if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
-            raise ValueError("rotation must be a proper 3x3 rotation matrix")
+            raise ParameterError("rotation must be a proper 3x3 rotation matrix")
         c = self.centroid if about is None else np.asarray(about, float)
         return self.replace(positions=(self.positions - c) @ R.T + c)
 
@@ -243,7 +245,7 @@ class Species:
         vector points along ``direction``."""
         d = np.asarray(direction, float).reshape(-1)
         if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
-            raise ValueError(f"orientation must be a non-zero 3-vector, got {direction!r}")
+            raise ParameterError(f"orientation must be a non-zero 3-vector, got {direction!r}")
         return self.rotated(rotation_between(self.orientation(), d))
 
     def with_moduli(self, E=None, G=None, bending_E=None) -> "Species":
@@ -262,7 +264,7 @@ class Species:
 
         The thesis applies bending (eqs. 5.10b-5.12, 5.15) to every bond; here every straight
         line of bonds through a subunit (a lattice row, a rod's edge) becomes a chain with the
-        conservative bending joint of :mod:`openmm_fibre.forces`, stiffness k_b = (pi a^3 / 8) E
+        conservative bending joint of :mod:`openmm_fibre.engines.openmm.forces`, stiffness k_b = (pi a^3 / 8) E
         per joint (``bending_E`` default: the mean E of the two bonds). Joints already present
         are kept, not duplicated.
         """
@@ -309,29 +311,9 @@ def _angles_of(pos, angles):
     return np.arccos(np.clip(c, -1.0, 1.0))
 
 
-def combine(particles) -> dict:
-    """Global arrays for several particles (the thesis's global subunits matrix, section 5.2.1).
+def combine(particles) -> "SubunitLayout":
+    """Global arrays for several particles (the thesis's global subunits matrix, section 5.2.1):
+    a :class:`~openmm_fibre.particles.layout.SubunitLayout`."""
+    from openmm_fibre.particles.layout import SubunitLayout
 
-    Returns a dict with ``positions`` (N, 3), ``particle_of`` (N,), ``offsets`` (P + 1,),
-    ``bonds`` (global indices), ``rest_lengths``, ``k_bond``, ``angles``, ``k_angle``,
-    ``rest_angles``, ``radius`` (N,), ``mass`` (N,).
-    """
-    parts = list(particles)
-    if not parts:
-        raise ValueError("at least one particle is needed")
-    offsets = np.cumsum([0] + [p.n_subunits for p in parts])
-    cat = lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape)  # noqa: E731
-    out = {
-        "positions": np.concatenate([p.positions for p in parts]),
-        "particle_of": np.concatenate([np.full(p.n_subunits, k) for k, p in enumerate(parts)]),
-        "offsets": offsets,
-        "bonds": cat([p.bonds + o for p, o in zip(parts, offsets)], (0, 2)).astype(np.int64),
-        "rest_lengths": cat([p.rest_lengths for p in parts], (0,)),
-        "k_bond": cat([0.5 * np.pi * p.radius * p.E for p in parts], (0,)),
-        "angles": cat([p.angles + o for p, o in zip(parts, offsets)], (0, 3)).astype(np.int64),
-        "k_angle": cat([np.pi * p.radius**3 / 8.0 * p.bending_E for p in parts], (0,)),
-        "rest_angles": cat([p.rest_angles for p in parts], (0,)),
-        "radius": np.concatenate([np.full(p.n_subunits, p.radius) for p in parts]),
-        "mass": np.concatenate([np.full(p.n_subunits, p.mass) for p in parts]),
-    }
-    return out
+    return SubunitLayout.from_particles(particles)

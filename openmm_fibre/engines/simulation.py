@@ -11,13 +11,15 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from .flows import LinearFlow
-from .integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
-from .cell import CellError, bond_tree
-from .interactions import contact_statistics, lubrication_force, plugin, wake_force
-from .reference import ReferenceEngine
-from .stability import TimeStepError, stable_time_step, wake_factor
-from .system import build_system
+from openmm_fibre.errors import ParameterError
+from openmm_fibre.flows.linear import LinearFlow
+from openmm_fibre.engines.openmm.integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
+from openmm_fibre.flows.cell import CellError, bond_tree
+from openmm_fibre.interactions.pairs import contact_statistics, lubrication_force, plugin, wake_force
+from openmm_fibre.engines.reference.engine import ReferenceEngine
+from openmm_fibre.engines.stability import TimeStepError, stable_time_step, wake_factor
+from openmm_fibre.engines.openmm.system import build_system
+from openmm_fibre.particles.layout import stokes_drag
 
 __all__ = ["FibreSimulation", "OpenMMEngine", "ENGINES", "PLATFORMS"]
 
@@ -53,7 +55,7 @@ def _is_plugin_force(force) -> bool:
 def _platform(name, precision):
     names = [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())]
     if name not in names:
-        raise ValueError(f"OpenMM platform {name!r} is not available here (available: {', '.join(names)})")
+        raise ParameterError(f"OpenMM platform {name!r} is not available here (available: {', '.join(names)})")
     platform = mm.Platform.getPlatformByName(name)
     props = {}
     if name in ("OpenCL", "CUDA"):
@@ -61,7 +63,7 @@ def _platform(name, precision):
         # step added to a position of order 100 is lost in single precision.
         props["Precision"] = precision or "mixed"
     elif precision not in (None, "double"):
-        raise ValueError(f"platform {name} computes in double precision; precision {precision!r} is not offered")
+        raise ParameterError(f"platform {name} computes in double precision; precision {precision!r} is not offered")
     return platform, props
 
 
@@ -76,14 +78,14 @@ def _lubrication_solver(interactions, engine, platform, scheme, layout, viscosit
     if platform in ("OpenCL", "CUDA"):
         reasons.append(f"the {platform} platform has no solve mode")
     if scheme == "exponential":
-        taus = np.asarray(layout["mass"], float) / (6 * np.pi * viscosity * np.asarray(layout["radius"], float))
+        taus = layout.relaxation_time(viscosity)
         if np.ptp(taus) > 1e-12 * taus.max():
             reasons.append("the exponential scheme's relaxation time m / zeta differs between subunits")
         tau = float(taus[0])
     if choice == "integrator" or (choice == "auto" and reasons):
         return "integrator", None
     if reasons:
-        raise ValueError("interactions solver 'force' is not available here: " + "; ".join(reasons))
+        raise ParameterError("interactions solver 'force' is not available here: " + "; ".join(reasons))
     return "force", tau
 
 
@@ -94,7 +96,7 @@ class OpenMMEngine:
 
     def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None, interactions=None,
                  cell=None, lubrication_solver="integrator", relax_tau=None):
-        radii = psys.layout["radius"]
+        radii = psys.layout.radius
         if scheme in ("overdamped", "heun"):
             self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii,
                                                          scheme="euler" if scheme == "overdamped" else "heun",
@@ -121,16 +123,16 @@ class OpenMMEngine:
         self._unit_gradient = getattr(flow, "unit_gradient", None)
         margin = plugin().FibreLubricationForce.MovingImageMargin() if self.integrator.lubricated else np.inf
         if cell is not None and self.platform in ("OpenCL", "CUDA") and dt > margin:
-            raise ValueError(f"lubrication in a periodic cell on {self.platform} needs a strain step of at most "
+            raise ParameterError(f"lubrication in a periodic cell on {self.platform} needs a strain step of at most "
                              f"{margin} (its neighbour list allows the sheared images to move that much "
                              f"of the cell height within a step), got dt = {dt}")
         if self.integrator.resolve_cutoff and self.platform not in ("Reference", "CPU"):
-            raise ValueError(f"interactions resolve_cutoff runs on the Reference and CPU platforms (the plugin "
+            raise ParameterError(f"interactions resolve_cutoff runs on the Reference and CPU platforms (the plugin "
                              f"force's crossing mode), not on {self.platform}")
         if cell is not None and scheme in ("exponential", "trapezoidal") and self.platform in ("OpenCL", "CUDA"):
             raise CellError(f"inertial schemes in a periodic cell run on Reference or CPU only: {self.platform} wraps "
                             "positions without the Lees-Edwards velocity jump; use scheme overdamped or heun there")
-        x = psys.layout["positions"]
+        x = psys.layout.positions
         self.context.setPositions(x)
         self.context.setVelocities(flow.velocity(x))
 
@@ -178,7 +180,7 @@ class OpenMMEngine:
             return self._with_substeps({"solver": "integrator",
                                         "iterations_max": self.integrator.getGlobalVariableByName("lub_iterations_max"),
                                         "unconverged": self.integrator.getGlobalVariableByName("lub_unconverged")})
-        from .interactions import plugin
+        from openmm_fibre.interactions.pairs import plugin
 
         system = self.context.getSystem()
         force = next(plugin().FibreLubricationForce.cast(system.getForce(k)) for k in range(system.getNumForces())
@@ -258,16 +260,16 @@ class FibreSimulation:
     precision : str, optional
         OpenCL/CUDA precision ("mixed" by default, or "double", "single").
     check_stability : bool
-        Refuse a dt above the linear stability limit (:mod:`openmm_fibre.stability`), at the
+        Refuse a dt above the linear stability limit (:mod:`openmm_fibre.engines.stability`), at the
         smallest |rate| among ``flow.rate`` and ``rates`` (later rates the run will use: a step
         of dt strain is dt / |rate| in time), and refuse later :meth:`set_rate` calls that would
         exceed it.
     rates : sequence of float
         Other flow rates this run will switch to.
     interactions : Interactions, optional
-        Inter-particle lubrication (:mod:`openmm_fibre.interactions`); default none.
+        Inter-particle lubrication (:mod:`openmm_fibre.interactions.pairs`); default none.
     cell : PeriodicCell, optional
-        A periodic cell (:mod:`openmm_fibre.cell`), sheared by Lees-Edwards boundaries; it needs
+        A periodic cell (:mod:`openmm_fibre.flows.cell`), sheared by Lees-Edwards boundaries; it needs
         simple shear (flow along x, gradient along y). Default: free space.
     """
 
@@ -275,11 +277,11 @@ class FibreSimulation:
                  engine="openmm", platform="auto", precision=None, check_stability=True, rates=(),
                  interactions=None, cell=None):
         if engine not in ENGINES:
-            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+            raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
         if not (np.isfinite(viscosity) and viscosity > 0):
-            raise ValueError(f"viscosity must be > 0, got {viscosity}")
+            raise ParameterError(f"viscosity must be > 0, got {viscosity}")
         if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be > 0, got {dt}")
+            raise ParameterError(f"dt must be > 0, got {dt}")
         self.particles = list(particles)
         self.flow = flow
         self.viscosity = float(viscosity)
@@ -288,7 +290,7 @@ class FibreSimulation:
         self._time_limit = np.inf
         waked = interactions is not None and interactions.wake
         if waked and scheme in ("exponential", "trapezoidal"):
-            raise ValueError(
+            raise ParameterError(
                 "the Oseen wake runs with the overdamped schemes (euler, heun) only: with inertia the point force "
                 "zeta (v - v_inf) feeds the lagged wake back on itself with a gain of the summed Oseen couplings "
                 "(above 1 for most spaceframes), and the iteration diverges")
@@ -303,7 +305,7 @@ class FibreSimulation:
                 factors = [wake_factor(p, interactions.wake_sign, scheme, own) for p in self.particles]
                 kw = int(np.argmin(factors))
                 if factors[kw] <= 0:
-                    from .stability import oseen_coupling_range
+                    from openmm_fibre.engines.stability import oseen_coupling_range
 
                     g_min = oseen_coupling_range(self.particles[kw], own)[0]
                     why = (f"between its nearby subunits the point-force Oseen tensor has a negative mobility (smallest "
@@ -322,12 +324,12 @@ class FibreSimulation:
                 raise TimeStepError(
                     f"dt = {dt:.4g} strain is above the stability limit {limit:.4g}{at} of the {scheme} scheme{wake} "
                     f"for particle {k} ({self.particles[k].name}: stiffness, drag 6*pi*eta*a = "
-                    f"{6 * np.pi * viscosity * self.particles[k].radius:.4g}, mass {self.particles[k].mass:.4g}); "
+                    f"{float(stokes_drag(viscosity, self.particles[k].radius)):.4g}, mass {self.particles[k].mass:.4g}); "
                     f"use dt <= {limit:.4g}")
             self.stable_dt = limit
         self.interactions = interactions if interactions is not None and interactions.active else None
         if self.interactions is not None and self.interactions.lubrication and scheme == "trapezoidal":
-            raise ValueError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
+            raise ParameterError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
                              "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
         self.cell = cell
         if cell is not None:
@@ -384,7 +386,7 @@ class FibreSimulation:
         """Change the flow rate during a run (negative reverses the flow). The strain step stays
         dt, so the time step becomes dt / |rate|; a rate that makes it unstable is refused."""
         if not np.isfinite(rate) or rate == 0:
-            raise ValueError(f"flow rate must be finite and non-zero, got {rate}")
+            raise ParameterError(f"flow rate must be finite and non-zero, got {rate}")
         if self.dt / abs(rate) > self._time_limit:
             raise TimeStepError(f"flow rate {rate:.4g} would make the time step dt/|rate| = {self.dt / abs(rate):.4g} "
                                 f"exceed the stability limit {self._time_limit:.4g}; use |rate| >= "
@@ -398,7 +400,7 @@ class FibreSimulation:
         if self.interactions is None:
             return 0, np.inf
         x = self.state()[0] if positions is None else positions
-        return contact_statistics(x, self.layout["particle_of"], self.layout["radius"], self.interactions,
+        return contact_statistics(x, self.layout.particle_of, self.layout.radius, self.interactions,
                                   self.cell, self.engine.shear)
 
     def run_to(self, strain):

@@ -52,7 +52,8 @@ from numbers import Integral, Real
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .species import Species
+from openmm_fibre.errors import SuspensionError
+from openmm_fibre.particles.species import Species
 
 __all__ = [
     "SuspensionError",
@@ -74,10 +75,6 @@ DEFAULT_MAX_ATTEMPTS = 10_000
 # Subunits placed since the bulk KD-tree was built live in a small tree of their own; the bulk
 # tree is rebuilt once this many have gathered.
 _PENDING_LIMIT = 1024
-
-
-class SuspensionError(ValueError):
-    """A suspension that cannot be built as asked (bad request or impossible packing)."""
 
 
 # ---------------------------------------------------------------------------- volumes

@@ -1,6 +1,6 @@
 """Read and write flow-field files (meshio), so fields can be solved, inspected and exchanged.
 
-A :class:`~openmm_fibre.field.FlowField` is written as an unstructured-grid file through meshio,
+A :class:`~openmm_fibre.flows.field.FlowField` is written as an unstructured-grid file through meshio,
 VTK XML (``.vtu``) first: it opens in ParaView, which shows the velocity as a vector field.
 
 * Points are written with z = 0 and the velocity as the point-data array ``velocity`` of shape
@@ -14,7 +14,7 @@ VTK XML (``.vtu``) first: it opens in ParaView, which shows the velocity as a ve
   points, cells and velocity only, with a warning that the metadata is not kept.
 
 :func:`read_field` accepts any file meshio reads, from this package or from elsewhere (another
-solver's output). It checks everything and raises one :class:`~openmm_fibre.field.FieldError`
+solver's output). It checks everything and raises one :class:`~openmm_fibre.flows.field.FieldError`
 whose message starts with the file path. A file without the metadata block reads with
 ``reference_rate = 1`` and says so in ``reference``.
 """
@@ -30,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .field import FieldError, FlowField
+from openmm_fibre.errors import ParameterError
+from openmm_fibre.flows.field import FieldError, FlowField
 
 __all__ = ["write_field", "read_field", "METADATA_KEY"]
 
@@ -122,7 +123,7 @@ def _decode_metadata(path, field_data) -> dict | None:
     try:
         doc = json.loads(bytes(raw.astype(np.uint8)).decode("utf-8"))
         if not isinstance(doc, dict):
-            raise ValueError("not a JSON object")
+            raise ParameterError("not a JSON object")
     except (ValueError, UnicodeDecodeError) as exc:
         raise FieldError(f"{path}: field data {METADATA_KEY!r} is not valid metadata JSON ({exc})") from None
     return doc

@@ -17,7 +17,7 @@ satisfies exactly.
 :func:`solve_stokes` works on any conforming triangle mesh, structured or not, straight-sided
 or with curved (isoparametric, 6-node) elements; :func:`triangle_mesh` turns FlowField-style
 arrays (points, 3- or 6-node cells) into the scikit-fem mesh it takes. The shipped geometries
-are plain functions returning a :class:`~openmm_fibre.field.FlowField` (collected in
+are plain functions returning a :class:`~openmm_fibre.flows.field.FlowField` (collected in
 :data:`GEOMETRIES`; every keyword becomes a command-line option):
 
 ``couette``
@@ -40,7 +40,7 @@ quadratic elements their full order of accuracy there), grades the elements exac
 (towards the inner cylinder; columns that widen with the channel; rows concentrated at the walls)
 and needs no compiled mesher that a fresh CI machine would have to install. Nothing in the
 solver depends on that structure: it accepts any triangle mesh (the tests solve on a Delaunay
-triangulation of jittered points), and :func:`openmm_fibre.fieldio.read_field` imports fields
+triangulation of jittered points), and :func:`openmm_fibre.flows.fieldio.read_field` imports fields
 solved elsewhere, on meshes from any generator.
 """
 
@@ -54,7 +54,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .field import FieldError, FlowField
+from openmm_fibre.flows.field import FieldError, FlowField
 
 __all__ = [
     "StokesSolution",

@@ -21,7 +21,7 @@ every platform; the reference engine evaluates the same spline in NumPy. Grid no
 mesh are filled, within a band of a few cells, by the first-order Taylor extension of the field
 from the nearest boundary node (so the spline's gradient stays continuous across walls), and
 beyond it by a discrete harmonic (Laplace) extension. :meth:`FieldFlow.tabulation_error` measures the spline against the FE
-solution itself (:class:`~openmm_fibre.field.MeshSampler`).
+solution itself (:class:`~openmm_fibre.flows.field.MeshSampler`).
 
 Domain. The mesh is the domain. Fields with ``periodic_x`` repeat along x (a channel whose
 outlet re-enters at its inlet). Otherwise a subunit outside the mesh is never given a
@@ -38,17 +38,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.interpolate import CubicSpline
 
-from .field import FieldError, FlowField, MeshSampler
+from openmm_fibre.errors import FieldDomainError, ParameterError
+from openmm_fibre.flows.field import FieldError, FlowField, MeshSampler
 
 __all__ = ["FieldFlow", "FieldDomainError", "GridSpline", "MAX_GRID_NODES"]
 
 MAX_GRID_NODES = 400_000  # per component; OpenMM keeps 16 coefficients per cell
 DEFAULT_MARGIN = 0.1  # grid margin around the mesh, as a fraction of its larger extent
 BAND_CELLS = 3.0  # grid cells outside the mesh filled by Taylor extension (then harmonic fill)
-
-
-class FieldDomainError(RuntimeError):
-    """A subunit left the region where the field is defined."""
 
 
 def _natural_derivative(coords, values, axis):
@@ -88,7 +85,7 @@ class GridSpline:
         self.y = np.asarray(y, float)
         f = np.asarray(values, float)
         if f.shape[:2] != (len(self.x), len(self.y)) or f.ndim not in (2, 3) or len(self.x) < 4 or len(self.y) < 4:
-            raise ValueError("values must be (len(x), len(y)[, k]) with at least 4 nodes per axis")
+            raise ParameterError("values must be (len(x), len(y)[, k]) with at least 4 nodes per axis")
         self.scalar = f.ndim == 2
         f = f[..., None] if self.scalar else f
         self.f = f
@@ -242,24 +239,24 @@ class FieldFlow:
                  grid_spacing: float | None = None, margin: float | None = None, rate: float | None = None,
                  _tables=None):
         if not (np.isfinite(scale) and scale > 0):
-            raise ValueError(f"field scale must be > 0, got {scale}")
+            raise ParameterError(f"field scale must be > 0, got {scale}")
         velocity_scale = float(scale if velocity_scale is None else velocity_scale)
         if not (np.isfinite(velocity_scale) and velocity_scale > 0):
-            raise ValueError(f"velocity_scale must be > 0, got {velocity_scale}")
+            raise ParameterError(f"velocity_scale must be > 0, got {velocity_scale}")
         self.field = field
         self.scale = float(scale)
         self.velocity_scale = velocity_scale
         natural = velocity_scale / self.scale * field.reference_rate
         self.rate = float(natural if rate is None else rate)
         if not np.isfinite(self.rate) or self.rate == 0:
-            raise ValueError(f"flow rate must be finite and non-zero, got {self.rate}")
+            raise ParameterError(f"flow rate must be finite and non-zero, got {self.rate}")
         self.name = field.name
         self.sampler = MeshSampler(field)
         (lo, hi) = np.array(field.bounds)
         extent = float(np.max(hi - lo))
         self.margin = DEFAULT_MARGIN * extent if margin is None else float(margin)
         if self.margin < 0:
-            raise ValueError(f"margin must be >= 0, got {margin}")
+            raise ParameterError(f"margin must be >= 0, got {margin}")
         if _tables is None:
             _tables = self._tabulate(grid_spacing)
         self.grid_spacing, self.gx, self.gy, self.spline = _tables
@@ -276,7 +273,7 @@ class FieldFlow:
             spacing = 0.5 * float(np.percentile(edges, 10))
         spacing = float(spacing)
         if not (np.isfinite(spacing) and spacing > 0):
-            raise ValueError(f"grid_spacing must be > 0, got {spacing}")
+            raise ParameterError(f"grid_spacing must be > 0, got {spacing}")
         if f.periodic_x is not None:
             # Cover one period plus a few cells each side; x is wrapped into the period.
             px0, px1 = f.periodic_x

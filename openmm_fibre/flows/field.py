@@ -10,7 +10,7 @@ the field repeats.
 :class:`MeshSampler` evaluates a field exactly as its elements define it (point location, then the
 element's own shape functions; quadratic elements with curved edges are inverted by Newton's
 method), with the velocity gradient. It is the ground truth against which the tabulated field
-used by the engines (:mod:`openmm_fibre.fieldflow`) is measured.
+used by the engines (:mod:`openmm_fibre.flows.fieldflow`) is measured.
 """
 
 from __future__ import annotations
@@ -19,11 +19,9 @@ from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 
+from openmm_fibre.errors import FieldError
+
 __all__ = ["FlowField", "FieldError", "MeshSampler"]
-
-
-class FieldError(ValueError):
-    """A flow field (or field file) that cannot be used, with the reason."""
 
 
 @dataclass(frozen=True, eq=False)

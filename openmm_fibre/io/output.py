@@ -22,7 +22,8 @@ import numpy as np
 import openmm.app as app
 import openmm.unit as unit
 
-from .observables import OBSERVABLE_SHAPES, SUSPENSION_SHAPES
+from openmm_fibre.errors import ParameterError
+from openmm_fibre.analysis.observables import OBSERVABLE_SHAPES, SUSPENSION_SHAPES
 
 __all__ = ["write_topology", "TrajectoryWriter", "ObservablesWriter", "save_checkpoint", "load_checkpoint",
            "read_observables"]
@@ -34,7 +35,7 @@ def write_topology(path, topology, positions):
     than four bonds, so the CONECT records are written here."""
     atoms = list(topology.atoms())
     if len(atoms) > 99999:
-        raise ValueError(f"a PDB file holds at most 99999 atoms; this system has {len(atoms)}")
+        raise ParameterError(f"a PDB file holds at most 99999 atoms; this system has {len(atoms)}")
     with open(path, "w") as f:
         app.PDBFile.writeHeader(topology, f)
         # Raw numbers would be read as Angstrom: state the unit (one subunit radius = 1 nm).
@@ -69,7 +70,7 @@ def truncate_dcd(path, n_frames):
     header, frame, _ = _dcd_layout(path)
     have = (Path(path).stat().st_size - header) // frame
     if have < n_frames:
-        raise ValueError(f"{path}: holds {have} frames, fewer than the {n_frames} its checkpoint expects")
+        raise ParameterError(f"{path}: holds {have} frames, fewer than the {n_frames} its checkpoint expects")
     with open(path, "r+b") as f:
         f.truncate(header + n_frames * frame)
         f.seek(8)
@@ -127,7 +128,7 @@ class ObservablesWriter:
             with h5py.File(self.path, "a") as f:
                 for name in ("strain",) + tuple(OBSERVABLE_SHAPES) + tuple(SUSPENSION_SHAPES):
                     if name not in f or f[name].shape[0] < keep_frames:
-                        raise ValueError(f"{self.path}: dataset {name!r} is missing or shorter than the "
+                        raise ParameterError(f"{self.path}: dataset {name!r} is missing or shorter than the "
                                          f"{keep_frames} frames its checkpoint expects")
                     f[name].resize(keep_frames, axis=0)
 

@@ -1,6 +1,6 @@
 """What the fluid does: imposed linear flows v_inf(r) = rate * K_hat . r (thesis eq. 5.6, section 5.2.6).
 
-(Non-linear 2D fields from finite-element solutions are :class:`openmm_fibre.fieldflow.FieldFlow`;
+(Non-linear 2D fields from finite-element solutions are :class:`openmm_fibre.flows.fieldflow.FieldFlow`;
 both kinds offer ``rate``, ``velocity``, ``unit_velocity``, ``with_rate``, ``velocity_expression``
 and ``tabulated_functions``, which is all the engines use.)
 
@@ -14,6 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from openmm_fibre.errors import ParameterError
 
 __all__ = ["LinearFlow", "SimpleShear", "PlanarExtension", "UniaxialExtension", "flow_from_gradient"]
 
@@ -40,11 +42,11 @@ class LinearFlow:
     def __post_init__(self):
         K = np.array(self.unit_gradient, dtype=float)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)):
-            raise ValueError("a velocity gradient must be a finite 3x3 tensor")
+            raise ParameterError("a velocity gradient must be a finite 3x3 tensor")
         if abs(np.trace(K)) > 1e-12 * max(1.0, np.abs(K).max()):
-            raise ValueError(f"the velocity gradient must be traceless (incompressible), trace = {np.trace(K):.6g}")
+            raise ParameterError(f"the velocity gradient must be traceless (incompressible), trace = {np.trace(K):.6g}")
         if not np.isfinite(self.rate) or self.rate == 0:
-            raise ValueError(f"flow rate must be finite and non-zero, got {self.rate}")
+            raise ParameterError(f"flow rate must be finite and non-zero, got {self.rate}")
         K.setflags(write=False)
         object.__setattr__(self, "unit_gradient", K)
         object.__setattr__(self, "rate", float(self.rate))

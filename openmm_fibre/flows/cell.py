@@ -23,16 +23,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from openmm_fibre.errors import CellError
+
 __all__ = ["PeriodicCell", "CellError", "bond_tree"]
 
 # Interactions must reach less than this fraction of the smallest edge: with |delta| <= L_x / 2
 # the narrowest width of a cubic cell is L / sqrt(1.25) = 0.894 L, and the nearest image is
 # unique within half of it.
 MAX_REACH_FRACTION = 0.4
-
-
-class CellError(ValueError):
-    """A periodic cell that cannot hold the requested particles or interactions."""
 
 
 @dataclass(frozen=True)
@@ -126,12 +124,12 @@ def bond_tree(layout) -> list:
     import scipy.sparse as sp
     from scipy.sparse.csgraph import breadth_first_order
 
-    n = len(layout["positions"])
-    bonds = np.asarray(layout["bonds"]).reshape(-1, 2)
+    n = len(layout.positions)
+    bonds = np.asarray(layout.bonds).reshape(-1, 2)
     graph = sp.coo_matrix((np.ones(len(bonds)), (bonds[:, 0], bonds[:, 1])), shape=(n, n)).tocsr()
     parent = np.full(n, -1)
     depth = np.zeros(n, int)
-    offsets = layout["offsets"]
+    offsets = layout.offsets
     for start, stop in zip(offsets[:-1], offsets[1:]):
         order, pred = breadth_first_order(graph, int(start), directed=False, return_predecessors=True)
         for i in order[1:]:

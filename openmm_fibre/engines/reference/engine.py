@@ -1,7 +1,7 @@
 """The reference engine: the same equations as the OpenMM engine, written independently in NumPy.
 
-It shares no force or integrator code with :mod:`openmm_fibre.forces` and
-:mod:`openmm_fibre.integrators` (only the particle data, the flow definition and the rule that
+It shares no force or integrator code with :mod:`openmm_fibre.engines.openmm.forces` and
+:mod:`openmm_fibre.engines.openmm.integrators` (only the particle data, the flow definition and the rule that
 says which joints count as straight are common). The two engines therefore check each other
 (tests require agreement to 1e-8 relative), and this one is the baseline of every performance
 figure.
@@ -19,8 +19,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from .forces import is_straight
-from .interactions import cutoff_crossing_time, cutoff_substep, lubrication_matrix, oseen_velocity
+from openmm_fibre.errors import ParameterError
+from openmm_fibre.engines.openmm.forces import is_straight
+from openmm_fibre.interactions.pairs import cutoff_crossing_time, cutoff_substep, lubrication_matrix, oseen_velocity
 
 __all__ = ["ReferenceEngine", "reference_forces"]
 
@@ -99,8 +100,8 @@ class _ForceField:
 def reference_forces(layout):
     """A callable x -> forces (N, 3) for the global arrays of :func:`species.combine`."""
     return _ForceField(
-        len(layout["positions"]), layout["bonds"], layout["rest_lengths"], layout["k_bond"],
-        layout["angles"], layout["rest_angles"], layout["k_angle"],
+        len(layout.positions), layout.bonds, layout.rest_lengths, layout.k_bond,
+        layout.angles, layout.rest_angles, layout.k_angle,
     ).forces
 
 
@@ -110,7 +111,7 @@ class ReferenceEngine:
     Parameters
     ----------
     layout : dict
-        Global arrays from :func:`openmm_fibre.species.combine`.
+        Global arrays from :func:`openmm_fibre.particles.species.combine`.
     flow : LinearFlow or FieldFlow
     viscosity : float
     dt : float
@@ -123,32 +124,32 @@ class ReferenceEngine:
 
     def __init__(self, layout, flow, viscosity, dt, scheme="overdamped", interactions=None, cell=None):
         if scheme not in ("overdamped", "heun", "exponential", "trapezoidal"):
-            raise ValueError(f"unknown scheme {scheme!r}")
+            raise ParameterError(f"unknown scheme {scheme!r}")
         self.lubricated = interactions is not None and interactions.lubrication
         self.waked = interactions is not None and interactions.wake
         if self.lubricated and scheme == "trapezoidal":
-            raise ValueError("lubrication needs the overdamped, heun or exponential scheme")
+            raise ParameterError("lubrication needs the overdamped, heun or exponential scheme")
         if self.lubricated and interactions.resolve_cutoff and scheme not in ("overdamped", "heun"):
-            raise ValueError(f"interactions resolve_cutoff needs the overdamped or heun scheme, not {scheme!r}")
+            raise ParameterError(f"interactions resolve_cutoff needs the overdamped or heun scheme, not {scheme!r}")
         self.interactions = interactions
-        # A Lees-Edwards cell (openmm_fibre.cell), and the signed shear its box has followed.
+        # A Lees-Edwards cell (openmm_fibre.flows.cell), and the signed shear its box has followed.
         self.cell = cell
         self.shear = 0.0
         self.viscosity = float(viscosity)
-        self.bodies = np.asarray(layout["particle_of"])
-        self.radii = np.asarray(layout["radius"], float)
+        self.bodies = np.asarray(layout.particle_of)
+        self.radii = np.asarray(layout.radius, float)
         self.scheme = scheme
         self.ff = _ForceField(
-            len(layout["positions"]), layout["bonds"], layout["rest_lengths"], layout["k_bond"],
-            layout["angles"], layout["rest_angles"], layout["k_angle"],
+            len(layout.positions), layout.bonds, layout.rest_lengths, layout.k_bond,
+            layout.angles, layout.rest_angles, layout.k_angle,
         )
         self.flow = flow
         self.rate = float(flow.rate)
         self._outside_grid = getattr(flow, "outside_grid", None)
         self.strain_step = float(dt)
-        self.mobility = (1.0 / (6.0 * np.pi * viscosity * np.asarray(layout["radius"], float)))[:, None]
-        self.mass = np.asarray(layout["mass"], float)[:, None]
-        self.x = np.array(layout["positions"], float)
+        self.mobility = layout.mobility(viscosity)[:, None]
+        self.mass = np.asarray(layout.mass, float)[:, None]
+        self.x = np.array(layout.positions, float)
         self.strain = 0.0
         self.v = self.flow_velocity(self.x)
         # The wake's point forces of the previous step (zero before the first).
@@ -163,7 +164,7 @@ class ReferenceEngine:
         if self._outside_grid is not None:
             out = self._outside_grid(x)
             if np.any(out):
-                from .fieldflow import FieldDomainError
+                from openmm_fibre.flows.fieldflow import FieldDomainError
 
                 i = int(np.flatnonzero(out)[0])
                 raise FieldDomainError(f"subunit {i} at ({x[i, 0]:.6g}, {x[i, 1]:.6g}) is outside the tabulated flow "
@@ -229,7 +230,7 @@ class ReferenceEngine:
 
     def set_rate(self, rate):
         if not np.isfinite(rate) or rate == 0:
-            raise ValueError(f"flow rate must be finite and non-zero, got {rate}")
+            raise ParameterError(f"flow rate must be finite and non-zero, got {rate}")
         self.rate = float(rate)
 
     def forces(self):

@@ -37,7 +37,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .species import Species
+from openmm_fibre.errors import ParameterError, PrimitiveFileError
+from openmm_fibre.particles.species import Species
 
 __all__ = [
     "PrimitiveFileError",
@@ -56,26 +57,6 @@ COLUMNS = 4 + 3 * SLOTS
 
 _OVERLAP_SLACK = 1e-6
 _MODULUS_RTOL = 1e-9
-
-
-class PrimitiveFileError(ValueError):
-    """A malformed primitive-matrix file; the message starts with ``"{path}:{line}: "``.
-
-    Attributes
-    ----------
-    path : str
-        The file (or the ``source`` label of parsed text).
-    line : int
-        1-based line number of the offending row.
-    reason : str
-        What is wrong, without the location prefix.
-    """
-
-    def __init__(self, path, line, reason):
-        self.path = str(path)
-        self.line = int(line)
-        self.reason = reason
-        super().__init__(f"{self.path}:{self.line}: {reason}")
 
 
 def _as_id(value, what):
@@ -116,7 +97,7 @@ def parse_primitive(text: str, *, radius: float = 1.0, mass: float = 1.0,
         With ``"{source}:{line}: reason"`` for any malformed row (see the module docstring).
     """
     if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
-        raise ValueError(f"radius={radius!r} is invalid; it must be a finite number > 0")
+        raise ParameterError(f"radius={radius!r} is invalid; it must be a finite number > 0")
     err = lambda line, reason: PrimitiveFileError(source, line, reason)  # noqa: E731
 
     rows = []  # (line number, fields as floats)
@@ -287,7 +268,7 @@ def format_primitive(species: Species, *, comment: str | None = None) -> str:
         slots[j].append((i, e, g))
     for i, s in enumerate(slots):
         if len(s) > SLOTS:
-            raise ValueError(f"subunit {i} (ID {i + 1}) of {species.name!r} has {len(s)} bonds; "
+            raise ParameterError(f"subunit {i} (ID {i + 1}) of {species.name!r} has {len(s)} bonds; "
                              f"a primitive-matrix row holds at most {SLOTS}")
     head = [
         "# primitive matrix (Joung 2003, eq. 5.1): ID x y z, 30 bonded IDs, 30 E, 30 G",

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .output import read_observables  # noqa: E402
+from openmm_fibre.io.output import read_observables  # noqa: E402
 
 MAX_LINES = 12
 
@@ -20,7 +20,7 @@ MAX_LINES = 12
 def _jeffery_curves(d, show):
     """Jeffery's equation (2.2) from each particle's initial orientation, with its free-draining
     aspect ratio: the orbit a rigid copy would follow (only for a steady flow)."""
-    from .theory import integrate_jeffery
+    from openmm_fibre.analysis.theory import integrate_jeffery
 
     attrs = d["attrs"]
     if "flow_unit_gradient" not in attrs or json.loads(attrs.get("flow_schedule", "[]")):

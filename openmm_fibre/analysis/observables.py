@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .analysis import orbit_constant, orientation_tensors, orientation_vector, subunit_reynolds
+from openmm_fibre.analysis.orientation import orbit_constant, orientation_tensors, orientation_vector, subunit_reynolds
 
 __all__ = ["FrameObservables", "OBSERVABLE_SHAPES", "SUSPENSION_SHAPES"]
 
@@ -41,16 +41,16 @@ class FrameObservables:
 
     def __init__(self, particles, layout, viscosity):
         self.particles = list(particles)
-        self.offsets = layout["offsets"]
+        self.offsets = layout.offsets
         self.viscosity = float(viscosity)
         self.aspect = np.array([p.effective_aspect_ratio for p in self.particles])
         # Bonds of zero stiffness carry no force and may stretch freely: not checked.
-        b = layout["bonds"][layout["k_bond"] > 0]
+        b = layout.bonds[layout.k_bond > 0]
         self.bi, self.bj = (b[:, 0], b[:, 1]) if len(b) else (np.zeros(0, int),) * 2
-        self.r0 = layout["rest_lengths"][layout["k_bond"] > 0]
-        self.bond_particle = layout["particle_of"][self.bi] if len(b) else np.zeros(0, int)
-        self.mass = layout["mass"]
-        self.radius = layout["radius"]
+        self.r0 = layout.rest_lengths[layout.k_bond > 0]
+        self.bond_particle = layout.particle_of[self.bi] if len(b) else np.zeros(0, int)
+        self.mass = layout.mass
+        self.radius = layout.radius
 
     def __call__(self, x, v, contacts=(0, np.inf)) -> dict:
         """Observables of one frame; ``contacts`` = (contact events, smallest gap) as

@@ -8,8 +8,8 @@ import numpy as np
 import openmm as mm
 import openmm.app as app
 
-from .forces import bending_forces, bond_force
-from .species import Species, combine
+from openmm_fibre.engines.openmm.forces import bending_forces, bond_force
+from openmm_fibre.particles.species import Species, combine
 
 __all__ = ["ParticleSystem", "build_system", "build_topology"]
 
@@ -25,7 +25,7 @@ class ParticleSystem:
 
     @property
     def n_subunits(self) -> int:
-        return len(self.layout["positions"])
+        return len(self.layout.positions)
 
 
 def build_topology(particles) -> app.Topology:
@@ -46,14 +46,14 @@ def build_topology(particles) -> app.Topology:
 
 def build_system(particles, cell=None) -> ParticleSystem:
     """An OpenMM System holding the particles' subunits (masses), bonds and bending joints; in a
-    :class:`openmm_fibre.cell.PeriodicCell`, a periodic System whose bonds use the nearest image
+    :class:`openmm_fibre.flows.cell.PeriodicCell`, a periodic System whose bonds use the nearest image
     (OpenCL and CUDA wrap positions internally)."""
     particles = list(particles)
     if not all(isinstance(p, Species) for p in particles):
-        raise TypeError("particles must be openmm_fibre.species.Species objects")
+        raise TypeError("particles must be openmm_fibre.particles.species.Species objects")
     layout = combine(particles)
     system = mm.System()
-    for m in layout["mass"]:
+    for m in layout.mass:
         system.addParticle(float(m))
     periodic = cell is not None
     if periodic:
@@ -61,9 +61,9 @@ def build_system(particles, cell=None) -> ParticleSystem:
         # GPU platforms cannot turn a rectangular box triclinic later: start with a tiny tilt.
         b[0] = b[0] or 1e-9 * a[0]
         system.setDefaultPeriodicBoxVectors(*(mm.Vec3(*v) for v in (a, b, c)))
-    f = bond_force(layout["bonds"], layout["rest_lengths"], layout["k_bond"], periodic=periodic)
+    f = bond_force(layout.bonds, layout.rest_lengths, layout.k_bond, periodic=periodic)
     if f.getNumBonds():
         system.addForce(f)
-    for bend in bending_forces(layout["angles"], layout["rest_angles"], layout["k_angle"], periodic=periodic):
+    for bend in bending_forces(layout.angles, layout.rest_angles, layout.k_angle, periodic=periodic):
         system.addForce(bend)
     return ParticleSystem(system, build_topology(particles), particles, layout)

@@ -14,22 +14,20 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .reference import _ForceField
-from .species import Species
+from openmm_fibre.errors import ParameterError, TimeStepError
+from openmm_fibre.engines.reference.engine import _ForceField
+from openmm_fibre.particles.species import Species
+from openmm_fibre.particles.layout import bending_stiffness, extension_stiffness, stokes_drag
 
 __all__ = ["max_stiffness_eigenvalue", "scheme_limit", "stable_time_step", "TimeStepError", "wake_factor",
            "exact_wake_factor", "oseen_coupling_range"]
 
 
-class TimeStepError(ValueError):
-    """A time step above the stability limit."""
-
-
 def _hessian_vector_product(species: Species):
     """(n, hv): n = 3 N and hv(v), the Hessian of the bond + bending energy at the species'
     geometry times v, by central differences of the analytic forces; None if nothing is stiff."""
-    k_bond = 0.5 * np.pi * species.radius * species.E
-    k_angle = np.pi * species.radius**3 / 8.0 * species.bending_E
+    k_bond = extension_stiffness(species.radius, species.E)
+    k_angle = bending_stiffness(species.radius, species.bending_E)
     if not (np.any(k_bond > 0) or np.any(k_angle > 0)):
         return None
     ff = _ForceField(species.n_subunits, species.bonds, species.rest_lengths, k_bond,
@@ -90,7 +88,7 @@ def _amplification(scheme, dt, lam, zeta, m):
             [1.0, 0.0, 0.0, 0.0],
             [0.0, 1.0, 0.0, 0.0],
         ])
-    raise ValueError(f"unknown scheme {scheme!r}")
+    raise ParameterError(f"unknown scheme {scheme!r}")
 
 
 def _stable(scheme, dt, lam_max, zeta, m):
@@ -140,7 +138,7 @@ def stable_time_step(particles, viscosity, scheme, rate=1.0) -> tuple[float, int
         key = (p.name, p.n_subunits, float(np.sum(p.E)), float(np.sum(p.rest_lengths)),
                float(np.sum(p.bending_E)), p.radius, p.mass)
         if key not in cache:
-            zeta = 6.0 * np.pi * viscosity * p.radius
+            zeta = float(stokes_drag(viscosity, p.radius))
             cache[key] = SAFETY * scheme_limit(scheme, max_stiffness_eigenvalue(p), zeta, p.mass) * abs(rate)
         if cache[key] < best:
             best, which = cache[key], k
@@ -198,7 +196,7 @@ def _wake_recursion(scheme, dt, A, B):
     elif scheme == "heun":
         top = np.hstack([eye - dt * A + 0.5 * dt * dt * (A @ A), -dt * (eye - 0.5 * dt * A) @ B])
     else:
-        raise ValueError(f"the lagged wake runs with the overdamped schemes only, not {scheme!r}")
+        raise ParameterError(f"the lagged wake runs with the overdamped schemes only, not {scheme!r}")
     return np.vstack([top, np.hstack([eye, np.zeros((n, n))])])
 
 

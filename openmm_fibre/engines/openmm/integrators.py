@@ -11,7 +11,7 @@ Time in the integrators is physical time; with ``rate`` the flow rate, one step 
 covers ``|rate| dt`` strain. Each integrator keeps the strain reached in the global variable
 ``strain``, so it survives checkpoints and XML serialisation. The flow's unit-rate velocity is
 written into the step expressions (a linear flow's tensor K_hat, or a 2D field's tabulated
-spline, :mod:`openmm_fibre.fieldflow`); its rate is the global ``rate`` (reverse the flow with
+spline, :mod:`openmm_fibre.flows.fieldflow`); its rate is the global ``rate`` (reverse the flow with
 ``set_rate(-1)``).
 
 Schemes (each step evaluates forces once):
@@ -28,9 +28,9 @@ Schemes (each step evaluates forces once):
   V_{n+1} = V_n + dt/2 (a_{n-1} + a_n),  x_{n+1} = x_n + dt/2 (V_{n-1} + V_n). Stable only for
   dt below about 2 m / zeta as well as the stiffness limit.
 
-:func:`openmm_fibre.stability.stable_time_step` gives the limit for a given set of particles.
+:func:`openmm_fibre.engines.stability.stable_time_step` gives the limit for a given set of particles.
 
-Interactions (:mod:`openmm_fibre.interactions`): with lubrication every velocity evaluation of
+Interactions (:mod:`openmm_fibre.interactions.pairs`): with lubrication every velocity evaluation of
 the overdamped schemes (and the exponential scheme's update) becomes a linear solve, done by
 conjugate gradients over the plugin force (:meth:`_StokesIntegrator._add_velocity_solve`); with
 the Oseen wake the flow at each subunit gains the wake of the previous step's point forces
@@ -43,8 +43,10 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from .interactions import (CROSSING_MARGIN, LUBRICATION_CROSSING, LUBRICATION_ELAPSED, LUBRICATION_GROUP,
+from openmm_fibre.errors import ParameterError
+from openmm_fibre.interactions.pairs import (CROSSING_MARGIN, LUBRICATION_CROSSING, LUBRICATION_ELAPSED, LUBRICATION_GROUP,
                            LUBRICATION_PASS, LUBRICATION_RATE, LUBRICATION_WEIGHT, WAKE_GROUP, WAKE_PASS)
+from openmm_fibre.particles.layout import stokes_drag
 
 
 __all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
@@ -55,7 +57,7 @@ SCHEMES = ("overdamped", "heun", "exponential", "trapezoidal")
 def _check_flow(flow):
     needed = ("rate", "velocity", "velocity_expression", "tabulated_functions")
     if not all(hasattr(flow, n) for n in needed):
-        raise TypeError("flow must be a LinearFlow (openmm_fibre.flows) or a FieldFlow (openmm_fibre.fieldflow)")
+        raise TypeError("flow must be a LinearFlow (openmm_fibre.flows.linear) or a FieldFlow (openmm_fibre.flows.fieldflow)")
 
 
 class _StokesIntegrator(mm.CustomIntegrator):
@@ -67,14 +69,14 @@ class _StokesIntegrator(mm.CustomIntegrator):
         _check_flow(flow)
         lubricated = interactions is not None and interactions.lubrication
         if lubrication_solver not in ("integrator", "force"):
-            raise ValueError(f"lubrication_solver must be 'integrator' or 'force', got {lubrication_solver!r}")
+            raise ParameterError(f"lubrication_solver must be 'integrator' or 'force', got {lubrication_solver!r}")
         if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a positive strain increment, got {dt}")
+            raise ParameterError(f"dt must be a positive strain increment, got {dt}")
         if not (np.isfinite(viscosity) and viscosity > 0):
-            raise ValueError(f"viscosity must be > 0, got {viscosity}")
+            raise ParameterError(f"viscosity must be > 0, got {viscosity}")
         radii = np.asarray(radii, float).reshape(-1)
         if radii.size == 0 or np.any(radii <= 0):
-            raise ValueError("every subunit needs a radius > 0")
+            raise ParameterError("every subunit needs a radius > 0")
         # dt is given in strain; the step size is time = strain / |rate|.
         super().__init__(float(dt) / abs(flow.rate))
         self.addGlobalVariable("rate", flow.rate)
@@ -83,7 +85,7 @@ class _StokesIntegrator(mm.CustomIntegrator):
         self.addGlobalVariable("strain_step", float(dt))
         self.addGlobalVariable("viscosity", float(viscosity))
         self.addPerDofVariable("mobility", 0.0)
-        mob = 1.0 / (6.0 * np.pi * float(viscosity) * radii)
+        mob = 1.0 / stokes_drag(viscosity, radii)
         self.setPerDofVariableByName("mobility", [mm.Vec3(m, m, m) for m in mob])
         for name, function in flow.tabulated_functions().items():
             self.addTabulatedFunction(name, function)
@@ -181,7 +183,7 @@ class _StokesIntegrator(mm.CustomIntegrator):
                 self.addComputePerDof("v", "cg_x")
             if weight != "mobility":
                 if self._relax_tau is None:
-                    raise ValueError("the force's solve mode with relaxation weights needs one relaxation time")
+                    raise ParameterError("the force's solve mode with relaxation weights needs one relaxation time")
                 self.addComputeGlobal(LUBRICATION_WEIGHT, "1 - exp(-dt/lub_relax_tau)")
             self.addComputeGlobal(LUBRICATION_PASS, refresh)
             self.addComputePerDof("v", f"cg_x + ({weight})*{lub}")
@@ -228,7 +230,7 @@ class _StokesIntegrator(mm.CustomIntegrator):
         cell it is the velocity relative to the local flow whatever image OpenCL/CUDA store a
         subunit in; adding the flow at unwrapped positions gives continuous velocities."""
         if self._affine_expr is None:
-            raise ValueError("relative velocities need a linear flow")
+            raise ParameterError("relative velocities need a linear flow")
         self.addPerDofVariable("v_relative", 0.0)
         self.addComputePerDof("v_relative", f"v - {self._affine_expr}")
 
@@ -241,7 +243,7 @@ class _StokesIntegrator(mm.CustomIntegrator):
     def set_rate(self, rate: float):
         """Change the flow rate (and sign); the strain step stays the same, so dt in time changes."""
         if not np.isfinite(rate) or rate == 0:
-            raise ValueError(f"flow rate must be finite and non-zero, got {rate}")
+            raise ParameterError(f"flow rate must be finite and non-zero, got {rate}")
         self.setGlobalVariableByName("rate", float(rate))
         self.sync_step_size()
 
@@ -278,7 +280,7 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
 
     def __init__(self, dt, flow, viscosity, radii, scheme="euler", interactions=None, lubrication_solver="integrator"):
         if scheme not in ("euler", "heun"):
-            raise ValueError(f"overdamped scheme must be 'euler' or 'heun', got {scheme!r}")
+            raise ParameterError(f"overdamped scheme must be 'euler' or 'heun', got {scheme!r}")
         super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver)
         self.scheme = "overdamped" if scheme == "euler" else "heun"
         self._add_wake_velocity()
@@ -332,7 +334,7 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
         """The step in sub-steps that end where a pair's gap crosses the lubrication cutoff
         (``Interactions.resolve_cutoff``): each sub-step solves its first velocity k1, asks the
         plugin force's crossing mode for the first crossing time along k1 within the rest of
-        the step, and goes to :func:`openmm_fibre.interactions.cutoff_substep` of it (an Euler
+        the step, and goes to :func:`openmm_fibre.interactions.pairs.cutoff_substep` of it (an Euler
         or Heun step of that length). The wake's source is the first sub-step's."""
         for name in ("lub_remaining", "lub_h", "lub_cross", "lub_first", "lub_substeps"):
             self.addGlobalVariable(name, 0.0)
@@ -388,12 +390,12 @@ class InertialStokesIntegrator(_StokesIntegrator):
     def __init__(self, dt, flow, viscosity, radii, scheme="exponential", interactions=None,
                  lubrication_solver="integrator", relax_tau=None):
         if scheme not in ("exponential", "trapezoidal"):
-            raise ValueError(f"scheme must be 'exponential' or 'trapezoidal', got {scheme!r}")
+            raise ParameterError(f"scheme must be 'exponential' or 'trapezoidal', got {scheme!r}")
         if scheme == "trapezoidal" and interactions is not None and interactions.lubrication:
-            raise ValueError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
+            raise ParameterError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
                              "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
         if interactions is not None and interactions.lubrication and interactions.resolve_cutoff:
-            raise ValueError(f"interactions resolve_cutoff needs the overdamped or heun scheme, not {scheme!r}")
+            raise ParameterError(f"interactions resolve_cutoff needs the overdamped or heun scheme, not {scheme!r}")
         super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver, relax_tau)
         self.scheme = scheme
         self._add_wake_velocity()

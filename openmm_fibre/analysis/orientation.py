@@ -3,7 +3,7 @@
 Conventions (non-dimensional, thesis section 5.2.2): shear flow along x with its gradient
 along y, v = (rate * y, 0, 0), vorticity along -z; time in units of strain. The orientation
 vector P is body-fixed (its sign never flips), so one Jeffery orbit is P turning through 360
-degrees. The theory these measurements are compared with is in :mod:`openmm_fibre.theory`.
+degrees. The theory these measurements are compared with is in :mod:`openmm_fibre.analysis.theory`.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from openmm_fibre.errors import ParameterError
 
 __all__ = [
     "orientation_vector",
@@ -51,7 +53,7 @@ def orientation_vector(x, kind="axis", ref=(0, -1)) -> np.ndarray:
         ref_vec = np.cross(x[ref[1]] - x[ref[0]], x[ref[2]] - x[ref[0]])
         v, gap = vecs[:, 0], w[1] - w[0]
     else:
-        raise ValueError(f"unknown orientation kind {kind!r}")
+        raise ParameterError(f"unknown orientation kind {kind!r}")
     if gap <= 1e-6 * max(w[2], 1e-300):
         # No distinct principal axis (a cube, say): the body-fixed reference vector is the axis.
         return ref_vec / np.linalg.norm(ref_vec)
@@ -91,10 +93,10 @@ def orbit_constant(P, aspect_ratio):
     """
     P = np.asarray(P, float)
     if P.shape[-1:] != (3,):
-        raise ValueError(f"P must have shape (..., 3), got {P.shape}")
+        raise ParameterError(f"P must have shape (..., 3), got {P.shape}")
     r = float(aspect_ratio)
     if not r > 0:
-        raise ValueError(f"aspect_ratio must be positive, got {aspect_ratio!r}")
+        raise ParameterError(f"aspect_ratio must be positive, got {aspect_ratio!r}")
     num = np.sqrt(P[..., 0] ** 2 / r**2 + P[..., 1] ** 2)
     with np.errstate(divide="ignore", invalid="ignore"):
         C = num / np.abs(P[..., 2])
@@ -125,9 +127,9 @@ def crossing_times(t, s, direction=0) -> np.ndarray:
     t = np.asarray(t, float)
     s = np.asarray(s, float)
     if t.ndim != 1 or t.shape != s.shape:
-        raise ValueError(f"t and s must be 1-d arrays of equal length, got {t.shape} and {s.shape}")
+        raise ParameterError(f"t and s must be 1-d arrays of equal length, got {t.shape} and {s.shape}")
     if direction not in (0, 1, -1):
-        raise ValueError(f"direction must be 0, 1 or -1, got {direction!r}")
+        raise ParameterError(f"direction must be 0, 1 or -1, got {direction!r}")
     nz = np.flatnonzero(s != 0)
     if len(nz) < 2:
         return np.empty(0)
@@ -191,11 +193,11 @@ def orbit_period(strain, P, component=1) -> OrbitPeriod:
     strain = np.asarray(strain, float)
     P = np.asarray(P, float)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) != len(strain):
-        raise ValueError(f"P must have shape (frames, 3) matching strain {strain.shape}, got {P.shape}")
+        raise ParameterError(f"P must have shape (frames, 3) matching strain {strain.shape}, got {P.shape}")
     tc = crossing_times(strain, P[:, component])
     if len(tc) < 3:
         covered = strain[-1] - strain[0] if len(strain) else 0.0
-        raise ValueError(
+        raise ParameterError(
             f"found {len(tc)} zero crossings of P[:, {component}] over a strain of {covered:g} "
             f"(from {strain[0] if len(strain) else 0:g}); at least 3 are needed for one period"
         )
@@ -207,7 +209,7 @@ def orbit_period(strain, P, component=1) -> OrbitPeriod:
 def _unit_rows(v, name):
     v = np.asarray(v, float)
     if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (frames, 3), got {v.shape}")
+        raise ParameterError(f"{name} must have shape (frames, 3), got {v.shape}")
     return v
 
 
@@ -251,7 +253,7 @@ def spin_angle(P, tracer_rel) -> np.ndarray:
     """
     P, b = _perpendicular_part(_unit_rows(P, "P"), _unit_rows(tracer_rel, "tracer_rel"))
     if len(P) != len(b):
-        raise ValueError(f"P and tracer_rel must have the same number of frames, got {len(P)} and {len(b)}")
+        raise ParameterError(f"P and tracer_rel must have the same number of frames, got {len(P)} and {len(b)}")
     z = np.array([0.0, 0.0, 1.0])
     u1 = z - P[:, 2:3] * P
     n1 = np.linalg.norm(u1, axis=1, keepdims=True)
@@ -290,7 +292,7 @@ def axial_spin_angle(P, tracer_rel) -> np.ndarray:
     """
     P, b = _perpendicular_part(_unit_rows(P, "P"), _unit_rows(tracer_rel, "tracer_rel"))
     if len(P) != len(b):
-        raise ValueError(f"P and tracer_rel must have the same number of frames, got {len(P)} and {len(b)}")
+        raise ParameterError(f"P and tracer_rel must have the same number of frames, got {len(P)} and {len(b)}")
     a, c, v = P[:-1], P[1:], b[:-1]
     ac = a + c
     # Smallest rotation taking a onto c, applied to v (Rodrigues, closed form).
@@ -338,7 +340,7 @@ def spins_per_orbit(strain, P, tracer_rel, component=1, *, angle="axial") -> flo
     elif angle == "euler":
         psi = spin_angle(P, tracer_rel)
     else:
-        raise ValueError(f"angle must be 'axial' or 'euler', got {angle!r}")
+        raise ParameterError(f"angle must be 'axial' or 'euler', got {angle!r}")
     tc = op.crossings
     n_orbits = (len(tc) - 1) // 2
     t0, t1 = tc[0], tc[2 * n_orbits]
@@ -384,7 +386,7 @@ def subunit_reynolds(speed, mass, radius, viscosity):
     """
     m, a = np.asarray(mass, float), np.asarray(radius, float)
     if np.any(~(a > 0)) or not viscosity > 0 or np.any(m < 0):
-        raise ValueError(f"need radius > 0, viscosity > 0, mass >= 0; got {radius!r}, {viscosity!r}, {mass!r}")
+        raise ParameterError(f"need radius > 0, viscosity > 0, mass >= 0; got {radius!r}, {viscosity!r}, {mass!r}")
     rho = m / (4.0 / 3.0 * np.pi * a**3)
     Re = rho * np.asarray(speed, float) * a / viscosity
     return float(Re) if np.ndim(Re) == 0 else Re
@@ -417,15 +419,15 @@ def reynolds_max(velocities, particle_of, n_particles, mass, radius, viscosity) 
     """
     v = np.asarray(velocities, float)
     if v.ndim not in (2, 3) or v.shape[-1] != 3:
-        raise ValueError(f"velocities must have shape (n, 3) or (frames, n, 3), got {v.shape}")
+        raise ParameterError(f"velocities must have shape (n, 3) or (frames, n, 3), got {v.shape}")
     speed = np.linalg.norm(v, axis=-1)
     if speed.ndim == 2:
         speed = speed.max(axis=0)
     owner = np.asarray(particle_of)
     if owner.shape != speed.shape or not np.issubdtype(owner.dtype, np.integer):
-        raise ValueError(f"particle_of must be {speed.shape[0]} integers, got {owner.shape} {owner.dtype}")
+        raise ParameterError(f"particle_of must be {speed.shape[0]} integers, got {owner.shape} {owner.dtype}")
     if len(owner) and (owner.min() < 0 or owner.max() >= n_particles):
-        raise ValueError(f"particle_of entries must be in [0, {n_particles}), got [{owner.min()}, {owner.max()}]")
+        raise ParameterError(f"particle_of entries must be in [0, {n_particles}), got [{owner.min()}, {owner.max()}]")
     Re = np.broadcast_to(subunit_reynolds(speed, mass, radius, viscosity), speed.shape)
     out = np.full(int(n_particles), np.nan)
     np.fmax.at(out, owner, Re)
@@ -461,13 +463,13 @@ def orientation_tensors(orientations):
     """
     p = np.asarray(orientations, float)
     if p.ndim not in (2, 3) or p.shape[-1] != 3 or p.shape[-2] == 0:
-        raise ValueError("orientations must have shape (frames, particles, 3) or (particles, 3) "
+        raise ParameterError("orientations must have shape (frames, particles, 3) or (particles, 3) "
                          f"with at least one particle, got {p.shape}")
     norm = np.linalg.norm(p, axis=-1, keepdims=True)
     bad = ~(np.isfinite(norm[..., 0]) & (norm[..., 0] > 0))
     if bad.any():
         where = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(f"orientation vector at index {where} is {p[where].tolist()}: "
+        raise ParameterError(f"orientation vector at index {where} is {p[where].tolist()}: "
                          "a zero or non-finite vector has no direction")
     p = p / norm
     n = p.shape[-2]
@@ -495,6 +497,6 @@ def principal_frame(x):
     """
     x = np.asarray(x, float)
     if x.ndim != 2 or x.shape[1] != 3 or len(x) == 0:
-        raise ValueError(f"x must have shape (n, 3), got {x.shape}")
+        raise ParameterError(f"x must have shape (n, 3), got {x.shape}")
     r = x - x.mean(axis=0)
     return np.linalg.eigh(r.T @ r / len(r))

@@ -19,6 +19,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.special import ellipk
 
+from openmm_fibre.errors import ParameterError
+from openmm_fibre.particles.layout import stokes_drag
+
 __all__ = [
     "LAMBDA_TREVELYAN_MASON",
     "LAMBDA_JOUNG",
@@ -45,14 +48,14 @@ LAMBDA_JOUNG = 0.7124
 def _gradient(gradient) -> np.ndarray:
     K = np.asarray(gradient, float)
     if K.shape != (3, 3) or not np.all(np.isfinite(K)):
-        raise ValueError(f"gradient must be a finite (3, 3) array dv_i/dx_j, got shape {K.shape}")
+        raise ParameterError(f"gradient must be a finite (3, 3) array dv_i/dx_j, got shape {K.shape}")
     return K
 
 
 def _aspect_ratio(aspect_ratio, name="aspect_ratio") -> np.ndarray:
     r = np.asarray(aspect_ratio, float)
     if np.any(~(r > 0)):
-        raise ValueError(f"{name} must be positive, got {aspect_ratio!r}")
+        raise ParameterError(f"{name} must be positive, got {aspect_ratio!r}")
     return r
 
 
@@ -136,9 +139,9 @@ def integrate_jeffery(P0, strain, gradient, aspect_ratio, *, n_out=1001, t_eval=
     """
     P0 = np.asarray(P0, float).reshape(-1)
     if P0.shape != (3,) or not np.all(np.isfinite(P0)) or np.linalg.norm(P0) == 0:
-        raise ValueError(f"P0 must be a non-zero 3-vector, got {P0!r}")
+        raise ParameterError(f"P0 must be a non-zero 3-vector, got {P0!r}")
     if not strain > 0:
-        raise ValueError(f"strain must be positive, got {strain!r}")
+        raise ParameterError(f"strain must be positive, got {strain!r}")
     K = _gradient(gradient)
     if t_eval is None:
         t_eval = np.linspace(0.0, strain, int(n_out))
@@ -173,7 +176,7 @@ def jeffery_period(aspect_ratio, rate=1.0, correction=1.0):
         orientation vector to turn through 360 degrees.
     """
     if not rate > 0 or not correction > 0:
-        raise ValueError(f"rate and correction must be positive, got {rate!r}, {correction!r}")
+        raise ParameterError(f"rate and correction must be positive, got {rate!r}, {correction!r}")
     ae = correction * _aspect_ratio(aspect_ratio)
     T = 2.0 * np.pi / rate * (ae + 1.0 / ae)
     return float(T) if np.ndim(T) == 0 else T
@@ -191,7 +194,7 @@ def spins_per_orbit(aspect_ratio, C):
     checked numerically that g K(k) equals this integral along Jeffery's orbit). It is *not*
     the change of Euler's spin angle psi, which differs from it by the geometric term
     1 - (solid angle enclosed by P's orbit) / 2 pi (so by one whole spin as C -> 0); see
-    :func:`openmm_fibre.analysis.axial_spin_angle`.
+    :func:`openmm_fibre.analysis.orientation.axial_spin_angle`.
 
     Parameters
     ----------
@@ -209,9 +212,9 @@ def spins_per_orbit(aspect_ratio, C):
     r = _aspect_ratio(aspect_ratio)
     C = np.asarray(C, float)
     if np.any(r <= 1):
-        raise ValueError(f"spins_per_orbit (eqs. 5.18-5.20) holds for aspect_ratio > 1, got {aspect_ratio!r}")
+        raise ParameterError(f"spins_per_orbit (eqs. 5.18-5.20) holds for aspect_ratio > 1, got {aspect_ratio!r}")
     if np.any(~(C >= 0)):
-        raise ValueError(f"orbit constant C must be >= 0, got {C!r}")
+        raise ParameterError(f"orbit constant C must be >= 0, got {C!r}")
     c2r2 = C * C * r * r
     g = (r * r + 1.0) / (np.pi * r * np.sqrt(c2r2 + 1.0))
     with np.errstate(invalid="ignore"):
@@ -240,7 +243,7 @@ def fluid_angular_velocity(gradient) -> np.ndarray:
 def _centred(r_rel) -> np.ndarray:
     r = np.asarray(r_rel, float)
     if r.ndim != 2 or r.shape[1] != 3 or len(r) == 0:
-        raise ValueError(f"subunit positions must have shape (n, 3), got {r.shape}")
+        raise ParameterError(f"subunit positions must have shape (n, 3), got {r.shape}")
     return r - r.mean(axis=0)
 
 
@@ -321,7 +324,7 @@ def integrate_rigid_free_draining(r_rel0, gradient, strain, *, t_eval=None, rtol
     r0 = _centred(r_rel0)
     K = _gradient(gradient)
     if not strain > 0:
-        raise ValueError(f"strain must be positive, got {strain!r}")
+        raise ParameterError(f"strain must be positive, got {strain!r}")
     if t_eval is None:
         t_eval = np.linspace(0.0, strain, 1001)
 
@@ -366,7 +369,7 @@ def free_draining_aspect_ratio(r_rel, axis_kind="axis") -> float:
     elif axis_kind == "axis":
         s_par, s_perp = w[2], 0.5 * (w[0] + w[1])
     else:
-        raise ValueError(f"axis_kind must be 'axis' or 'normal', got {axis_kind!r}")
+        raise ParameterError(f"axis_kind must be 'axis' or 'normal', got {axis_kind!r}")
     if s_perp <= 1e-15 * w[2]:
         return float("inf")
     return float(np.sqrt(s_par / s_perp))
@@ -400,7 +403,7 @@ def oseen_rigid_aspect_ratio(r_rel, radius=1.0, wake_sign="physical") -> float:
     n = len(r)
     s = {"physical": 1.0, "thesis": -1.0, None: 0.0}[wake_sign]
     axis = np.linalg.eigh(r.T @ r)[1][:, -1]
-    zeta = 6.0 * np.pi * radius
+    zeta = float(stokes_drag(1.0, radius))
 
     def spin(direction):
         # rotate the axis onto ``direction`` (in the shear plane), keeping the cross-section's

@@ -40,7 +40,7 @@ first velocity, and :func:`cutoff_substep` the sub-step.
 from the previous step's point forces q (see :class:`Interactions`, ``wake_sign``): the plugin
 force ``FibreWakeForce`` on the OpenMM engine, :func:`oseen_velocity` on the NumPy engine. The
 physical sign gives every mode of a particle the mobility (1 + g) / zeta, g an eigenvalue of its
-zeta Omega (:func:`openmm_fibre.stability.oseen_coupling_range`); the thesis's sign gives
+zeta Omega (:func:`openmm_fibre.engines.stability.oseen_coupling_range`); the thesis's sign gives
 (1 - g) / zeta, negative for g > 1, and such modes grow.
 """
 
@@ -50,7 +50,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cell import MAX_REACH_FRACTION
+from openmm_fibre.errors import ParameterError, PluginMissingError
+from openmm_fibre.flows.cell import MAX_REACH_FRACTION
 
 __all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "LUBRICATION_CROSSING", "LUBRICATION_ELAPSED",
            "CROSSING_MARGIN", "cutoff_crossing_time", "cutoff_substep", "lubrication_pairs", "lubrication_matrix",
@@ -86,10 +87,6 @@ WAKE_PASS = "wake_solve_pass"
 FORMS = ("thesis", "shifted")
 WAKE_SIGNS = ("physical", "thesis")
 SOLVERS = ("auto", "force", "integrator")
-
-
-class PluginMissingError(ImportError):
-    """The compiled plugin (openmm_fibre_plugin) is not installed."""
 
 
 def plugin():
@@ -185,35 +182,35 @@ class Interactions:
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
-            raise ValueError(f"interactions solver must be one of {SOLVERS}, got {self.solver!r}")
+            raise ParameterError(f"interactions solver must be one of {SOLVERS}, got {self.solver!r}")
         for name in ("cutoff", "contact_gap", "contact_floor", "overlap_tolerance", "tolerance"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"interactions {name} must be a positive number, got {value!r}")
+                raise ParameterError(f"interactions {name} must be a positive number, got {value!r}")
         if self.contact_floor > self.contact_gap:
-            raise ValueError(f"interactions contact_floor ({self.contact_floor}) must not exceed contact_gap "
+            raise ParameterError(f"interactions contact_floor ({self.contact_floor}) must not exceed contact_gap "
                              f"({self.contact_gap})")
         if self.contact_gap >= self.cutoff:
-            raise ValueError(f"interactions contact_gap ({self.contact_gap}) must be smaller than the lubrication "
+            raise ParameterError(f"interactions contact_gap ({self.contact_gap}) must be smaller than the lubrication "
                              f"cutoff ({self.cutoff})")
         if self.form not in FORMS:
-            raise ValueError(f"interactions form must be one of {FORMS}, got {self.form!r}")
+            raise ParameterError(f"interactions form must be one of {FORMS}, got {self.form!r}")
         if self.wake_sign not in WAKE_SIGNS:
-            raise ValueError(f"interactions wake_sign must be one of {WAKE_SIGNS}, got {self.wake_sign!r}")
+            raise ParameterError(f"interactions wake_sign must be one of {WAKE_SIGNS}, got {self.wake_sign!r}")
         if int(self.wake_layers) != self.wake_layers or not 0 <= self.wake_layers <= 10:
-            raise ValueError(f"interactions wake_layers must be an integer in 0..10, got {self.wake_layers!r}")
+            raise ParameterError(f"interactions wake_layers must be an integer in 0..10, got {self.wake_layers!r}")
         if not (isinstance(self.wake_window, (int, float)) and not isinstance(self.wake_window, bool)
                 and self.wake_window > 0):
-            raise ValueError(f"interactions wake_window must be a distance > 0 (inf: no window), got {self.wake_window!r}")
+            raise ParameterError(f"interactions wake_window must be a distance > 0 (inf: no window), got {self.wake_window!r}")
         if self.tolerance >= 1e-2:
-            raise ValueError(f"interactions tolerance must be below 1e-2, got {self.tolerance}")
+            raise ParameterError(f"interactions tolerance must be below 1e-2, got {self.tolerance}")
         if not isinstance(self.resolve_cutoff, (bool, np.bool_)):
-            raise ValueError(f"interactions resolve_cutoff must be true or false, got {self.resolve_cutoff!r}")
+            raise ParameterError(f"interactions resolve_cutoff must be true or false, got {self.resolve_cutoff!r}")
         object.__setattr__(self, "resolve_cutoff", bool(self.resolve_cutoff))
         if self.resolve_cutoff and not self.lubrication:
-            raise ValueError("interactions resolve_cutoff needs lubrication on")
+            raise ParameterError("interactions resolve_cutoff needs lubrication on")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
-            raise ValueError(f"interactions max_iterations must be a positive integer, got {self.max_iterations!r}")
+            raise ParameterError(f"interactions max_iterations must be a positive integer, got {self.max_iterations!r}")
 
     @property
     def active(self) -> bool:
@@ -222,7 +219,7 @@ class Interactions:
 
 def lubrication_force(layout, interactions: Interactions, viscosity: float, *, flow=None, periodic: bool = False,
                       solve: bool = False):
-    """The plugin force for the global subunit arrays of :func:`openmm_fibre.species.combine`,
+    """The plugin force for the global subunit arrays of :func:`openmm_fibre.particles.species.combine`,
     in force group :data:`LUBRICATION_GROUP`. For a linear ``flow`` it reads velocities relative
     to that flow (its unit gradient, times the Context parameter :data:`LUBRICATION_RATE`).
     ``solve``: the force's solve mode (Reference and CPU), to the interactions' tolerance and
@@ -232,7 +229,7 @@ def lubrication_force(layout, interactions: Interactions, viscosity: float, *, f
     f = P.FibreLubricationForce(float(viscosity), float(interactions.cutoff), float(interactions.contact_floor))
     if flow is not None and hasattr(flow, "unit_gradient"):
         f.setFlowGradient(*[float(g) for g in np.asarray(flow.unit_gradient).ravel()])
-    for body, a in zip(layout["particle_of"], layout["radius"]):
+    for body, a in zip(layout.particle_of, layout.radius):
         f.addParticle(int(body), float(a))
     f.setUsesPeriodicBoundaryConditions(bool(periodic))
     f.setShifted(interactions.form == "shifted")
@@ -249,7 +246,7 @@ def wake_force(layout, interactions: Interactions, viscosity: float, *, periodic
     arrays, in force group :data:`WAKE_GROUP`."""
     P = plugin()
     f = P.FibreWakeForce(float(viscosity))
-    for body, a in zip(layout["particle_of"], layout["radius"]):
+    for body, a in zip(layout.particle_of, layout.radius):
         f.addParticle(int(body), float(a))
     f.setLayers(int(interactions.wake_layers))
     f.setExcludeSameBody(not interactions.wake_same_particle)
@@ -294,7 +291,7 @@ def oseen_velocity(x, q, viscosity, bodies, interactions: Interactions, cell=Non
 
 def lubrication_pairs(x, bodies, radii, cutoff, cell=None, shear=0.0):
     """Subunit pairs of different particles with gap <= cutoff: (i, j, d, gap), d = r_i - r_j'
-    (j' the nearest image of j in a :class:`openmm_fibre.cell.PeriodicCell` after signed shear
+    (j' the nearest image of j in a :class:`openmm_fibre.flows.cell.PeriodicCell` after signed shear
     ``shear``; j itself in free space)."""
     x = np.asarray(x, float)
     radii = np.asarray(radii, float)
@@ -325,7 +322,7 @@ def cutoff_crossing_time(x, v, bodies, radii, cutoff, horizon, cell=None, shear=
     # |d| (1 - H |G|) <= 2 a_max + cutoff + 2 H max|v - G x|.
     g = np.linalg.norm(G)
     if horizon * g >= 0.5:
-        raise ValueError(f"crossing horizon {horizon} is over half a strain unit")
+        raise ParameterError(f"crossing horizon {horizon} is over half a strain unit")
     wmax = np.linalg.norm(v - x @ G.T, axis=1).max()
     base = 2 * radii.max() + cutoff
     reach = (base + 2 * horizon * wmax) / (1 - horizon * g)

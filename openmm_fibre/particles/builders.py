@@ -1,4 +1,4 @@
-"""Particle builders: pure functions that return a :class:`~openmm_fibre.species.Species`.
+"""Particle builders: pure functions that return a :class:`~openmm_fibre.particles.species.Species`.
 
 Each builder makes one of the particle designs of the thesis (Joung 2003, sections 5.2.1 and
 5.3): the square-section rod of the Jeffery-orbit study (Fig. 5.7, Table 5.2), the twisted rod
@@ -30,7 +30,8 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.spatial import cKDTree
 
-from .species import Species
+from openmm_fibre.errors import ParameterError
+from openmm_fibre.particles.species import Species
 
 __all__ = [
     "BUILDERS",
@@ -57,7 +58,7 @@ _LATTICE_CUTOFF = math.sqrt(3.0) * (1.0 + 1e-9)
 
 # ---------------------------------------------------------------------------- validation
 def _fail(builder, name, value, valid):
-    raise ValueError(f"{builder}: {name}={value!r} is invalid; {name} must be {valid}")
+    raise ParameterError(f"{builder}: {name}={value!r} is invalid; {name} must be {valid}")
 
 
 # A bound on any count argument, so a typo cannot ask for billions of subunits.
@@ -109,7 +110,7 @@ def _check_no_overlap(builder, pos, geometry_args):
         k = int(np.argmin(d))
         i, j = pairs[k]
         args = ", ".join(f"{k_}={v!r}" for k_, v in geometry_args.items())
-        raise ValueError(
+        raise ParameterError(
             f"{builder}: {args} puts subunits {i} and {j} {d[k]:.6g} radii apart, less than one "
             f"diameter (2): the subunits would overlap; enlarge the spacing"
         )
@@ -131,7 +132,7 @@ def _finish(name, args, pos, bonds, E, G, *, radius, mass, kind, ref, aspect_rat
     # Every design here stays within the primitive-file limit (eq. 5.1); keep it that way.
     most = np.bincount(bonds.ravel(), minlength=len(pos)).max() if len(bonds) else 0
     if most > MAX_BONDS:
-        raise ValueError(f"{name}: a subunit has {most} bonds, more than {MAX_BONDS}")
+        raise ParameterError(f"{name}: a subunit has {most} bonds, more than {MAX_BONDS}")
     metadata = {"builder": name, "arguments": dict(args)}
     if extra:
         metadata.update(extra)
@@ -167,7 +168,7 @@ def _z_pair(pos, candidates=None):
         t = top.get(tuple(np.round(pos[b, :2], 9)))
         if t is not None:
             return int(b), int(t)
-    raise ValueError("no subunit pair along z")  # unreachable for the symmetric bodies here
+    raise ParameterError("no subunit pair along z")  # unreachable for the symmetric bodies here
 
 
 def equal_area_aspect_ratio(length, side):
@@ -302,13 +303,13 @@ def _second_row_bonds(ijk):
 
 def _plate(b, args, nx, ny, layers, spacing, E, G, mass, radius, aspect, bracing):
     if bracing not in (1, 2):
-        raise ValueError(f"{b}: bracing={bracing!r} is invalid; bracing must be 1 or 2")
+        raise ParameterError(f"{b}: bracing={bracing!r} is invalid; bracing must be 1 or 2")
     nx = _int(b, "nx", nx, 2)
     ny = _int(b, "ny", ny, 2)
     # One layer is flat, hence floppy out of plane with extension-only bonds.
     layers = _int(b, "layers", layers, 2)
     if bracing == 2 and layers > 2:
-        raise ValueError(f"{b}: bracing=2 with layers={layers} would give a subunit 38 bonds, more than the "
+        raise ParameterError(f"{b}: bracing=2 with layers={layers} would give a subunit 38 bonds, more than the "
                          "30 of the primitive format; use bracing = 1 for plates of more than two layers")
     spacing = _real(b, "spacing", spacing, 0.0)
     E, G, mass, radius = _common(b, E, G, mass, radius)
@@ -822,11 +823,11 @@ def build(name: str, **arguments) -> Species:
     Unknown names or argument keys raise ``ValueError`` listing the valid ones.
     """
     if name not in BUILDERS:
-        raise ValueError(f"unknown builder {name!r}; known builders: {', '.join(BUILDERS)}")
+        raise ParameterError(f"unknown builder {name!r}; known builders: {', '.join(BUILDERS)}")
     fn = BUILDERS[name]
     known = inspect.signature(fn).parameters
     unknown = sorted(set(arguments) - set(known))
     if unknown:
-        raise ValueError(f"{name}: unknown argument(s) {', '.join(unknown)}; "
+        raise ParameterError(f"{name}: unknown argument(s) {', '.join(unknown)}; "
                          f"valid: {', '.join(known)}")
     return fn(**arguments)

@@ -1,0 +1,1 @@
+"""The NumPy reference engine, written independently of the OpenMM one (:mod:`.engine`)."""
