@@ -675,7 +675,7 @@ def test_the_force_solver_is_refused_where_it_cannot_run():
     assert _dense_rods("exponential", "auto", masses=[0.05] * 19 + [0.1]).engine.lubrication_statistics()["solver"] == "integrator"
     assert _dense_rods("overdamped", "auto").engine.lubrication_statistics()["solver"] == "force"
     if "OpenCL" in PLATFORMS:
-        with pytest.raises(ValueError, match="OpenCL platform has no solve mode"):
+        with pytest.raises(ValueError, match="solver 'force' .* runs on the Reference and CPU platforms only"):
             _dense_rods("overdamped", "force", platform="OpenCL")
     with pytest.raises(ValueError, match="solver"):
         Interactions(lubrication=True, solver="magic")

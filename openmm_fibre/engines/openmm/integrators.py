@@ -46,6 +46,7 @@ import openmm as mm
 from openmm_fibre.errors import ParameterError
 from openmm_fibre.interactions.pairs import (CROSSING_MARGIN, LUBRICATION_CROSSING, LUBRICATION_ELAPSED, LUBRICATION_GROUP,
                            LUBRICATION_PASS, LUBRICATION_RATE, LUBRICATION_WEIGHT, WAKE_GROUP, WAKE_PASS)
+from openmm_fibre.capabilities import check, combination_of
 from openmm_fibre.particles.layout import stokes_drag
 
 
@@ -281,6 +282,7 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
     def __init__(self, dt, flow, viscosity, radii, scheme="euler", interactions=None, lubrication_solver="integrator"):
         if scheme not in ("euler", "heun"):
             raise ParameterError(f"overdamped scheme must be 'euler' or 'heun', got {scheme!r}")
+        check(combination_of(engine="openmm", scheme=scheme, flow=flow, interactions=interactions))
         super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver)
         self.scheme = "overdamped" if scheme == "euler" else "heun"
         self._add_wake_velocity()
@@ -391,11 +393,7 @@ class InertialStokesIntegrator(_StokesIntegrator):
                  lubrication_solver="integrator", relax_tau=None):
         if scheme not in ("exponential", "trapezoidal"):
             raise ParameterError(f"scheme must be 'exponential' or 'trapezoidal', got {scheme!r}")
-        if scheme == "trapezoidal" and interactions is not None and interactions.lubrication:
-            raise ParameterError("lubrication needs the overdamped, heun or exponential scheme: the explicit trapezoidal "
-                             "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact")
-        if interactions is not None and interactions.lubrication and interactions.resolve_cutoff:
-            raise ParameterError(f"interactions resolve_cutoff needs the overdamped or heun scheme, not {scheme!r}")
+        check(combination_of(engine="openmm", scheme=scheme, flow=flow, interactions=interactions))
         super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver, relax_tau)
         self.scheme = scheme
         self._add_wake_velocity()

@@ -19,6 +19,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
+from openmm_fibre.capabilities import check, combination_of
+from openmm_fibre.engines.fluid import fluid_forces
 from openmm_fibre.errors import ParameterError
 from openmm_fibre.engines.openmm.forces import is_straight
 from openmm_fibre.interactions.pairs import cutoff_crossing_time, cutoff_substep, lubrication_matrix, oseen_velocity
@@ -106,7 +108,8 @@ def reference_forces(layout):
 
 
 class ReferenceEngine:
-    """NumPy integrator of the overdamped or inertial Stokes equations (see :mod:`integrators`).
+    """NumPy integrator of the overdamped or inertial Stokes equations (see :mod:`integrators`);
+    an :class:`~openmm_fibre.engines.base.Engine`.
 
     Parameters
     ----------
@@ -127,11 +130,9 @@ class ReferenceEngine:
             raise ParameterError(f"unknown scheme {scheme!r}")
         self.lubricated = interactions is not None and interactions.lubrication
         self.waked = interactions is not None and interactions.wake
-        if self.lubricated and scheme == "trapezoidal":
-            raise ParameterError("lubrication needs the overdamped, heun or exponential scheme")
-        if self.lubricated and interactions.resolve_cutoff and scheme not in ("overdamped", "heun"):
-            raise ParameterError(f"interactions resolve_cutoff needs the overdamped or heun scheme, not {scheme!r}")
+        check(combination_of(engine="reference", scheme=scheme, flow=flow, interactions=interactions, cell=cell))
         self.interactions = interactions
+        self.layout = layout
         # A Lees-Edwards cell (openmm_fibre.flows.cell), and the signed shear its box has followed.
         self.cell = cell
         self.shear = 0.0
@@ -235,6 +236,20 @@ class ReferenceEngine:
 
     def forces(self):
         return self.ff.forces(self.x)
+
+    def conservative_forces(self):
+        """(N, 3) bond and bending forces at the current positions."""
+        return self.ff.forces(self.x)
+
+    def state(self):
+        """(positions, velocities), copies."""
+        return self.x.copy(), self.v.copy()
+
+    def fluid_forces(self):
+        """(N, 3) force of the fluid on each subunit now (:func:`openmm_fibre.engines.fluid.fluid_forces`)."""
+        return fluid_forces(self.scheme, self.x, self.v, self.ff.forces(self.x), self.layout, self.viscosity,
+                            self.flow, rate=self.rate, interactions=self.interactions, cell=self.cell,
+                            shear=self.shear)
 
     def checkpoint(self) -> bytes:
         buf = io.BytesIO()

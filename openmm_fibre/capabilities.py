@@ -1,0 +1,179 @@
+"""What may run with what: the one capability table.
+
+A run is a :class:`Combination` of method, engine, platform, scheme, flow kind, cell and
+interactions. :data:`RULES` lists every combination that is not offered, each with the reason;
+:func:`check` is the one place where they are refused (the scenario loader, ``FibreSimulation``,
+the integrators and the NumPy engine all call it), so every refusal quotes the same sentence.
+The README's capability table is :func:`markdown_table`.
+
+Limits that depend on numbers rather than on the combination (a time step above the stability
+limit, a cell too small for the lubrication cutoff) are checked where the numbers are known.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Callable
+
+from openmm_fibre.errors import CapabilityError
+
+__all__ = ["Combination", "Rule", "RULES", "refusals", "check", "combination_of", "flow_kind", "markdown_table", "AXES"]
+
+INERTIAL = ("exponential", "trapezoidal")
+OVERDAMPED = ("euler", "heun")
+GPU = ("OpenCL", "CUDA")
+
+#: The values each axis of a :class:`Combination` takes (the test walks their product).
+AXES = {
+    "method": ("subunit",),
+    "engine": ("openmm", "reference"),
+    "platform": ("Reference", "CPU", "OpenCL", "CUDA"),
+    "scheme": OVERDAMPED + INERTIAL,
+    "flow": ("shear", "linear", "field"),
+    "cell": (False, True),
+    "lubrication": (False, True),
+    "wake": (False, True),
+    "resolve_cutoff": (False, True),
+    "solver": ("auto", "integrator", "force"),
+}
+
+
+@dataclass(frozen=True)
+class Combination:
+    """One run's choices.
+
+    Attributes
+    ----------
+    method : {"subunit"}
+        The simulation method (thesis Part III spaceframes).
+    engine : {"openmm", "reference"}
+        The OpenMM engine or the NumPy reference engine.
+    platform : str or None
+        OpenMM platform (openmm engine); None while not yet resolved ("auto") or for the NumPy
+        engine: rules about platforms then wait for the resolved name.
+    scheme : {"euler", "heun", "exponential", "trapezoidal"}
+        Overdamped (euler, heun) or inertial (exponential, trapezoidal, eq. 5.16).
+    flow : {"shear", "linear", "field"}
+        Simple shear, another linear flow, or a 2D finite-element field.
+    cell : bool
+        A periodic Lees-Edwards cell.
+    lubrication, wake, resolve_cutoff : bool
+        Inter-particle lubrication, the Oseen wake, steps split at the lubrication cutoff.
+    solver : {"auto", "integrator", "force"}
+        Where the OpenMM engine solves the lubrication-coupled velocities.
+    """
+
+    method: str = "subunit"
+    engine: str = "openmm"
+    platform: str | None = None
+    scheme: str = "euler"
+    flow: str = "shear"
+    cell: bool = False
+    lubrication: bool = False
+    wake: bool = False
+    resolve_cutoff: bool = False
+    solver: str = "auto"
+
+    def replace(self, **changes) -> "Combination":
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def on_gpu_platform(self) -> bool:
+        return self.engine == "openmm" and self.platform in GPU
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One refused kind of combination: ``applies(c)`` is true for the combinations it refuses;
+    ``key`` is the scenario key a user changes to avoid it."""
+
+    name: str
+    key: str
+    reason: str
+    applies: Callable[[Combination], bool]
+    condition: str  # the refused combination, in words (for the README table)
+
+    def message(self) -> str:
+        return f"{self.key}: {self.reason} (capability {self.name!r}, see `openmm-fibre capabilities`)"
+
+
+RULES: tuple[Rule, ...] = (
+    Rule("wake-needs-overdamped", "[interactions] wake",
+         "the Oseen wake runs with the overdamped schemes (euler, heun) only: with inertia the point force "
+         "zeta (v - v_inf) feeds the lagged wake back on itself with a gain of the summed Oseen couplings (above 1 "
+         "for most spaceframes), and the iteration diverges",
+         lambda c: c.wake and c.scheme in INERTIAL, "wake with an inertial scheme"),
+    Rule("lubrication-not-trapezoidal", "[integrator] scheme",
+         "lubrication needs scheme exponential (inertial) or euler/heun (overdamped): the explicit trapezoidal "
+         "scheme (eq. 5.16) is unstable for the large squeeze resistance near contact",
+         lambda c: c.lubrication and c.scheme == "trapezoidal", "lubrication with the trapezoidal scheme"),
+    Rule("split-steps-need-overdamped", "[interactions] resolve_cutoff",
+         "steps split at the lubrication cutoff are built for the overdamped or heun scheme only (the inertial "
+         "schemes step at a fixed dt)",
+         lambda c: c.resolve_cutoff and c.scheme in INERTIAL, "resolve_cutoff with an inertial scheme"),
+    Rule("split-steps-reference-cpu", "[interactions] resolve_cutoff",
+         "steps split at the lubrication cutoff run on the Reference and CPU platforms (the plugin force's crossing "
+         "mode is a minimum over pairs, which the OpenCL and CUDA force kernels cannot return)",
+         lambda c: c.resolve_cutoff and c.on_gpu_platform, "resolve_cutoff on OpenCL or CUDA"),
+    Rule("cell-needs-shear", "[cell]",
+         "a periodic cell needs simple shear (flow along x, gradient along y: Lees-Edwards boundaries)",
+         lambda c: c.cell and c.flow != "shear", "a periodic cell with a flow other than simple shear"),
+    Rule("inertial-cell-reference-cpu", "[integrator] scheme",
+         "inertial schemes in a periodic cell run on Reference or CPU only: OpenCL and CUDA wrap positions without "
+         "the Lees-Edwards velocity jump; use scheme euler or heun there",
+         lambda c: c.cell and c.scheme in INERTIAL and c.on_gpu_platform, "an inertial scheme in a cell on OpenCL or CUDA"),
+    Rule("plugin-forces-not-cuda", "[engine] platform",
+         "the plugin's lubrication and wake forces have no CUDA kernels in this build (they run on Reference, CPU "
+         "and OpenCL)",
+         lambda c: (c.lubrication or c.wake) and c.engine == "openmm" and c.platform == "CUDA",
+         "lubrication or wake on CUDA"),
+    Rule("force-solver-reference-cpu", "[interactions] solver_method",
+         "the lubrication solver 'force' (the plugin force solves the coupled velocities itself) runs on the "
+         "Reference and CPU platforms only; use solver auto or integrator",
+         lambda c: c.lubrication and c.solver == "force" and c.on_gpu_platform, "solver force on OpenCL or CUDA"),
+)
+
+
+def flow_kind(flow) -> str:
+    """"shear" (simple shear along x, gradient along y), "linear" (any other gradient) or "field"."""
+    if getattr(flow, "kind", None) == "field" or not hasattr(flow, "unit_gradient"):
+        return "field"
+    K = [[float(v) for v in row] for row in flow.unit_gradient]
+    shear = [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    return "shear" if K == shear else "linear"
+
+
+def combination_of(*, engine, scheme, flow=None, interactions=None, cell=None, platform=None,
+                   method="subunit") -> Combination:
+    """The :class:`Combination` of a run's objects. ``scheme`` "overdamped" means euler; a
+    ``platform`` of "auto" is not yet resolved (None); ``flow`` None counts as simple shear."""
+    lub = interactions is not None and bool(interactions.lubrication)
+    return Combination(
+        method=method, engine=engine, platform=None if platform in (None, "auto") or engine != "openmm" else platform,
+        scheme="euler" if scheme == "overdamped" else scheme, flow="shear" if flow is None else flow_kind(flow),
+        cell=cell is not None, lubrication=lub, wake=interactions is not None and bool(interactions.wake),
+        resolve_cutoff=lub and bool(interactions.resolve_cutoff),
+        solver=getattr(interactions, "solver", "auto") if lub else "auto")
+
+
+def refusals(combination: Combination) -> list[Rule]:
+    """Every rule refusing ``combination`` (empty if it is offered), in table order."""
+    return [r for r in RULES if r.applies(combination)]
+
+
+def check(combination: Combination) -> Combination:
+    """Raise :class:`~openmm_fibre.errors.CapabilityError` with the first refusing rule's
+    message; return the combination if it is offered."""
+    refused = refusals(combination)
+    if refused:
+        raise CapabilityError(refused[0].message())
+    return combination
+
+
+def markdown_table() -> str:
+    """The rules as a Markdown table (the README shows it; a test keeps the two equal)."""
+    rows = ["| not offered | scenario key | why |", "|---|---|---|"]
+    for r in RULES:
+        rows.append(f"| {r.condition} | `{r.key}` | {r.reason} |")
+    return "\n".join(rows)
