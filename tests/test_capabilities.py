@@ -83,8 +83,11 @@ def test_the_walk_covers_every_rule_and_offered_combinations():
 
 
 REFUSED = [c for c in COMBINATIONS if refusals(c)]
+# In the fast suite on OpenCL: the wake alone (it once set a lubrication-only global and failed).
+FAST_OPENCL = {Combination(platform="OpenCL", wake=True)}
 OFFERED = [pytest.param(c, id="-".join(str(v) for v in vars(c).values()),
-                        marks=[pytest.mark.slow] if c.platform == "OpenCL" and c.engine == "openmm" else [])
+                        marks=[pytest.mark.slow] if c.platform == "OpenCL" and c.engine == "openmm"
+                        and c not in FAST_OPENCL else [])
            for c in COMBINATIONS if not refusals(c)]
 
 
