@@ -23,16 +23,18 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from openmm_fibre.io.output import read_observables
 
 __all__ = ["plot_run", "orientation_figure", "orbit_figure", "orbit_constant_figure", "suspension_figure",
            "tracers_figure", "field_boundary"]
 
-#: At most this many particles are drawn in the per-particle plots (the first ones with an orientation).
-MAX_LINES = 12
+#: At most this many particles are drawn in the per-particle plots (the first ones with an orientation):
+#: one colour each from matplotlib's ten-colour cycle, the same particle in the same colour everywhere.
+MAX_LINES = 10
 DPI = 120
-_NO_ORIENTATION = "no particle has an orientation (one-subunit spheres)"
+_NO_ORIENTATION = "no particle has an orientation: one-subunit spheres"
 
 
 def _figure(**kwargs) -> Figure:
@@ -72,11 +74,14 @@ def _shown(d) -> tuple[list[int], str]:
 
 
 def _title(text, note):
-    return f"{text} ({note})" if note else text
+    return f"{text}\n({note})" if note else text
 
 
-def _empty(ax, note):
+def _empty(ax, note, strain=None):
+    """Say on an axes why it is empty (keeping the run's strain range on its x axis)."""
     ax.text(0.5, 0.5, note, transform=ax.transAxes, ha="center", va="center", color="0.4")
+    if strain is not None and len(strain) > 1 and strain[-1] > strain[0]:
+        ax.set_xlim(strain[0], strain[-1])
 
 
 def _jeffery_curves(d, show) -> dict:
@@ -132,7 +137,7 @@ def orientation_figure(d) -> Figure:
         ax.set_ylim(-1.05, 1.05)
         ax.axhline(0.0, color="0.85", lw=0.6, zorder=1)
     if not show:
-        _empty(axes[1], _NO_ORIENTATION)
+        _empty(axes[1], _NO_ORIENTATION, s)
     axes[-1].set_xlabel("strain $\\gamma$")
     axes[0].set_title(_title("Particle orientation", note))
     if theory:
@@ -232,9 +237,9 @@ def orbit_constant_figure(d) -> Figure:
     # The whole bounded range: where each orbit lies; the variation is the lower panel's.
     ax.set_ylim(-0.04, 1.04)
     ax.set_ylabel("$C/(1+C)$\n0: vorticity axis, 1: shear plane")
-    ax.set_title(_title("Orbit constant $C$ (eq. 2.4); dashed: initial value, kept by Jeffery's orbits", note))
+    ax.set_title(_title("Orbit constant $C$ (eq. 2.4); dashed: its initial value, kept by Jeffery's orbits in shear", note))
     if not show:
-        _empty(ax, "no particle has an orbit constant" if len(_oriented(d)) else _NO_ORIENTATION)
+        _empty(ax, "no particle has an orbit constant" if len(_oriented(d)) else _NO_ORIENTATION, s)
     ax2.axhline(0.0, ls="--", lw=0.9, color="k", zorder=3)
     if not relative:
         ax2.set_ylim(-1.0, 1.0)
@@ -271,8 +276,13 @@ def suspension_figure(d) -> Figure:
         ax.plot(s, gap, lw=0.9, color="k")
         ax.set_ylabel("closest gap (a)")
         ax2 = ax.twinx()
-        ax2.step(s, d["contacts"], where="post", color="tab:red", lw=0.8)
+        contacts = np.asarray(d["contacts"], float)
+        ax2.step(s, contacts, where="post", color="tab:red", lw=0.8)
         ax2.set_ylabel("contact events", color="tab:red")
+        # A count: from 0, whole numbers (no negative range when there were none).
+        top = np.max(contacts[np.isfinite(contacts)], initial=0.0)
+        ax2.set_ylim(0.0, max(1.0, 1.05 * top))
+        ax2.yaxis.set_major_locator(MaxNLocator(integer=True))
     axes[-1].set_xlabel("strain $\\gamma$")
     return fig
 
