@@ -79,7 +79,8 @@ def _title(text, note):
 
 def _empty(ax, note, strain=None):
     """Say on an axes why it is empty (keeping the run's strain range on its x axis)."""
-    ax.text(0.5, 0.5, note, transform=ax.transAxes, ha="center", va="center", color="0.4")
+    ax.text(0.5, 0.7, note, transform=ax.transAxes, ha="center", va="center", color="0.4",
+            bbox={"facecolor": "white", "edgecolor": "none"})
     if strain is not None and len(strain) > 1 and strain[-1] > strain[0]:
         ax.set_xlim(strain[0], strain[-1])
 
