@@ -95,8 +95,8 @@ def _jeffery_curves(d, show) -> dict:
     if "flow_unit_gradient" not in attrs or json.loads(attrs.get("flow_schedule", "[]")):
         return {}
     s = np.asarray(d["strain"], float)
-    if len(s) < 2 or not s[-1] > s[0]:
-        return {}
+    if len(s) < 2 or np.any(np.diff(s) <= 0):
+        return {}  # the integrator needs increasing output times
     K = np.asarray(attrs["flow_unit_gradient"], float) * float(attrs["flow_rate"])
     ratios = np.atleast_1d(np.asarray(attrs.get("orbit_aspect_ratio", []), float))
     out = {}
