@@ -143,7 +143,9 @@ def test_importing_and_plotting_leave_the_backend_and_pyplot_alone(tmp_path):
     plotting; without pyplot imported, plotting does not import it (a fresh interpreter, so this
     session's own matplotlib state plays no part)."""
     s = np.linspace(0.0, 5.0, 11)
-    write_run(tmp_path / "run", s, jeffery_in_shear_plane(s, 4.0)[:, None], np.full((11, 1), np.inf), ratios=[4.0])
+    # No Jeffery curve (no gradient recorded): this test is about state, and scipy costs time.
+    write_run(tmp_path / "run", s, jeffery_in_shear_plane(s, 4.0)[:, None], np.full((11, 1), np.inf), ratios=[4.0],
+              linear=False)
     script = textwrap.dedent(f"""
         import sys
         import matplotlib

@@ -238,7 +238,8 @@ def orbit_constant_figure(d) -> Figure:
     # The whole bounded range: where each orbit lies; the variation is the lower panel's.
     ax.set_ylim(-0.04, 1.04)
     ax.set_ylabel("$C/(1+C)$\n0: vorticity axis, 1: shear plane")
-    ax.set_title(_title("Orbit constant $C$ (eq. 2.4); dashed: its initial value, kept by Jeffery's orbits in shear", note))
+    ax.set_title(_title("Orbit constant $C$ (eq. 2.4); dashed: its initial value, kept by Jeffery's orbits "
+                        "in shear", note))
     if not show:
         _empty(ax, "no particle has an orbit constant" if len(_oriented(d)) else _NO_ORIENTATION, s)
     ax2.axhline(0.0, ls="--", lw=0.9, color="k", zorder=3)
@@ -374,36 +375,43 @@ def field_boundary(folder, d=None, field=None):
     info = json.loads(d["attrs"]["flow_field"])
     scale = float(info["scale"])
     flow = _scenario_flow(folder, d)
-    mesh, tried = None, []
+    mesh, given, relative, mismatch = None, None, False, False
     if isinstance(field, FlowField):
         mesh = (field.points, field.cells)
     else:
+        candidates = []
         if field is not None:
+            given = str(field)
             candidates = [Path(field)]
         elif isinstance(flow.get("file"), str):
-            p = Path(flow["file"])
-            candidates = [p] if p.is_absolute() else [folder / p, Path.cwd() / p]
-        else:
-            candidates = []
+            given = flow["file"]
+            p = Path(given)
+            relative = not p.is_absolute()
+            candidates = [folder / p, Path.cwd() / p] if relative else [p]
         for p in candidates:
-            tried.append(str(p))
             if not p.is_file():
                 continue
             try:
                 f = read_field(p)
             except FieldError:
+                mismatch = True
                 continue
             if f.name == info.get("field") and _fits(f.points * scale, d, info):
                 mesh = (f.points, f.cells)
                 break
-        if mesh is None and field is None and isinstance(flow.get("geometry"), str):
+            mismatch = True
+        if mesh is None and given is None and isinstance(flow.get("geometry"), str):
             try:
                 mesh = _mesh_of_geometry(flow["geometry"], dict(flow.get("geometry_options", {})))
             except (KeyError, TypeError, ValueError, FieldError):
-                tried.append(f"geometry {flow['geometry']!r}")
+                return [], f"boundary not drawn: geometry {flow['geometry']!r} could not be rebuilt"
     if mesh is None:
-        what = ", ".join(tried) if tried else "the run records no field file"
-        return [], f"boundary not drawn: no matching field ({what})"
+        if given is None:
+            return [], "boundary not drawn: the run records no field file"
+        if mismatch:
+            return [], f"boundary not drawn: {given} is not this run's field (unreadable, or its name or extent differ)"
+        where = " beside the run or in the working directory" if relative else ""
+        return [], f"boundary not drawn: field file {given} not found{where}"
     return [scale * line for line in _boundary_polylines(*mesh)], ""
 
 
