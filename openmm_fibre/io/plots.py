@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import textwrap
 import tomllib
 from pathlib import Path
 
@@ -479,12 +480,14 @@ def tracers_figure(d, boundary=(), note="") -> Figure:
         ax.plot(x, y, lw=0.8, color=colour, label=_label(d, k))
         ax.plot(x[:1], y[:1], "o", ms=4, color=colour)
     ax.autoscale_view()
-    ax.set_aspect("equal")
+    # Equal scales by widening the data limits, not by shrinking the axes to a sliver (a path
+    # along a straight line).
+    ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (a)")
     ax.set_ylabel("y (a)")
     title = f"Tracer paths in the {info['field']} field (o: start; 1 field unit = {scale:g} a)"
     extra = [t for t in (note, f"first {MAX_LINES} of {n} shown" if n > MAX_LINES else "") if t]
-    ax.set_title(title + ("\n" + "; ".join(extra) if extra else ""), fontsize=10)
+    ax.set_title("\n".join([title] + [textwrap.fill(t, 75) for t in extra]), fontsize=10)
     for k in show:
         ax2.plot(s, np.hypot(T[:, k, 0], T[:, k, 1]), lw=0.8, color=f"C{k % 10}")
     ax2.set_xlabel("strain $\\gamma$ (" + info.get("reference", "") + ")")
