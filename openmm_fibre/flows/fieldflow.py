@@ -32,6 +32,8 @@ a particle leaves the mesh; the reference engine refuses to step a subunit outsi
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import openmm as mm
 import scipy.sparse as sp
@@ -40,6 +42,8 @@ from scipy.interpolate import CubicSpline
 
 from openmm_fibre.errors import FieldDomainError, ParameterError
 from openmm_fibre.flows.field import FieldError, FlowField, MeshSampler
+
+log = logging.getLogger(__name__)
 
 __all__ = ["FieldFlow", "FieldDomainError", "GridSpline", "MAX_GRID_NODES"]
 
@@ -267,6 +271,7 @@ class FieldFlow:
     def _tabulate(self, spacing):
         f = self.field
         (x0, y0), (x1, y1) = f.bounds
+        asked = None if spacing is None else float(spacing)
         if spacing is None:
             c = f.cells[:, :3]
             edges = np.linalg.norm(f.points[c] - f.points[np.roll(c, 1, axis=1)], axis=2)
@@ -274,6 +279,7 @@ class FieldFlow:
         spacing = float(spacing)
         if not (np.isfinite(spacing) and spacing > 0):
             raise ParameterError(f"grid_spacing must be > 0, got {spacing}")
+        first = spacing
         if f.periodic_x is not None:
             # Cover one period plus a few cells each side; x is wrapped into the period.
             px0, px1 = f.periodic_x
@@ -287,6 +293,9 @@ class FieldFlow:
             if nx * ny <= MAX_GRID_NODES:
                 break
             spacing *= 1.25
+        log.info("field %s: spline grid %d x %d, spacing %.4g FE units (%s%s)", f.name, nx, ny, spacing,
+                 "as given" if asked is not None else "default: half the 10th-percentile mesh edge",
+                 "" if spacing == first else f", widened from {first:.4g} to stay under {MAX_GRID_NODES} nodes")
         gx = np.linspace(xa, xa + (nx - 1) * spacing, nx)
         gy = np.linspace(ya, ya + (ny - 1) * spacing, ny)
         X, Y = np.meshgrid(gx, gy, indexing="ij")
