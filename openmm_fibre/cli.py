@@ -1,19 +1,43 @@
-"""How a person drives it: ``openmm-fibre run | plot | species | flow``.
+"""The ``openmm-fibre`` command: how a person drives the package.
 
-User errors (a bad scenario, particle file, parameter or time step) print one line
-``openmm-fibre: error: ...`` and exit with code 2; a run that blows up prints its message and
-exits with code 3, keeping every frame written before. Anything else is a bug and shows its
-traceback.
+Refused input (any :class:`~openmm_fibre.errors.InputError`: a bad scenario, particle or field
+file, parameter, time step or output path) prints one line ``openmm-fibre: error: ...`` and
+exits with code 2; a run that blows up prints its message and exits with code 3, keeping every
+frame written before. Anything else is a bug in the package and shows its traceback (exit 1).
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+import textwrap
 from pathlib import Path
+
+from openmm_fibre import __version__
+from openmm_fibre.errors import InputError, SimulationBlowUp
 
 EXIT_USAGE = 2
 EXIT_BLOWUP = 3
+
+DESCRIPTION = """\
+Simulate particles built from spherical subunits (rods, plates, balls, chains, spaceframes
+joined by elastic bonds) in viscous flow, on OpenMM, after C. G. Joung's 2003 thesis. All
+quantities are non-dimensional: subunit radius 1, time in strain.
+
+example:
+  openmm-fibre run systems/quickstart.toml --output runs/quickstart
+  openmm-fibre plot runs/quickstart
+
+Bad input exits with code 2 and one line naming the problem, a run that blows up with code 3
+(frames written so far are kept); -v shows the choices made automatically."""
+
+log = logging.getLogger(__name__)
+_handler: logging.Handler | None = None
+
+
+class _Refused(InputError):
+    """A command-line argument refused by the CLI itself."""
 
 
 def _fail(msg, code=EXIT_USAGE):
@@ -21,18 +45,42 @@ def _fail(msg, code=EXIT_USAGE):
     return code
 
 
+def _os_error(what: str, e: OSError) -> InputError:
+    """An OS error on a path the user gave, as one line (the errno text, without ``[Errno n]``)."""
+    where = f"{e.filename}: " if e.filename else ""
+    return _Refused(f"{what}: {where}{e.strerror or e}")
+
+
+def _output_file(path, what: str) -> Path:
+    """A file the user asked us to write: refuse a folder (or a missing folder) before any work."""
+    p = Path(path)
+    if p.is_dir():
+        raise _Refused(f"{what}: --output {p} is a directory; give a file name (e.g. {p / ('out' + p.suffix)})"
+                       if p.suffix else f"{what}: --output {p} is a directory; give a file name inside it")
+    if not p.parent.is_dir():
+        raise _Refused(f"{what}: --output {p}: folder {p.parent} does not exist")
+    return p
+
+
+# -- commands ----------------------------------------------------------------------------------
 def _cmd_run(args):
-    from openmm_fibre.runner import RunError, SimulationBlowUp, run_scenario
+    from openmm_fibre.runner import run_scenario
     from openmm_fibre.scenario import load_scenario
 
+    if args.resume and args.overwrite:
+        raise _Refused("run: --resume and --overwrite exclude each other (--resume continues the run in the "
+                       "folder, --overwrite replaces it)")
+    scenario = load_scenario(args.config)
     try:
-        scenario = load_scenario(args.config)
         res = run_scenario(scenario, args.output, engine=args.engine, platform=args.platform, resume=args.resume,
                            overwrite=args.overwrite, progress=not args.quiet)
     except SimulationBlowUp as e:
-        return _fail(f"{e}; frames written so far are kept in {args.output}", EXIT_BLOWUP)
-    except (ValueError, RunError, OSError) as e:
-        return _fail(str(e))
+        print(f"openmm-fibre: error: {e}; frames written so far are kept in {args.output}", file=sys.stderr)
+        return EXIT_BLOWUP
+    except OSError as e:
+        if e.filename is None:  # not about a path the user gave: a bug, shown as one
+            raise
+        raise _os_error(f"run: --output {args.output}", e) from None
     if res.ended:
         print(f"run ended early: {res.ended}")
     print(f"wrote {res.frames} frames to strain {res.strain:.6g} in {res.output} "
@@ -40,29 +88,38 @@ def _cmd_run(args):
     return 0
 
 
-def _geometry_options(fn):
-    """Keyword-only parameters of a geometry function: name -> (type, default)."""
+def _keyword_options(fn):
+    """Keyword-only parameters of ``fn``: [(name, type, default)] (type float where none is given)."""
     import inspect
 
-    out = {}
+    names = {"int": int, "float": float, "bool": bool, "str": str}
+    out = []
     for k, p in inspect.signature(fn).parameters.items():
-        if p.kind is p.KEYWORD_ONLY:
-            t = type(p.default) if p.default is not None and p.default is not inspect.Parameter.empty else float
-            out[k] = (t, p.default)
+        if p.kind is not p.KEYWORD_ONLY:
+            continue
+        ann = p.annotation
+        if isinstance(ann, str):
+            ann = names.get(ann.split("|")[0].strip())
+        if ann not in (int, float, bool, str):
+            ann = type(p.default) if isinstance(p.default, (bool, int, float, str)) else float
+        out.append((k, ann, None if p.default is inspect.Parameter.empty else p.default))
     return out
 
 
+def _geometry_options(fn):
+    """Keyword-only parameters of a geometry function: name -> (type, default)."""
+    return {k: (t, d) for k, t, d in _keyword_options(fn)}
+
+
 def _cmd_flow(args, extra):
-    from openmm_fibre.flows.field import FieldError
     from openmm_fibre.flows.fieldio import read_field, write_field
 
     if args.action == "check":
         if extra:
-            return _fail(f"flow check: unexpected arguments {' '.join(extra)}")
-        try:
-            f = read_field(args.target)
-        except FieldError as e:
-            return _fail(str(e))
+            raise _Refused(f"flow check: unexpected arguments {' '.join(extra)}")
+        if Path(args.target).is_dir():
+            raise _Refused(f"flow check: {args.target} is a directory, not a field file")
+        f = read_field(args.target)
         (x0, y0), (x1, y1) = f.bounds
         speed = (f.velocity**2).sum(axis=1).max() ** 0.5
         print(f"{args.target}: {f.name}, {len(f.points)} nodes, {len(f.cells)} {'6-node' if f.order == 2 else '3-node'} "
@@ -73,68 +130,90 @@ def _cmd_flow(args, extra):
     from openmm_fibre.flows.stokes import GEOMETRIES
 
     if args.target not in GEOMETRIES:
-        return _fail(f"unknown geometry {args.target!r} (geometries: {', '.join(sorted(GEOMETRIES))})")
+        raise _Refused(f"unknown geometry {args.target!r} (geometries: {', '.join(sorted(GEOMETRIES))})")
     if not args.output:
-        return _fail("flow solve: --output FIELD.vtu is required")
+        raise _Refused("flow solve: --output FIELD.vtu is required")
     fn = GEOMETRIES[args.target]
     opts = _geometry_options(fn)
     what = f"flow solve {args.target}"
     kwargs = {}
-    try:
-        for key, val in _option_pairs(what, extra):
-            flag = "--" + key.replace("_", "-")
-            if key not in opts:
-                raise ValueError(f"{what}: unknown option {flag} (options: "
-                                 f"{', '.join('--' + k.replace('_', '-') for k in opts)})")
-            t = opts[key][0]
-            if t is bool:
-                if val.lower() not in ("true", "false", "1", "0", "yes", "no"):
-                    raise ValueError(f"{what}: {flag} must be true or false, got {val!r}")
-                kwargs[key] = val.lower() in ("true", "1", "yes")
-            else:
-                try:
-                    kwargs[key] = t(val)
-                except ValueError:
-                    raise ValueError(f"{what}: {flag} must be {t.__name__}, got {val!r}") from None
-    except ValueError as e:
-        return _fail(str(e))
+    for key, val in _option_pairs(what, extra):
+        flag = "--" + key.replace("_", "-")
+        if key not in opts:
+            raise _Refused(f"{what}: unknown option {flag} (options: "
+                           f"{', '.join('--' + k.replace('_', '-') for k in opts)})")
+        t = opts[key][0]
+        if t is bool:
+            if val.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise _Refused(f"{what}: {flag} must be true or false, got {val!r}")
+            kwargs[key] = val.lower() in ("true", "1", "yes")
+        else:
+            try:
+                kwargs[key] = t(val)
+            except ValueError:
+                raise _Refused(f"{what}: {flag} must be {t.__name__}, got {val!r}") from None
+    out = _output_file(args.output, what)
     try:
         f = fn(**kwargs)
-        write_field(f, args.output)
-    except (ValueError, OSError) as e:
-        return _fail(f"flow solve {args.target}: {e}")
-    print(f"wrote {args.target} field ({len(f.points)} nodes, {len(f.cells)} triangles) to {args.output}")
+    except InputError:
+        raise
+    except ValueError as e:  # a geometry's own range check
+        raise _Refused(f"{what}: {e}") from None
+    try:
+        write_field(f, out)
+    except OSError as e:
+        raise _os_error(f"{what}: cannot write --output", e) from None
+    print(f"wrote {args.target} field ({len(f.points)} nodes, {len(f.cells)} triangles) to {out}")
     return 0
 
 
 def _cmd_plot(args):
     from openmm_fibre.io.plots import plot_run
 
-    p = Path(args.folder) / "observables.h5"
+    folder = Path(args.folder)
+    p = folder / "observables.h5"
     if not p.is_file():
-        return _fail(f"{args.folder}: no observables.h5 (is this a run folder?)")
+        raise _Refused(f"{folder}: no observables.h5 (is this a run folder?)")
     try:
-        for path in plot_run(args.folder):
+        for path in plot_run(folder):
             print(f"wrote {path}")
-    except (OSError, KeyError, ValueError) as e:
-        return _fail(f"{p}: cannot plot: {e}")
+    except OSError as e:
+        raise _Refused(f"{p}: cannot plot: {e}") from None
+    return 0
+
+
+def _cmd_schema(args):
+    import json
+
+    from openmm_fibre.scenario.models import scenario_schema
+
+    text = json.dumps(scenario_schema(), indent=2) + "\n"
+    if args.output is None:
+        sys.stdout.write(text)
+        return 0
+    out = _output_file(args.output, "schema")
+    try:
+        out.write_text(text)
+    except OSError as e:
+        raise _os_error("schema: cannot write --output", e) from None
+    print(f"wrote the scenario schema to {out} (first line of a scenario: #:schema {out})")
     return 0
 
 
 def _option_pairs(what, tokens):
     """(key, value text) for each ``--key value`` or ``--key=value`` in tokens (dashes in keys
-    read as underscores); a stray word or a missing value is a ValueError naming ``what``."""
+    read as underscores); a stray word or a missing value is refused naming ``what``."""
     it = iter(tokens)
     for tok in it:
         if not tok.startswith("--"):
-            raise ValueError(f"{what}: unexpected argument {tok!r} (options are --key value)")
+            raise _Refused(f"{what}: unexpected argument {tok!r} (options are --key value)")
         key = tok[2:].replace("-", "_")
         if "=" in key:
             key, val = key.split("=", 1)
         else:
             val = next(it, None)
             if val is None:
-                raise ValueError(f"{what}: option --{key.replace('_', '-')} needs a value")
+                raise _Refused(f"{what}: option --{key.replace('_', '-')} needs a value")
         yield key, val
 
 
@@ -145,11 +224,7 @@ def _parse_builder_options(name, tokens):
     from openmm_fibre.scenario import ScenarioError, builder_kwargs
 
     raw = {}
-    try:
-        pairs = list(_option_pairs(f"species {name}", tokens))
-    except ValueError as e:
-        raise ScenarioError(str(e)) from None
-    for key, val in pairs:
+    for key, val in _option_pairs(f"species {name}", tokens):
         try:
             raw[key] = tomllib.loads(f"v = {val}")["v"]
         except tomllib.TOMLDecodeError:
@@ -162,22 +237,91 @@ def _cmd_species(args, extra):
     from openmm_fibre.particles.primitive import write_primitive
 
     if args.name not in BUILDERS:
-        return _fail(f"unknown species {args.name!r} (builders: {', '.join(sorted(BUILDERS))})")
+        raise _Refused(f"unknown species {args.name!r} (builders: {', '.join(sorted(BUILDERS))})")
+    kwargs = _parse_builder_options(args.name, extra)
+    out = _output_file(args.output, f"species {args.name}")
+    sp = BUILDERS[args.name](**kwargs)
     try:
-        kwargs = _parse_builder_options(args.name, extra)
-        sp = BUILDERS[args.name](**kwargs)
-        write_primitive(sp, args.output)
-    except (ValueError, OSError) as e:
-        return _fail(str(e))
-    print(f"wrote {sp.n_subunits} subunits and {len(sp.bonds)} bonds of {args.name} to {args.output}")
+        write_primitive(sp, out)
+    except OSError as e:
+        raise _os_error(f"species {args.name}: cannot write --output", e) from None
+    print(f"wrote {sp.n_subunits} subunits and {len(sp.bonds)} bonds of {args.name} to {out}")
     return 0
 
 
+# -- help --------------------------------------------------------------------------------------
+def _first_line(fn) -> str:
+    import inspect
+
+    return (inspect.getdoc(fn) or "").split("\n")[0]
+
+
+def _options_help(fn) -> list[str]:
+    from openmm_fibre.scenario.models import param_docs
+
+    docs = param_docs(fn)
+    lines = []
+    for k, t, d in _keyword_options(fn):
+        name = "--" + k.replace("_", "-")
+        head = f"    {name} {t.__name__.upper()}" + ("" if d is None else f" (default {d!r})")
+        doc = docs.get(k, "")
+        lines.append(head)
+        if doc:
+            lines += textwrap.wrap(doc, 96, initial_indent=" " * 8, subsequent_indent=" " * 8)
+    return lines
+
+
+def _species_epilog() -> str:
+    from openmm_fibre.particles.builders import BUILDERS
+
+    lines = ["builders and their options (in a scenario's [[particles]] table the same keys, with underscores):"]
+    for name, fn in BUILDERS.items():
+        lines += ["", f"  {name}: {_first_line(fn)}", *_options_help(fn)]
+    lines += ["", "example:", "  openmm-fibre species square_rod --levels 20 --E 8000 --output rod.prim"]
+    return "\n".join(lines)
+
+
+def _flow_epilog() -> str:
+    from openmm_fibre.flows.stokes import GEOMETRIES
+
+    lines = ["geometries and their options (--option value; in a scenario: [flow] geometry = NAME with",
+             "the same names, underscores for dashes, in [flow.geometry_options]):"]
+    for name, fn in GEOMETRIES.items():
+        lines += ["", f"  {name}: {_first_line(fn)}", *_options_help(fn)]
+    lines += ["", "examples:", "  openmm-fibre flow solve couette --n-radial 24 --r-outer 3.717 --output couette.vtu",
+              "  openmm-fibre flow check couette.vtu"]
+    return "\n".join(lines)
+
+
+class _DetailedHelp(argparse.Action):
+    """``-h``: the subcommand's help with a long epilog made only when asked for (it reads every
+    builder's or geometry's signature and docstring, which costs imports)."""
+
+    def __init__(self, option_strings, dest, epilog=None, **kw):
+        self.make_epilog = epilog
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help="show this help and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.epilog = self.make_epilog()
+        parser.print_help()
+        parser.exit()
+
+
+# -- parser and main ---------------------------------------------------------------------------
 def build_parser():
-    ap = argparse.ArgumentParser(prog="openmm-fibre", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run a scenario (TOML) into an output folder")
-    r.add_argument("config", help="scenario file (.toml)")
+    raw = argparse.RawDescriptionHelpFormatter
+    ap = argparse.ArgumentParser(prog="openmm-fibre", description=DESCRIPTION, formatter_class=raw)
+    ap.add_argument("--version", action="version", version=f"openmm-fibre {__version__}")
+    ap.add_argument("-v", "--verbose", action="store_true", help="show the package's INFO messages on stderr")
+    verbose = argparse.ArgumentParser(add_help=False)
+    # SUPPRESS: a subcommand's own default must not overwrite a -v given before the command
+    verbose.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,
+                         help="show the package's INFO messages (automatic choices) on stderr")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", title="commands")
+    r = sub.add_parser("run", parents=[verbose], help="run a scenario (TOML) into an output folder",
+                       description="Run a scenario file into an output folder (topology.pdb, trajectory.dcd, "
+                                   "observables.h5, checkpoint.npz, scenario.toml).")
+    r.add_argument("config", help="scenario file (.toml); see systems/ and `openmm-fibre schema`")
     r.add_argument("--output", "-o", required=True, help="output folder")
     r.add_argument("--engine", choices=("openmm", "reference"), help="override the scenario's engine")
     r.add_argument("--platform", choices=("auto", "Reference", "CPU", "OpenCL", "CUDA"),
@@ -185,33 +329,68 @@ def build_parser():
     r.add_argument("--resume", action="store_true", help="continue from the folder's last checkpoint")
     r.add_argument("--overwrite", action="store_true", help="replace a run already in the folder")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
-    p = sub.add_parser("plot", help="plot a run folder's observables")
-    p.add_argument("folder")
-    s = sub.add_parser("species", help="write a builder's particle as a primitive-matrix file",
-                       description="Builder options are given as --key value (e.g. --levels 40 --E 8000).")
-    s.add_argument("name", help="builder name")
+    p = sub.add_parser("plot", parents=[verbose], help="plot a run folder's observables",
+                       description="Write orientation.png, orbit.png and orbit_constant.png into a run folder.")
+    p.add_argument("folder", help="a run's output folder")
+    s = sub.add_parser("species", parents=[verbose], add_help=False, formatter_class=raw,
+                       help="write a builder's particle as a primitive-matrix file",
+                       description="Write a built particle as a primitive-matrix file. Builder options are "
+                                   "given as --key value (values read as TOML: 40, 8000.0, true, straight).")
+    s.add_argument("-h", "--help", action=_DetailedHelp, epilog=_species_epilog)
+    s.add_argument("name", help="builder name (listed below)")
     s.add_argument("--output", "-o", required=True, help="primitive-matrix file to write")
-    f = sub.add_parser("flow", help="solve a 2D flow field (couette, channel, diverging, y4) or check a field file",
-                       description="flow solve GEOMETRY --output FIELD.vtu [--option value ...]; "
-                                   "flow check FIELD.vtu. Geometry options are the keyword arguments of the "
-                                   "functions in openmm_fibre.flows.stokes (e.g. --n-radial 24 --r-outer 3.717).")
+    f = sub.add_parser("flow", parents=[verbose], add_help=False, formatter_class=raw,
+                       help="solve a 2D flow field (couette, channel, diverging, y4) or check a field file",
+                       description="flow solve GEOMETRY --output FIELD.vtu [--option value ...]: solve a shipped "
+                                   "geometry and write the field;\nflow check FIELD.vtu: read a field file and "
+                                   "summarise it.")
+    f.add_argument("-h", "--help", action=_DetailedHelp, epilog=_flow_epilog)
     f.add_argument("action", choices=("solve", "check"))
     f.add_argument("target", help="geometry name (solve) or field file (check)")
     f.add_argument("--output", "-o", help="field file to write (.vtu)")
+    c = sub.add_parser("schema", parents=[verbose], help="write the JSON schema of scenario files",
+                       description="Write the JSON schema of the scenario format. Editors with a TOML language "
+                                   "server (VS Code's Even Better TOML, anything on taplo) then complete and check "
+                                   "scenario files: put `#:schema PATH` as a scenario's first line, or map "
+                                   "files to it in .taplo.toml (see the README).")
+    c.add_argument("--output", "-o", help="file to write (default: standard output)")
     return ap
 
 
+def _setup_logging(verbose: bool):
+    """Package INFO messages on stderr with -v; warnings always."""
+    global _handler
+    pkg = logging.getLogger("openmm_fibre")
+    if _handler is not None:
+        pkg.removeHandler(_handler)
+    _handler = logging.StreamHandler(sys.stderr)
+    _handler.setFormatter(logging.Formatter("openmm-fibre: %(levelname)s: %(message)s"))
+    _handler.setLevel(logging.INFO if verbose else logging.WARNING)
+    pkg.addHandler(_handler)
+    pkg.setLevel(logging.INFO if verbose else logging.WARNING)
+    pkg.propagate = False
+
+
 def main(argv=None):
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); return the exit code.
+
+    Refused input returns 2 after one ``openmm-fibre: error:`` line, a blown-up run 3; any other
+    exception propagates (a bug: its traceback is the useful report).
+    """
     ap = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     args, extra = ap.parse_known_args(argv)
-    if args.command == "species":
-        return _cmd_species(args, extra)
-    if args.command == "flow":
-        return _cmd_flow(args, extra)
-    if extra:
+    _setup_logging(getattr(args, "verbose", False))
+    if extra and args.command not in ("species", "flow"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
-    return {"run": _cmd_run, "plot": _cmd_plot}[args.command](args)
+    commands = {"run": _cmd_run, "plot": _cmd_plot, "schema": _cmd_schema,
+                "species": lambda a: _cmd_species(a, extra), "flow": lambda a: _cmd_flow(a, extra)}
+    try:
+        return commands[args.command](args)
+    except SimulationBlowUp as e:
+        return _fail(str(e), EXIT_BLOWUP)
+    except InputError as e:
+        return _fail(" ".join(str(e).split("\n")))
 
 
 if __name__ == "__main__":
