@@ -32,8 +32,6 @@ example:
 Bad input exits with code 2 and one line naming the problem, a run that blows up with code 3
 (frames written so far are kept); -v shows the choices made automatically."""
 
-log = logging.getLogger(__name__)
-_handler: logging.Handler | None = None
 
 
 class _Refused(InputError):
@@ -155,9 +153,7 @@ def _cmd_flow(args, extra):
     out = _output_file(args.output, what)
     try:
         f = fn(**kwargs)
-    except InputError:
-        raise
-    except ValueError as e:  # a geometry's own range check
+    except InputError as e:  # a geometry's own range check: name the command
         raise _Refused(f"{what}: {e}") from None
     try:
         write_field(f, out)
@@ -357,18 +353,16 @@ def build_parser():
     return ap
 
 
-def _setup_logging(verbose: bool):
-    """Package INFO messages on stderr with -v; warnings always."""
-    global _handler
+def _log_to_stderr(verbose: bool) -> logging.Handler:
+    """Show the package's messages on stderr for one command: INFO and up with -v, else warnings."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("openmm-fibre: %(levelname)s: %(message)s"))
+    handler.setLevel(logging.INFO if verbose else logging.WARNING)
     pkg = logging.getLogger("openmm_fibre")
-    if _handler is not None:
-        pkg.removeHandler(_handler)
-    _handler = logging.StreamHandler(sys.stderr)
-    _handler.setFormatter(logging.Formatter("openmm-fibre: %(levelname)s: %(message)s"))
-    _handler.setLevel(logging.INFO if verbose else logging.WARNING)
-    pkg.addHandler(_handler)
-    pkg.setLevel(logging.INFO if verbose else logging.WARNING)
-    pkg.propagate = False
+    pkg.addHandler(handler)
+    if verbose and pkg.getEffectiveLevel() > logging.INFO:
+        pkg.setLevel(logging.INFO)
+    return handler
 
 
 def main(argv=None):
@@ -380,17 +374,22 @@ def main(argv=None):
     ap = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     args, extra = ap.parse_known_args(argv)
-    _setup_logging(getattr(args, "verbose", False))
     if extra and args.command not in ("species", "flow"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
     commands = {"run": _cmd_run, "plot": _cmd_plot, "schema": _cmd_schema,
                 "species": lambda a: _cmd_species(a, extra), "flow": lambda a: _cmd_flow(a, extra)}
+    pkg = logging.getLogger("openmm_fibre")
+    level = pkg.level
+    handler = _log_to_stderr(getattr(args, "verbose", False))
     try:
         return commands[args.command](args)
     except SimulationBlowUp as e:
         return _fail(str(e), EXIT_BLOWUP)
     except InputError as e:
         return _fail(" ".join(str(e).split("\n")))
+    finally:  # main() may be called again in one process (tests, scripts): leave logging as found
+        pkg.removeHandler(handler)
+        pkg.setLevel(level)
 
 
 if __name__ == "__main__":

@@ -113,14 +113,14 @@ def build_particle(entry: ParticleTable, where: str, src: str, base: Path) -> Sp
             raise ScenarioError(f"{src}: {where} file: no such particle file: {p}")
         try:
             sp = read_primitive(p, radius=entry.radius, mass=entry.mass)
-        except (ValueError, OSError, UnicodeDecodeError) as e:
+        except (InputError, OSError, UnicodeDecodeError) as e:
             raise ScenarioError(f"{src}: {where} file: {e}") from None
         if entry.E is not None or entry.G is not None:
             sp = sp.with_moduli(E=entry.E, G=entry.G)
     else:
         try:
             sp = BUILDERS[entry.species](**keys)
-        except ValueError as e:
+        except InputError as e:  # the builder's own range checks; any other error is a bug and shows as one
             raise ScenarioError(f"{src}: {where}: {e}") from None
     if entry.orientation is not None:
         sp = sp.oriented(entry.orientation)
@@ -136,7 +136,7 @@ def _flow(model: ScenarioModel, src: str, base: Path):
     if ft.kind == "gradient":
         try:
             return flow_from_gradient(np.array(ft.tensor), ft.rate)
-        except ValueError as e:
+        except InputError as e:
             raise ScenarioError(f"{src}: [flow] tensor: {e}") from None
     return {"shear": SimpleShear, "planar_extension": PlanarExtension, "uniaxial_extension": UniaxialExtension}[
         ft.kind](ft.rate)
@@ -163,11 +163,11 @@ def _field_flow(ft, src: str, base: Path):
         log.info("solving the %s geometry with options %s", ft.geometry, ft.geometry_options or "(defaults)")
         try:
             fld = GEOMETRIES[ft.geometry](**(ft.geometry_options or {}))
-        except ValueError as e:
+        except InputError as e:
             raise ScenarioError(f"{src}: [flow.geometry_options]: {e}") from None
     try:
         return FieldFlow(fld, ft.scale, ft.velocity_scale, grid_spacing=ft.grid_spacing, margin=ft.margin)
-    except ValueError as e:
+    except InputError as e:
         raise ScenarioError(f"{src}: [flow]: {e}") from None
 
 
