@@ -228,7 +228,7 @@ def test_help_lists_builders_geometries_and_their_options(capsys):
         for key in inspect.signature(fn).parameters:
             assert "--" + key.replace("_", "-") in out, (name, key)
     out = _help(capsys, "--help")
-    assert "Usage: openmm-fibre" not in out and "example" in out
+    assert "How a person drives it" not in out and "example:" in out  # the old one-line leftover
     for command in ("run", "plot", "species", "flow", "schema"):
         assert f"    {command} " in out, command
     assert _help(capsys, "--version").strip() == f"openmm-fibre {__version__}"

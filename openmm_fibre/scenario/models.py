@@ -43,7 +43,7 @@ FLOW_KINDS = ("shear", "planar_extension", "uniaxial_extension", "gradient", "fi
 INTEGRATOR_KINDS = ("inertial", "overdamped")
 MAX_COUNT = 1e12  # steps per frame or frames per run: beyond this a number is surely a typo
 SCHEMA_ID = "https://openmm-fibre.invalid/scenario.schema.json"  # a name, not a place: the schema ships with the CLI
-_INTERACTION_DEFAULTS = Interactions()
+_D = Interactions()  # the interaction defaults, defined once in interactions.pairs
 
 
 def param_docs(fn) -> dict[str, str]:
@@ -225,7 +225,7 @@ class Table(BaseModel):
     than "unknown key").
     """
 
-    model_config = ConfigDict(extra="forbid", validate_default=False)
+    model_config = ConfigDict(extra="forbid")
     refused: ClassVar[dict[str, str]] = {}
 
     @classmethod
@@ -407,24 +407,23 @@ class CellTable(Table):
 class InteractionsTable(Table):
     """``[interactions]``: lubrication between subunits of different particles, and the Oseen wake."""
 
-    d: ClassVar[Interactions] = _INTERACTION_DEFAULTS
     lubrication: Boolean = Field(True, description="Lubrication squeeze force between near subunits.")
-    lubrication_cutoff: Positive = Field(d.cutoff, description="Gap below which lubrication acts, in radii.")
-    contact_gap: Positive = Field(d.contact_gap, description="Gap counted as a contact.")
+    lubrication_cutoff: Positive = Field(_D.cutoff, description="Gap below which lubrication acts, in radii.")
+    contact_gap: Positive = Field(_D.contact_gap, description="Gap counted as a contact.")
     contact_floor: Positive = Field(None, description="Smallest gap used in the force law "
-                                    f"(default min({d.contact_floor:g}, contact_gap)).")
-    overlap_tolerance: Positive = Field(d.overlap_tolerance, description="Overlap allowed before a run stops.")
-    lubrication_form: Literal[FORMS] = Field(d.form, description="Force law.")
+                                    f"(default min({_D.contact_floor:g}, contact_gap)).")
+    overlap_tolerance: Positive = Field(_D.overlap_tolerance, description="Overlap allowed before a run stops.")
+    lubrication_form: Literal[FORMS] = Field(_D.form, description="Force law.")
     solver_tolerance: Annotated[float, Strict(), Field(gt=0, le=1e-3, allow_inf_nan=False)] = Field(
-        d.tolerance, description="Relative tolerance of the implicit lubrication solve.")
-    solver_max_iterations: Annotated[int, Strict(), Field(ge=1)] = Field(d.max_iterations)
-    solver_method: Literal[SOLVERS] = Field(d.solver)
-    resolve_cutoff: Boolean = Field(d.resolve_cutoff, description="Split steps at lubrication-cutoff crossings.")
+        _D.tolerance, description="Relative tolerance of the implicit lubrication solve.")
+    solver_max_iterations: Annotated[int, Strict(), Field(ge=1)] = Field(_D.max_iterations)
+    solver_method: Literal[SOLVERS] = Field(_D.solver)
+    resolve_cutoff: Boolean = Field(_D.resolve_cutoff, description="Split steps at lubrication-cutoff crossings.")
     wake: Boolean = Field(False, description="Oseen wake of the other subunits' forces (overdamped only).")
-    wake_sign: Literal[WAKE_SIGNS] = Field(d.wake_sign)
-    wake_layers: Annotated[int, Strict(), Field(ge=0, le=10)] = Field(d.wake_layers,
+    wake_sign: Literal[WAKE_SIGNS] = Field(_D.wake_sign)
+    wake_layers: Annotated[int, Strict(), Field(ge=0, le=10)] = Field(_D.wake_layers,
                                                                      description="Periodic image layers.")
-    wake_same_particle: Boolean = Field(d.wake_same_particle)
+    wake_same_particle: Boolean = Field(_D.wake_same_particle)
     wake_window: Positive = Field(None, description="Window of influence in radii (default: unbounded).")
 
     @model_validator(mode="after")
