@@ -192,7 +192,7 @@ def _cmd_schema(args):
         out.write_text(text)
     except OSError as e:
         raise _os_error("schema: cannot write --output", e) from None
-    print(f"wrote the scenario schema to {out} (first line of a scenario: #:schema {out})")
+    print(f"wrote the scenario schema to {out} (the README says how to point an editor at it)")
     return 0
 
 
