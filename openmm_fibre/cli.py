@@ -178,6 +178,13 @@ def _cmd_plot(args):
     return 0
 
 
+def _cmd_capabilities(args):
+    from openmm_fibre.capabilities import markdown_table
+
+    print(markdown_table())
+    return 0
+
+
 def _cmd_schema(args):
     import json
 
@@ -350,6 +357,10 @@ def build_parser():
                                    "scenario files: put `#:schema PATH` as a scenario's first line, or map "
                                    "files to it in .taplo.toml (see the README).")
     c.add_argument("--output", "-o", help="file to write (default: standard output)")
+    sub.add_parser("capabilities", parents=[verbose], help="print what runs with what (the capability table)",
+                   description="Print the combinations of engine, platform, scheme, flow, cell and interactions "
+                               "that are not offered, with the reason and the scenario key to change "
+                               "(openmm_fibre/capabilities.py; the README shows the same table).")
     return ap
 
 
@@ -376,7 +387,7 @@ def main(argv=None):
     args, extra = ap.parse_known_args(argv)
     if extra and args.command not in ("species", "flow"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
-    commands = {"run": _cmd_run, "plot": _cmd_plot, "schema": _cmd_schema,
+    commands = {"run": _cmd_run, "plot": _cmd_plot, "schema": _cmd_schema, "capabilities": _cmd_capabilities,
                 "species": lambda a: _cmd_species(a, extra), "flow": lambda a: _cmd_flow(a, extra)}
     pkg = logging.getLogger("openmm_fibre")
     level = pkg.level

@@ -148,3 +148,22 @@ def test_combination_of_reads_the_objects():
 def test_the_readme_shows_the_table():
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     assert markdown_table() in readme
+
+
+def test_the_command_prints_the_table(capsys):
+    from openmm_fibre.cli import main
+
+    assert main(["capabilities"]) == 0
+    assert capsys.readouterr().out.strip() == markdown_table()
+
+
+def test_a_scenario_is_refused_through_the_table_with_its_file_and_key():
+    from openmm_fibre.scenario import ScenarioError, parse_scenario
+
+    text = ('[fluid]\nviscosity = 1.0\n[flow]\nkind = "shear"\nrate = 1.0\n[integrator]\nkind = "inertial"\n'
+            'scheme = "trapezoidal"\nsubunit_mass = 0.1\ndt = 1e-4\nstrain = 1.0\n[output]\ninterval = 0.1\n'
+            '[interactions]\nlubrication = true\n[[particles]]\nspecies = "chain"\nn = 2\n')
+    rule = refusals(Combination(scheme="trapezoidal", lubrication=True))[0]
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(text, source="s.toml")
+    assert str(e.value) == f"s.toml: {rule.message()}"

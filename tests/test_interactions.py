@@ -315,7 +315,7 @@ def test_the_wake_with_inertia_is_refused():
 
 
 def test_a_periodic_cell_needs_shear():
-    with pytest.raises(ScenarioError, match="needs \\[flow\\] kind = \"shear\""):
+    with pytest.raises(ScenarioError, match=r"\[cell\]: a periodic cell needs simple shear .*capability 'cell-needs-shear'"):
         parse_scenario(BASE.format(kind="planar_extension") + '[cell]\nsize = [20, 20, 20]\n[[particles]]\n'
                        'species = "chain"\nn = 2')
 

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from openmm_fibre.errors import InputError, ScenarioError
+from openmm_fibre import capabilities
+from openmm_fibre.errors import CapabilityError, InputError, ScenarioError
 from openmm_fibre.flows.linear import LinearFlow, PlanarExtension, SimpleShear, UniaxialExtension, flow_from_gradient
 from openmm_fibre.particles.species import Species
 from openmm_fibre.scenario.models import BUILDER_MODELS, ParticleTable, ScenarioModel, first_error, validate_data
@@ -237,13 +238,14 @@ def build_scenario(model: ScenarioModel, text: str = "", source: str = "<string>
     if model.suspension is not None:
         particles += _suspension(model.suspension, src, base, cell, subunit_mass)
 
-    # Scheme x interactions combinations (to move into the capability table).
-    if interactions is not None and interactions.wake and scheme in ("exponential", "trapezoidal"):
-        raise ScenarioError(f'{src}: [interactions] wake: the Oseen wake needs [integrator] kind = "overdamped" '
-                            "(with inertia its lagged iteration diverges)")
-    if interactions is not None and interactions.lubrication and scheme == "trapezoidal":
-        raise ScenarioError(f'{src}: [integrator] scheme: lubrication needs scheme "exponential" (inertial) or '
-                            '"euler"/"heun" (overdamped); the explicit trapezoidal scheme is unstable near contact')
+    # What may run with what: the one capability table (the run checks again with the engine and
+    # platform the command line chooses).
+    try:
+        capabilities.check(capabilities.combination_of(engine=model.engine.name, scheme=scheme, flow=flow,
+                                                       interactions=interactions, cell=cell,
+                                                       platform=model.engine.platform))
+    except CapabilityError as e:
+        raise ScenarioError(f"{src}: {e}") from None
     if interactions is not None and cell is not None:
         from openmm_fibre.flows.cell import CellError
 

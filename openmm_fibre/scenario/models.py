@@ -593,9 +593,6 @@ class ScenarioModel(Table):
                               where="[flow] schedule")
         if any(b[0] <= a[0] for a, b in zip(schedule, schedule[1:])):
             raise _refuse("entries must be in strictly increasing strain", where="[flow] schedule")
-        if self.cell is not None and flow.kind != "shear":
-            raise _refuse(f'a periodic cell needs [flow] kind = "shear" (Lees-Edwards boundaries); kind = '
-                          f'"{flow.kind}" in a periodic cell is not supported', where="[cell] size")
         if not self.particles and self.suspension is None:
             raise _refuse("at least one particle (or a [suspension]) is required", where="[[particles]]")
         for k, p in enumerate(self.particles):
