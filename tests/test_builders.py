@@ -77,7 +77,8 @@ def n_components(sp):
 def test_registry_signatures_are_keyword_only_typed_and_defaulted():
     for name, fn in BUILDERS.items():
         params = inspect.signature(fn).parameters
-        for key in ("E", "G", "mass", "radius"):
+        # A sphere has no bonds, hence no moduli.
+        for key in ("mass", "radius") if name == "sphere" else ("E", "G", "mass", "radius"):
             assert key in params, (name, key)
         for p in params.values():
             assert p.kind is inspect.Parameter.KEYWORD_ONLY, (name, p.name)

@@ -124,7 +124,7 @@ def test_repeated_partner_is_a_doubled_bond():
 
 
 def test_overlap_depends_on_radius():
-    text = "\n".join([row(1, (0, 0, 0)), row(2, (2.5, 0, 0))])
+    text = "\n".join([row(1, (0, 0, 0), [(2, 1, 1)]), row(2, (2.5, 0, 0))])
     assert parse_primitive(text, radius=1.0).n_subunits == 2
     with pytest.raises(PrimitiveFileError, match="overlap"):
         parse_primitive(text, radius=1.3)

@@ -37,6 +37,12 @@ class FrameObservables:
     The orbit constant (eq. 2.4) uses each particle's free-draining effective aspect ratio
     (:attr:`Species.effective_aspect_ratio`), the ratio at which a rigid copy follows Jeffery's
     equation exactly. The tracer is each particle's subunit 0 (the thesis's subunit "#1").
+    A sphere (one subunit) has no orientation: its orientation and orbit constant are NaN, and
+    the orientation tensors a2, a4 average over the other particles (NaN if there are none).
+
+    ``bond_strain_max`` measures every listed bond, |r - d| / d. Bonds of zero stiffness do
+    not exist here: a :class:`~openmm_fibre.particles.species.Species` refuses them, so a bond
+    that stretches is always a bond that holds.
     """
 
     def __init__(self, particles, layout, viscosity):
@@ -44,10 +50,9 @@ class FrameObservables:
         self.offsets = layout.offsets
         self.viscosity = float(viscosity)
         self.aspect = np.array([p.effective_aspect_ratio for p in self.particles])
-        # Bonds of zero stiffness carry no force and may stretch freely: not checked.
-        b = layout.bonds[layout.k_bond > 0]
+        b = layout.bonds
         self.bi, self.bj = (b[:, 0], b[:, 1]) if len(b) else (np.zeros(0, int),) * 2
-        self.r0 = layout.rest_lengths[layout.k_bond > 0]
+        self.r0 = layout.rest_lengths
         self.bond_particle = layout.particle_of[self.bi] if len(b) else np.zeros(0, int)
         self.mass = layout.mass
         self.radius = layout.radius

@@ -35,12 +35,15 @@ def orientation_vector(x, kind="axis", ref=(0, -1)) -> np.ndarray:
     """Orientation unit vector of one particle from its subunit positions ``x`` (n, 3).
 
     ``kind`` is "axis" (principal, longest axis of the gyration tensor: rods), "normal"
-    (shortest axis: plates) or "end_to_end" (from subunit ref[0] to ref[1]: chains). The sign
+    (shortest axis: plates), "end_to_end" (from subunit ref[0] to ref[1]: chains) or "none" (a
+    sphere: the orientation is undefined and returned as NaN, without a warning). The sign
     is body-fixed: "axis" points from ref[0] towards ref[1]; "normal" along
     (x[ref[1]] - x[ref[0]]) x (x[ref[2]] - x[ref[0]]). Where the gyration tensor has no distinct
     principal axis (a cube-like body) that reference vector itself is returned.
     """
     x = np.asarray(x, float)
+    if kind == "none":
+        return np.full(3, np.nan)
     if kind == "end_to_end":
         v = x[ref[1]] - x[ref[0]]
         return v / np.linalg.norm(v)
@@ -445,7 +448,9 @@ def orientation_tensors(orientations):
     ----------
     orientations : array_like, shape (frames, particles, 3) or (particles, 3)
         Orientation vectors p of each particle at each frame; they are normalised first, so
-        only their directions count. Without a frame axis the result has none either.
+        only their directions count. Without a frame axis the result has none either. A vector
+        that is NaN throughout is a particle without an orientation (a sphere): the averages
+        are over the other particles, and NaN where no particle has an orientation.
 
     Returns
     -------
@@ -459,24 +464,28 @@ def orientation_tensors(orientations):
     Raises
     ------
     ValueError
-        For a bad shape, no particles, or a zero or non-finite vector (which has no direction).
+        For a bad shape, no particles, or a zero, infinite or partly NaN vector (which has no
+        direction).
     """
     p = np.asarray(orientations, float)
     if p.ndim not in (2, 3) or p.shape[-1] != 3 or p.shape[-2] == 0:
         raise ParameterError("orientations must have shape (frames, particles, 3) or (particles, 3) "
                          f"with at least one particle, got {p.shape}")
+    undefined = np.all(np.isnan(p), axis=-1)
     norm = np.linalg.norm(p, axis=-1, keepdims=True)
-    bad = ~(np.isfinite(norm[..., 0]) & (norm[..., 0] > 0))
+    bad = ~(np.isfinite(norm[..., 0]) & (norm[..., 0] > 0)) & ~undefined
     if bad.any():
         where = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ParameterError(f"orientation vector at index {where} is {p[where].tolist()}: "
                          "a zero or non-finite vector has no direction")
-    p = p / norm
-    n = p.shape[-2]
+    p = np.where(undefined[..., None], 0.0, p / np.where(undefined[..., None], 1.0, norm))
+    n = np.sum(~undefined, axis=-1).astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = np.where(n > 0, 1.0 / np.maximum(n, 1), np.nan)
     pp = p[..., :, None] * p[..., None, :]
-    a2 = pp.sum(axis=-3) / n
+    a2 = pp.sum(axis=-3) * inv[..., None, None]
     flat = pp.reshape(pp.shape[:-2] + (9,))
-    a4 = (np.swapaxes(flat, -1, -2) @ flat / n).reshape(pp.shape[:-3] + (3, 3, 3, 3))
+    a4 = (np.swapaxes(flat, -1, -2) @ flat).reshape(pp.shape[:-3] + (3, 3, 3, 3)) * inv[..., None, None, None, None]
     return a2, a4
 
 

@@ -11,7 +11,14 @@ limit is the smallest over particles; identical particles are computed once.
 
 from __future__ import annotations
 
+import hashlib
+import logging
+import sys
+import time
+
 import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from openmm_fibre.errors import ParameterError, TimeStepError
@@ -23,48 +30,242 @@ __all__ = ["max_stiffness_eigenvalue", "scheme_limit", "stable_time_step", "Time
            "exact_wake_factor", "oseen_coupling_range"]
 
 
-def _hessian_vector_product(species: Species):
-    """(n, hv): n = 3 N and hv(v), the Hessian of the bond + bending energy at the species'
-    geometry times v, by central differences of the analytic forces; None if nothing is stiff."""
-    k_bond = extension_stiffness(species.radius, species.E)
+# Particles larger than this are refused: the check (and the run) would not finish in reasonable
+# time or memory. Measured on 2 shared cores: the stiffness check takes about 3 s at 40,000 subunits
+# (square_rod of 10,000 levels) and grows linearly; a run steps such a particle at ~0.1 s a step.
+MAX_CHECK_SUBUNITS = 100_000
+# Progress is reported (stderr by default) for particles at least this large.
+PROGRESS_SUBUNITS = 5_000
+# The dense eigensolver is exact and fast below this many degrees of freedom.
+DENSE_MAX_DOF = 1500
+# Relative accuracy of the Lanczos estimate of lambda_max (well inside the 2 % margin SAFETY).
+LANCZOS_RTOL = 1e-5
+
+_LOG = logging.getLogger(__name__)
+
+
+def _stderr_progress(message):
+    print(f"openmm-fibre: {message}", file=sys.stderr, flush=True)
+
+
+def _report(progress, message):
+    _LOG.info(message)
+    if progress:
+        progress(message)
+
+
+def _check_size(species, k=None):
+    n = species.n_subunits
+    if n > MAX_CHECK_SUBUNITS:
+        which = f"particle {k} ({species.name})" if k is not None else f"particle {species.name!r}"
+        raise ParameterError(f"{which} has {n} subunits, more than the {MAX_CHECK_SUBUNITS} the stability check "
+                             "and the engines can handle in reasonable time and memory; use a smaller particle")
+
+
+def _block_entries(rows, cols, blocks, n):
+    """A sparse (3n x 3n) matrix from 3x3 blocks at block positions (rows, cols), summed."""
+    a = np.arange(3)
+    r = 3 * np.asarray(rows)[:, None, None] + a[None, :, None] + 0 * a[None, None, :]
+    c = 3 * np.asarray(cols)[:, None, None] + a[None, None, :] + 0 * a[None, :, None]
+    return sp.csr_matrix((np.asarray(blocks).ravel(), (r.ravel(), c.ravel())), shape=(3 * n, 3 * n))
+
+
+def _bond_hessian(x, bonds, rest, k):
+    """Exact Hessian of sum_b k_b (r_b - d_b)^2 / 2: per bond K = k [u u + (1 - d / r)(I - u u)]
+    on the diagonal blocks of both ends and -K off the diagonal."""
+    n = len(x)
+    d = x[bonds[:, 1]] - x[bonds[:, 0]]
+    r = np.linalg.norm(d, axis=1)
+    u = d / r[:, None]
+    uu = u[:, :, None] * u[:, None, :]
+    K = k[:, None, None] * (uu + (1.0 - rest / r)[:, None, None] * (np.eye(3) - uu))
+    i, j = bonds[:, 0], bonds[:, 1]
+    return _block_entries(np.r_[i, j, i, j], np.r_[i, j, j, i], np.concatenate([K, K, -K, -K]), n)
+
+
+def _greedy_colouring(S):
+    """Colours of the nodes of the symmetric pattern S such that no two nodes of one colour share
+    a neighbour in S (S includes the diagonal): a colouring of S^2, greedy in index order."""
+    S2 = (S @ S).tocsr()
+    n = S2.shape[0]
+    colour = np.full(n, -1)
+    for i in range(n):
+        used = set(colour[S2.indices[S2.indptr[i]:S2.indptr[i + 1]]].tolist())
+        c = 0
+        while c in used:
+            c += 1
+        colour[i] = c
+    return colour
+
+
+def _bending_hessian(species, x):
+    """Hessian of the bending energy by central differences of its analytic forces, all columns
+    of one colour at once (no two subunits of a colour share a bending joint's neighbourhood)."""
+    n = len(x)
     k_angle = bending_stiffness(species.radius, species.bending_E)
-    if not (np.any(k_bond > 0) or np.any(k_angle > 0)):
-        return None
-    ff = _ForceField(species.n_subunits, species.bonds, species.rest_lengths, k_bond,
-                     species.angles, species.rest_angles, k_angle)
-    x0 = np.array(species.positions, float)
-    # Finite-difference step on the scale of the shortest bond, so small particles work too.
-    scale = float(np.min(species.rest_lengths)) if len(species.rest_lengths) else float(np.ptp(x0)) or 1.0
-    h = 1e-6 * scale
-
-    def hess_vec(v):
-        dv = v.reshape(-1, 3) * h
-        return (-(ff.forces(x0 + dv) - ff.forces(x0 - dv)) / (2 * h)).reshape(-1)
-
-    return 3 * len(x0), hess_vec
-
-
-def _hessian(species: Species) -> np.ndarray:
-    """The Hessian of the bond + bending energy at the species' geometry (dense, symmetrised)."""
-    hv = _hessian_vector_product(species)
-    if hv is None:
-        return np.zeros((3 * species.n_subunits,) * 2)
-    n, hess_vec = hv
-    H = np.column_stack([hess_vec(e) for e in np.eye(n)])
+    keep = k_angle > 0
+    ang = species.angles[keep]
+    ff = _ForceField(n, np.zeros((0, 2), int), np.zeros(0), np.zeros(0), ang, species.rest_angles[keep], k_angle[keep])
+    pairs = np.concatenate([np.column_stack([ang[:, p], ang[:, q]]) for p in range(3) for q in range(3)])
+    S = sp.csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    S.data[:] = 1.0
+    S = S.tocoo()
+    si, sj = S.row, S.col
+    colour = _greedy_colouring(S.tocsr())
+    lengths = np.linalg.norm(x[ang[:, 0]] - x[ang[:, 1]], axis=1)
+    h = 1e-6 * float(lengths.min())
+    rows, cols, vals = [], [], []
+    for c in range(colour.max() + 1):
+        nodes = np.flatnonzero(colour == c)
+        mask = colour[sj] == c
+        for dim in range(3):
+            dx = np.zeros_like(x)
+            dx[nodes, dim] = h
+            col = -(ff.forces(x + dx) - ff.forces(x - dx)) / (2 * h)
+            for a in range(3):
+                rows.append(3 * si[mask] + a)
+                cols.append(3 * sj[mask] + dim)
+                vals.append(col[si[mask], a])
+    H = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * n, 3 * n))
     return 0.5 * (H + H.T)
 
 
-def max_stiffness_eigenvalue(species: Species) -> float:
-    """Largest eigenvalue of the Hessian of the bond + bending energy at the species' geometry."""
-    hv = _hessian_vector_product(species)
-    if hv is None:
-        return 0.0
-    n, hess_vec = hv
-    if n <= 600:
-        return float(np.linalg.eigvalsh(_hessian(species))[-1])
-    op = spla.LinearOperator((n, n), matvec=hess_vec, dtype=float)
-    vals = spla.eigsh(op, k=1, which="LA", tol=1e-8, return_eigenvectors=False, v0=np.ones(n))
-    return float(vals[0])
+def stiffness_hessian(species: Species):
+    """The Hessian of the bond + bending energy at the species' geometry, sparse (3n x 3n, CSR).
+
+    Bonds exactly (closed form); bending joints by central differences of their analytic forces,
+    several subunits at once (a distance-2 colouring of the joints' graph), so the cost grows
+    linearly with the particle instead of with its square.
+    """
+    x = np.array(species.positions, float)
+    x = x - x.mean(axis=0)  # small coordinates: less round-off in the differences
+    n = len(x)
+    H = sp.csr_matrix((3 * n, 3 * n))
+    k_bond = extension_stiffness(species.radius, species.E)
+    if len(species.bonds):
+        H = H + _bond_hessian(x, species.bonds, species.rest_lengths, k_bond)
+    if len(species.angles) and np.any(species.bending_E > 0):
+        H = H + _bending_hessian(species, x)
+    return H.tocsr()
+
+
+def _hessian(species: Species) -> np.ndarray:
+    """The stiffness Hessian as a dense array (small particles: the wake's exact analysis)."""
+    return stiffness_hessian(species).toarray()
+
+
+def _lanczos_max(H, rtol=LANCZOS_RTOL, max_iter=5000):
+    """Largest eigenvalue of the symmetric H by the Lanczos recursion (no reorthogonalisation: the
+    extreme Ritz value converges all the same). The Ritz value rises towards lambda_max; where the
+    top of the spectrum is a dense band (long periodic frames) it converges as 1 / k^2, so the
+    remaining error is about k (theta_k - theta_{k-10}) / 20; twice that is added, so that the
+    estimate tends to err on the high side (a smaller time step). It stops when that correction
+    is below ``rtol`` theta."""
+    n = H.shape[0]
+    q = np.random.default_rng(12345).normal(size=n)
+    q /= np.linalg.norm(q)
+    q_prev = np.zeros(n)
+    alpha, beta = [], []
+    b = 0.0
+    theta_old, theta = None, 0.0
+    for k in range(1, max_iter + 1):
+        w = H @ q - b * q_prev
+        a = float(q @ w)
+        w -= a * q
+        alpha.append(a)
+        b = float(np.linalg.norm(w))
+        if k % 10 == 0 or b <= 1e-14 * abs(a) or k == max_iter:
+            vals, vecs = sla.eigh_tridiagonal(np.array(alpha), np.array(beta), select="i", select_range=(k - 1, k - 1))
+            theta = float(vals[0])
+            residual = abs(b * vecs[-1, 0])
+            if residual <= 1e-12 * abs(theta) or b <= 1e-14 * abs(a):
+                return theta
+            if theta_old is not None:
+                rest = k * max(theta - theta_old, 0.0) / 10.0
+                if rest <= rtol * abs(theta) or k == max_iter:
+                    return theta + min(rest, residual)
+            theta_old = theta
+        beta.append(b)
+        q_prev, q = q, w / b
+    return theta
+
+
+class _ShapeCache:
+    """Values that depend on a particle's shape and bonds but not on where it is or how it is
+    turned (or mirrored): the stiffness spectrum, the wake's stability factor.
+
+    Entries are keyed by the topology, moduli, rest values and radius (a hash); within a key the
+    subunit positions are compared after the best orthogonal superposition (Procrustes), so a moved,
+    rotated or mirrored copy of a species finds its value in O(n). Name and mass are not part of
+    the key: the stiffness does not depend on them.
+    """
+
+    def __init__(self):
+        self._entries = {}
+
+    @staticmethod
+    def _key(species, extra):
+        h = hashlib.sha1()
+        for a in (species.bonds, species.E, species.rest_lengths, species.angles, species.bending_E,
+                  species.rest_angles):
+            h.update(np.ascontiguousarray(a).tobytes())
+            h.update(b"|")
+        return (species.n_subunits, float(species.radius), h.hexdigest()) + tuple(extra)
+
+    @staticmethod
+    def _centred(species):
+        x = np.asarray(species.positions, float)
+        return x - x.mean(axis=0)
+
+    def get(self, species, extra=()):
+        x = self._centred(species)
+        scale = max(1.0, float(np.abs(x).max()))
+        for ref, value in self._entries.get(self._key(species, extra), []):
+            u, _, vt = np.linalg.svd(ref.T @ x)
+            if np.abs(ref @ (u @ vt) - x).max() <= 1e-9 * scale:
+                return value
+        return None
+
+    def put(self, species, value, extra=()):
+        self._entries.setdefault(self._key(species, extra), []).append((self._centred(species), value))
+        return value
+
+    def clear(self):
+        self._entries.clear()
+
+
+_SHAPES = _ShapeCache()
+
+
+def max_stiffness_eigenvalue(species: Species, progress=None) -> float:
+    """Largest eigenvalue of the Hessian of the bond + bending energy at the species' geometry.
+
+    Computed once per shape (:class:`_ShapeCache`: copies that differ only in position,
+    orientation, name or mass share it). The sparse Hessian (:func:`stiffness_hessian`) goes to a
+    dense eigensolver up to :data:`DENSE_MAX_DOF` degrees of freedom, else to the Lanczos recursion
+    for the largest eigenvalue alone (relative accuracy about :data:`LANCZOS_RTOL`).
+    ``progress``: a callable taking one line of text, told when a large particle starts and ends.
+    """
+    cached = _SHAPES.get(species, ("lambda_max",))
+    if cached is not None:
+        return cached
+    _check_size(species)
+    n = 3 * species.n_subunits
+    big = species.n_subunits >= PROGRESS_SUBUNITS
+    t0 = time.perf_counter()
+    if big:
+        _report(progress, f"stability check: stiffness of {species.name} ({species.n_subunits} subunits)...")
+    H = stiffness_hessian(species)
+    if H.nnz == 0:
+        lam = 0.0
+    elif n <= DENSE_MAX_DOF:
+        lam = float(np.linalg.eigvalsh(H.toarray())[-1])
+    else:
+        lam = _lanczos_max(H)
+    if big:
+        _report(progress, f"stability check: largest stiffness eigenvalue of {species.name} {lam:.6g} "
+                          f"({time.perf_counter() - t0:.1f} s)")
+    return _SHAPES.put(species, lam, ("lambda_max",))
 
 
 def _amplification(scheme, dt, lam, zeta, m):
@@ -128,20 +329,27 @@ def scheme_limit(scheme, lam_max, zeta, m=1.0) -> float:
 SAFETY = 0.98
 
 
-def stable_time_step(particles, viscosity, scheme, rate=1.0) -> tuple[float, int]:
+def stable_time_step(particles, viscosity, scheme, rate=1.0, progress=_stderr_progress) -> tuple[float, int]:
     """The largest stable strain step for these particles at this flow rate (with a 2 % margin
-    below the linear limit), and the index of the limiting particle."""
-    cache = {}
+    below the linear limit), and the index of the limiting particle.
+
+    The stiffness lambda_max depends only on a particle's shape, bonds, moduli and radius, and is
+    computed once for all copies of a shape (:func:`max_stiffness_eigenvalue`); the scheme's limit
+    then uses each particle's own drag and mass. ``progress``: a callable taking one line of text
+    (default: stderr), told about particles of :data:`PROGRESS_SUBUNITS` subunits or more; None
+    for silence.
+    """
+    limits = {}
     best, which = np.inf, -1
     for k, p in enumerate(particles):
-        # Rotated or moved copies of one species share their limit.
-        key = (p.name, p.n_subunits, float(np.sum(p.E)), float(np.sum(p.rest_lengths)),
-               float(np.sum(p.bending_E)), p.radius, p.mass)
-        if key not in cache:
-            zeta = float(stokes_drag(viscosity, p.radius))
-            cache[key] = SAFETY * scheme_limit(scheme, max_stiffness_eigenvalue(p), zeta, p.mass) * abs(rate)
-        if cache[key] < best:
-            best, which = cache[key], k
+        _check_size(p, k)
+        lam = max_stiffness_eigenvalue(p, progress)
+        zeta = float(stokes_drag(viscosity, p.radius))
+        key = (lam, zeta, float(p.mass))
+        if key not in limits:
+            limits[key] = SAFETY * scheme_limit(scheme, lam, zeta, p.mass) * abs(rate)
+        if limits[key] < best:
+            best, which = limits[key], k
     return best, which
 
 
@@ -209,9 +417,10 @@ def exact_wake_factor(species: Species, sign: str = "physical", scheme: str = "o
     matrix just below and above it; otherwise (Heun, or when the check fails) bisection. 0 if some
     mode grows at every step (a negative wake mobility: the thesis's sign, or touching subunits,
     where the bare Oseen tensor has eigenvalues of zeta Omega below -1)."""
-    key = _species_key(species) + (sign, scheme, float(window))
-    if key in _WAKE_CACHE:
-        return _WAKE_CACHE[key]
+    extra = ("wake", sign, scheme, float(window))
+    cached = _SHAPES.get(species, extra)
+    if cached is not None:
+        return cached
     K = _hessian(species)
     lam = float(np.linalg.eigvalsh(K)[-1])
     if lam <= 0:
@@ -241,21 +450,7 @@ def exact_wake_factor(species: Species, sign: str = "physical", scheme: str = "o
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if stable(mid) else (lo, mid)
         result = lo / free
-    _WAKE_CACHE[key] = result
-    return result
-
-
-_WAKE_CACHE: dict = {}
-
-
-def _species_key(species: Species) -> tuple:
-    """The same for moved and rotated copies (the wake's stability does not change under rigid
-    motions): topology, moduli, radius and the subunits' distances."""
-    x = np.asarray(species.positions, float)
-    d = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1))
-    return (np.round(d, 9).tobytes(), np.asarray(species.bonds).tobytes(),
-            np.asarray(species.E, float).tobytes(), np.asarray(species.angles).tobytes(),
-            np.asarray(species.bending_E, float).tobytes(), float(species.radius))
+    return _SHAPES.put(species, result, extra)
 
 
 def wake_factor(species: Species, sign: str, scheme: str = "overdamped", window: float = np.inf) -> float:

@@ -45,6 +45,7 @@ __all__ = [
     "big_ball",
     "pompom",
     "chain",
+    "sphere",
     "equal_area_aspect_ratio",
 ]
 
@@ -94,7 +95,8 @@ def _real(builder, name, value, lo=None, lo_open=True, hi=None, hi_open=True):
 
 def _common(builder, E, G, mass, radius):
     return (
-        _real(builder, "E", E, 0.0, lo_open=False),
+        # E = 0 would be a bond that holds nothing (Species refuses it): > 0.
+        _real(builder, "E", E, 0.0),
         _real(builder, "G", G, 0.0, lo_open=False),
         _real(builder, "mass", mass, 0.0),
         _real(builder, "radius", radius, 0.0),
@@ -611,7 +613,7 @@ def pompom(*, core: int = 3, arms: int = 8, arm_length: int = 8, spacing: float 
     arm_length = _int(b, "arm_length", arm_length, 1)
     spacing = _real(b, "spacing", spacing, 0.0)
     E, G, mass, radius = _common(b, E, G, mass, radius)
-    arm_E = _real(b, "arm_E", arm_E, 0.0, lo_open=False)
+    arm_E = _real(b, "arm_E", arm_E, 0.0)
     i = (np.arange(core) - (core - 1) / 2.0) * spacing
     pos_core = np.stack(np.meshgrid(i, i, i, indexing="ij"), axis=-1).reshape(-1, 3)
     bonds = [tuple(p) for p in _lattice_bonds(pos_core, spacing)]
@@ -802,6 +804,36 @@ def chain(*, n: int = 16, spacing: float = 2.0, shape: str = "straight", amplitu
                    angles=angles, bending_E=bE, extra=extra)
 
 
+# ---------------------------------------------------------------------------- spheres
+def sphere(*, mass: float = 1.0, radius: float = 1.0) -> Species:
+    """A single sphere: a particle of one subunit, centred at the origin.
+
+    A rigid sphere in Stokes flow translates with the local fluid velocity and spins with its
+    vorticity (Jeffery's equation with aspect ratio 1): with the subunit's point drag it is a
+    tracer of the flow, and with lubrication it squeezes against its neighbours (thesis 5.2.3,
+    eq. 5.5). It has no bonds and no orientation (``orientation_kind`` "none": its orientation
+    and orbit constant are reported as NaN).
+
+    Parameters
+    ----------
+    mass : float
+        Subunit mass m (> 0; the inertial schemes only).
+    radius : float
+        Sphere radius a (> 0), in the unit of length (1: the subunit radius).
+
+    Returns
+    -------
+    Species
+        One subunit at the origin, ``aspect_ratio`` 1.
+    """
+    args = dict(locals())
+    b = "sphere"
+    mass = _real(b, "mass", mass, 0.0)
+    radius = _real(b, "radius", radius, 0.0)
+    return _finish(b, args, np.zeros((1, 3)), np.zeros((0, 2), np.int64), 1.0, 0.0, radius=radius, mass=mass,
+                   kind="none", ref=(), aspect_ratio=1.0)
+
+
 # ---------------------------------------------------------------------------- registry
 #: Builder name -> function, for scenario files and the command line.
 BUILDERS = {
@@ -814,6 +846,7 @@ BUILDERS = {
     "big_ball": big_ball,
     "pompom": pompom,
     "chain": chain,
+    "sphere": sphere,
 }
 
 

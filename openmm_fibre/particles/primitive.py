@@ -18,7 +18,10 @@ Reading rules
   the same pair of subunits to locally double the material rigidity" (section 5.2.1). The
   species then holds that pair k times.
 * An empty slot (ID 0) must have E = G = 0, so that a shifted column is caught rather than
-  silently dropped.
+  silently dropped; a bond (a non-zero ID) must have E > 0, since a bond of zero stiffness holds
+  nothing and is refused (leave the pair unbonded).
+* The subunits must form one connected body through their bonds (a file with no bonds, or in
+  two pieces, is refused, naming the pieces); a file of a single subunit is a sphere.
 * A subunit may have at most 30 bonds in all, counting the bonds listed only by its partners
   and each copy of a k-fold bond, since a complete neighbour list must fit its 30 slots.
 * Centres closer than one diameter (2*radius) are rejected: subunits of one particle must not
@@ -160,6 +163,9 @@ def parse_primitive(text: str, *, radius: float = 1.0, mass: float = 1.0,
                 continue
             if pid == ids[i]:
                 raise err(line, f"self-bond: subunit {pid} lists itself in slot {k}")
+            if e == 0:
+                raise err(line, f"bond to {pid} in slot {k} has E = 0: every bond needs E > 0 (a bond of zero "
+                                f"stiffness holds nothing; leave the slot empty: ID 0)")
             if pid not in index_of:
                 raise err(line, f"bond to missing ID {pid} in slot {k} (no row has that ID)")
             j = index_of[pid]
@@ -210,6 +216,7 @@ def parse_primitive(text: str, *, radius: float = 1.0, mass: float = 1.0,
                                   f"{ids[j]} (line {line_of[j]}) are {dist:.6g} apart, closer "
                                   f"than one diameter 2*radius = {2 * radius:g}")
 
+    _check_connected(pos, bonds, ids, line_of, err)
     return Species(
         name=Path(source).stem if name is None else name,
         positions=pos,
@@ -223,6 +230,27 @@ def parse_primitive(text: str, *, radius: float = 1.0, mass: float = 1.0,
         aspect_ratio=None,
         metadata={"path": str(source), "ids": tuple(ids)},
     )
+
+
+def _check_connected(pos, bonds, ids, line_of, err):
+    """Refuse a file whose subunits are not one body joined by bonds (it would be reported as one
+    particle, with an orientation and orbit constant that mean nothing)."""
+    n = len(pos)
+    if n == 1:
+        return
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    b = np.array(bonds, np.int64).reshape(-1, 2)
+    g = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n, n))
+    count, label = connected_components(g, directed=False)
+    if count > 1:
+        first = [int(np.flatnonzero(label == c)[0]) for c in range(min(count, 3))]
+        where = ", ".join(f"subunit {ids[i]} (line {line_of[i]})" for i in first)
+        more = "" if count <= 3 else ", ..."
+        raise err(line_of[first[1]], f"the {n} subunits form {count} separate pieces "
+                                     f"({'no bonds at all' if len(b) == 0 else f'{len(b)} bonds'}; pieces starting at "
+                                     f"{where}{more}), not one connected body: a particle file holds one particle")
 
 
 def read_primitive(path, *, radius: float = 1.0, mass: float = 1.0,

@@ -19,7 +19,11 @@ from openmm_fibre.errors import ParameterError
 
 __all__ = ["Species", "rotation_between", "combine"]
 
-ORIENTATION_KINDS = ("axis", "normal", "end_to_end")
+ORIENTATION_KINDS = ("axis", "normal", "end_to_end", "none")
+
+#: Largest number of subunits one particle may have: beyond it the stability check and the
+#: engines do not finish in reasonable time or memory (engines/stability.py measures it).
+MAX_SUBUNITS = 100_000
 
 
 def _frozen(a, dtype, shape_tail, name):
@@ -63,18 +67,24 @@ def rotation_between(a, b) -> np.ndarray:
 class Species:
     """A particle species: subunit centres, bonds and bending terms.
 
+    A particle is one connected body: with two or more subunits, every subunit is joined to
+    every other through a path of bonds (a body in two pieces is two particles). One subunit
+    alone is a sphere.
+
     Parameters
     ----------
     name : str
         Builder or file name, for reports.
     positions : (n, 3) array
-        Subunit centres, in subunit radii.
+        Subunit centres, in subunit radii; 1 <= n <= :data:`MAX_SUBUNITS`.
     bonds : (nb, 2) int array
         Bonded subunit pairs (0-based). A pair may repeat: each copy is a bond of its own, as the
         thesis allows to double a bond's rigidity locally (section 5.2.1).
     E, G : (nb,) arrays
         Per-bond extensional and shear moduli E_sim, G_sim (thesis eq. 5.1). The extension
-        stiffness is k_e = (pi a / 2) E (eq. 5.9a). G is carried for files and future torsion;
+        stiffness is k_e = (pi a / 2) E (eq. 5.9a). Every listed bond must have E > 0: a bond
+        of zero stiffness holds nothing, yet would be reported as a bond (its strain unbounded),
+        so it is refused; leave such a pair out of ``bonds``. G is carried for files and future torsion;
         torsion is omitted as in the thesis (eq. 5.10c unused).
     rest_lengths : (nb,) array, optional
         Bond rest lengths d_ij; default the distances in ``positions``.
@@ -89,10 +99,12 @@ class Species:
         Subunit radius a (1 by default: the unit of length).
     mass : float
         Subunit mass m (used by the inertial integrator).
-    orientation_kind : {"axis", "normal", "end_to_end"}
+    orientation_kind : {"axis", "normal", "end_to_end", "none"}
         How the particle's orientation vector is measured: the principal (long) axis of the
         gyration tensor (rods), its normal (shortest axis: plates), or the unit vector from
-        the first to the second reference subunit (chains).
+        the first to the second reference subunit (chains). "none": a sphere (one subunit) has
+        no orientation; it is set for every one-subunit particle, whatever is asked, and only
+        for those.
     orientation_ref : tuple of int
         Subunits that fix the sign of the orientation vector: (a, b) for "axis" and
         "end_to_end" (the vector points from a towards b); (a, b, c) for "normal" (the vector
@@ -124,6 +136,9 @@ class Species:
         n = len(pos)
         if n == 0:
             raise ParameterError("a species needs at least one subunit")
+        if n > MAX_SUBUNITS:
+            raise ParameterError(f"a particle of {n} subunits is more than the {MAX_SUBUNITS} allowed (the stability "
+                                 "check and the engines would not finish in reasonable time or memory)")
         if not np.all(np.isfinite(pos)):
             raise ParameterError("subunit positions must be finite")
         set_("positions", pos)
@@ -141,6 +156,15 @@ class Species:
         set_("G", _vector(np.broadcast_to(self.G, (nb,)) if np.ndim(self.G) == 0 else self.G, nb, "G"))
         if np.any(self.E < 0) or np.any(self.G < 0):
             raise ParameterError("bond moduli E and G must be >= 0")
+        if nb and not np.all(self.E > 0):
+            k = int(np.flatnonzero(~(self.E > 0))[0])
+            raise ParameterError(f"bond {k} (subunits {bonds[k, 0]}-{bonds[k, 1]}) has E = {self.E[k]:g}: every bond "
+                                 "needs E > 0 (a bond of zero stiffness holds nothing; leave the pair unbonded)")
+        pieces = _pieces(n, bonds)
+        if pieces > 1:
+            raise ParameterError(f"the {n} subunits form {pieces} separate pieces, not one connected body "
+                                 f"({'no bonds' if nb == 0 else f'{nb} bonds'}): a particle must be one body joined "
+                                 "by bonds (make each piece a particle of its own)")
         if self.rest_lengths is None:
             d = np.linalg.norm(pos[bonds[:, 1]] - pos[bonds[:, 0]], axis=1) if nb else np.zeros(0)
             set_("rest_lengths", _vector(d, nb, "rest_lengths"))
@@ -165,8 +189,13 @@ class Species:
             raise ParameterError(f"subunit mass must be > 0, got {self.mass}")
         if self.orientation_kind not in ORIENTATION_KINDS:
             raise ParameterError(f"orientation_kind must be one of {ORIENTATION_KINDS}")
-        ref = tuple(int(i) % n for i in self.orientation_ref)
-        need = 3 if self.orientation_kind == "normal" else 2
+        if n == 1:
+            # A sphere has no orientation, whatever was asked (a primitive file's default "axis").
+            set_("orientation_kind", "none")
+        elif self.orientation_kind == "none":
+            raise ParameterError(f"orientation_kind 'none' is for one-subunit particles (spheres), not {n} subunits")
+        ref = tuple(int(i) % n for i in self.orientation_ref) if n > 1 else ()
+        need = {"normal": 3, "none": 0}.get(self.orientation_kind, 2)
         if len(ref) != need:
             raise ParameterError(f"orientation_ref for {self.orientation_kind!r} needs {need} subunits")
         set_("orientation_ref", ref)
@@ -188,6 +217,11 @@ class Species:
         return r.T @ r / len(r)
 
     @property
+    def has_orientation(self) -> bool:
+        """False for a sphere (one subunit), whose orientation is undefined (NaN)."""
+        return self.orientation_kind != "none"
+
+    @property
     def effective_aspect_ratio(self) -> float:
         """Aspect ratio of the ellipsoid whose Jeffery orbit a rigid, free-draining copy follows.
 
@@ -197,8 +231,11 @@ class Species:
         isotropic (S_par along the symmetry axis, S_perp across) this is exactly Jeffery's
         equation (2.2) with lambda = (S_par - S_perp) / (S_par + S_perp), i.e. an ellipsoid of
         aspect ratio sqrt(S_par / S_perp). The symmetry axis is the one measured by
-        ``orientation_kind`` (long axis, or the normal of a plate).
+        ``orientation_kind`` (long axis, or the normal of a plate). A sphere: 1 (Jeffery's
+        sphere, which spins without an orbit).
         """
+        if not self.has_orientation:
+            return 1.0
         w = np.linalg.eigvalsh(self.gyration_tensor)
         if self.orientation_kind == "normal":
             s_par, s_perp = w[0], 0.5 * (w[1] + w[2])
@@ -209,7 +246,8 @@ class Species:
         return float(np.sqrt(s_par / s_perp))
 
     def orientation(self, positions=None) -> np.ndarray:
-        """The orientation unit vector of this species for the given (n, 3) subunit positions."""
+        """The orientation unit vector of this species for the given (n, 3) subunit positions
+        (NaN for a sphere)."""
         from openmm_fibre.analysis.orientation import orientation_vector
 
         x = self.positions if positions is None else positions
@@ -242,10 +280,13 @@ class Species:
 
     def oriented(self, direction) -> "Species":
         """A copy turned (about its centroid, by the smallest rotation) so that its orientation
-        vector points along ``direction``."""
+        vector points along ``direction``. A sphere is returned as it is: turning it changes
+        nothing."""
         d = np.asarray(direction, float).reshape(-1)
         if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
             raise ParameterError(f"orientation must be a non-zero 3-vector, got {direction!r}")
+        if not self.has_orientation:
+            return self
         return self.rotated(rotation_between(self.orientation(), d))
 
     def with_moduli(self, E=None, G=None, bending_E=None) -> "Species":
@@ -300,6 +341,18 @@ class Species:
 
     def with_mass(self, mass) -> "Species":
         return self.replace(mass=float(mass))
+
+
+def _pieces(n, bonds) -> int:
+    """Number of connected pieces of n subunits joined by ``bonds``."""
+    if n == 1:
+        return 1
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = coo_matrix((np.ones(len(bonds)), (bonds[:, 0], bonds[:, 1])), shape=(n, n)) if len(bonds) else \
+        coo_matrix((n, n))
+    return int(connected_components(g, directed=False)[0])
 
 
 def _angles_of(pos, angles):
