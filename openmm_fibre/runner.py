@@ -17,6 +17,7 @@ from openmm_fibre.io.output import (ObservablesWriter, TrajectoryWriter, load_ch
 from openmm_fibre.io.progress import Progress
 from openmm_fibre.scenario import Scenario
 from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.engines.stability import blow_up_hint
 from openmm_fibre.particles.suspension import volume_fraction
 
 __all__ = ["run_scenario", "RunResult", "SimulationBlowUp", "RunError"]
@@ -38,20 +39,20 @@ class RunResult:
     ended: str | None = None  # why a field run stopped before its strain (a particle left the mesh)
 
 
-def _check_finite(x, offsets, strain, particles):
+def _check_finite(x, offsets, strain, particles, hint="time step too large?"):
     bad = ~np.all(np.isfinite(x), axis=1)
     if bad.any():
         k = int(np.searchsorted(offsets, np.flatnonzero(bad)[0], side="right") - 1)
         raise SimulationBlowUp(f"run blew up at strain {strain:.6g}: particle {k} ({particles[k].name}) "
-                               "has non-finite positions (time step too large?)")
+                               f"has non-finite positions ({hint})")
 
 
-def _check_frame(obs, x, offsets, sizes, strain, particles):
+def _check_frame(obs, x, offsets, sizes, strain, particles, hint="time step too large, or bonds too soft?"):
     bs = obs["bond_strain_max"]
     if np.any(bs > BOND_STRAIN_LIMIT):
         k = int(np.argmax(bs))
         raise SimulationBlowUp(f"run blew up at strain {strain:.6g}: particle {k} ({particles[k].name}) has a bond "
-                               f"stretched by {100 * bs[k]:.0f}% of its rest length (time step too large, or bonds too soft?)")
+                               f"stretched by {100 * bs[k]:.0f}% of its rest length ({hint})")
     for k, (a, b) in enumerate(zip(offsets[:-1], offsets[1:])):
         far = np.linalg.norm(x[a:b] - obs["center_of_mass"][k], axis=1).max()
         if far > ESCAPE_FACTOR * sizes[k]:
@@ -112,6 +113,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
                 paths[name].unlink()
     layout = sim.layout
     offsets = layout.offsets
+    hint = blow_up_hint(scenario.particles, sim.interactions)
     sizes = np.array([max(2.0 * p.radius, np.ptp(p.positions, axis=0).max()) for p in scenario.particles])
     observe = FrameObservables(scenario.particles, layout, scenario.viscosity)
     spf = scenario.steps_per_frame
@@ -196,7 +198,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
             steps_run += k
             done += k
             state = sim.state()
-            _check_finite(state[0], offsets, sim.strain, scenario.particles)
+            _check_finite(state[0], offsets, sim.strain, scenario.particles, hint)
             out_mask = scenario.flow.outside_mesh(state[0])
             if np.any(out_mask):
                 i = int(np.flatnonzero(out_mask)[0])
@@ -231,11 +233,11 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
             written += 1
             if state is None:  # field runs have just read (and checked) the state
                 state = sim.state()
-                _check_finite(state[0], offsets, sim.strain, scenario.particles)
+                _check_finite(state[0], offsets, sim.strain, scenario.particles, hint)
             x, v = state
             obs = observe(x, v, sim.contacts(x))
             if not ended:
-                _check_frame(obs, x, offsets, sizes, sim.strain, scenario.particles)
+                _check_frame(obs, x, offsets, sizes, sim.strain, scenario.particles, hint)
                 _check_overlap(obs, sim)
             traj.write(x)
             obsw.add(sim.strain, obs)
