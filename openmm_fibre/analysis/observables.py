@@ -69,7 +69,8 @@ class FrameObservables:
             out["orientation"][k] = orientation_vector(xs, sp.orientation_kind, sp.orientation_ref)
             out["reynolds_max"][k] = re[a:b].max()
             out["tracer"][k] = xs[0]
-        out["orbit_constant"] = np.array([orbit_constant(P, r) for P, r in zip(out["orientation"], self.aspect)])
+        out["orbit_constant"] = np.array([orbit_constant(P, r) if sp.has_orientation else np.nan
+                                          for sp, P, r in zip(self.particles, out["orientation"], self.aspect)])
         if len(self.bi):
             r = np.linalg.norm(x[self.bj] - x[self.bi], axis=1)
             strain = np.abs(r - self.r0) / self.r0

@@ -17,7 +17,7 @@ from openmm_fibre.engines.openmm.integrators import InertialStokesIntegrator, Ov
 from openmm_fibre.flows.cell import CellError, bond_tree
 from openmm_fibre.interactions.pairs import contact_statistics, lubrication_force, plugin, wake_force
 from openmm_fibre.engines.reference.engine import ReferenceEngine
-from openmm_fibre.engines.stability import TimeStepError, stable_time_step, wake_factor
+from openmm_fibre.engines.stability import TimeStepError, stable_time_step
 from openmm_fibre.engines.openmm.system import build_system
 from openmm_fibre.particles.layout import stokes_drag
 
@@ -297,30 +297,22 @@ class FibreSimulation:
         if check_stability:
             slowest = min([abs(flow.rate)] + [abs(float(r)) for r in rates])
             limit, k = stable_time_step(self.particles, viscosity, scheme, slowest)
+            wake = ""
             if waked:
-                # The wake lags a step behind the forces it comes from (stability.wake_factor:
-                # the exact linear limit of each particle with its own wake, or a sufficient bound).
-                # Only the particle's own subunits within the window couple (none if excluded).
-                own = interactions.wake_window if interactions.wake_same_particle else 0.0
-                factors = [wake_factor(p, interactions.wake_sign, scheme, own) for p in self.particles]
-                kw = int(np.argmin(factors))
-                if factors[kw] <= 0:
-                    from openmm_fibre.engines.stability import oseen_coupling_range
+                # The wake lags a step behind the forces it comes from: each particle's own wake
+                # and the coupling between particles (stability.check_wake) narrow the limit.
+                from openmm_fibre.engines.stability import check_wake
+                from openmm_fibre.particles.layout import SubunitLayout
 
-                    g_min = oseen_coupling_range(self.particles[kw], own)[0]
-                    why = (f"between its nearby subunits the point-force Oseen tensor has a negative mobility (smallest "
-                           f"eigenvalue of zeta Omega {g_min:.3f}, below -1)" if g_min <= -1 else
-                           f"its linearised two-step recursion has a growing mode (smallest eigenvalue of zeta Omega "
-                           f"{g_min:.3f})")
-                    raise TimeStepError(
-                        f"the Oseen wake makes particle {kw} ({self.particles[kw].name}) unstable at any time step: "
-                        f"{why}, so one of its modes grows whatever dt. Subunits at centre distances of about 3a or "
-                        "more avoid it (e.g. chain spacing = 3); there is no Rotne-Prager regularisation here")
-                limit *= factors[kw]
+                factor, kw = check_wake(self.particles, SubunitLayout.from_particles(self.particles), interactions,
+                                        scheme, cell)
+                limit *= factor
+                wake = (" with the Oseen wake (stability.wake_factor)" if kw >= 0 else
+                        f" with the Oseen wake's coupling between particles (factor {factor:.3g}, "
+                        "stability.wake_between_factor)")
             self._time_limit = limit / slowest
             if dt > limit:
                 at = "" if slowest == abs(flow.rate) else f" at the slowest flow rate {slowest:.4g}"
-                wake = " with the Oseen wake (stability.wake_factor)" if waked else ""
                 raise TimeStepError(
                     f"dt = {dt:.4g} strain is above the stability limit {limit:.4g}{at} of the {scheme} scheme{wake} "
                     f"for particle {k} ({self.particles[k].name}: stiffness, drag 6*pi*eta*a = "

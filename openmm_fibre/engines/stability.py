@@ -4,9 +4,13 @@ Linearised about the starting configuration, each vibration mode of a particle w
 eigenvalue lambda (of the Hessian of its bond energy) obeys m x'' = -lambda x - zeta x'. A scheme
 is stable for a step dt when the spectral radius of its one-step (or two-step) amplification
 matrix is at most 1 for every mode 0 <= lambda <= lambda_max. We compute lambda_max per particle
-with Lanczos iterations on Hessian-vector products (finite differences of the analytic forces),
-then find the limiting dt by bisection. Particles do not interact in the core engine, so the
-limit is the smallest over particles; identical particles are computed once.
+from its sparse Hessian (bonds in closed form, bending joints by coloured finite differences of
+the analytic forces): a dense eigensolver for small particles, the Lanczos recursion for the
+largest eigenvalue alone for large ones; then the limiting dt by bisection. Bonds do not join
+particles, so the limit is the smallest over particles; copies of one shape are computed once
+(whatever their position, orientation, name or mass). The lagged Oseen wake couples particles:
+:func:`check_wake` covers each particle's own wake and the coupling between particles.
+Particles above :data:`MAX_CHECK_SUBUNITS` are refused.
 """
 
 from __future__ import annotations
@@ -26,8 +30,9 @@ from openmm_fibre.engines.reference.engine import _ForceField
 from openmm_fibre.particles.species import Species
 from openmm_fibre.particles.layout import bending_stiffness, extension_stiffness, stokes_drag
 
-__all__ = ["max_stiffness_eigenvalue", "scheme_limit", "stable_time_step", "TimeStepError", "wake_factor",
-           "exact_wake_factor", "oseen_coupling_range"]
+__all__ = ["max_stiffness_eigenvalue", "stiffness_hessian", "scheme_limit", "stable_time_step", "TimeStepError",
+           "wake_factor", "exact_wake_factor", "oseen_coupling_range", "wake_coupling_between", "wake_between_factor",
+           "check_wake", "blow_up_hint", "MAX_CHECK_SUBUNITS"]
 
 
 # Particles larger than this are refused: the check (and the run) would not finish in reasonable
@@ -472,6 +477,10 @@ def wake_factor(species: Species, sign: str, scheme: str = "overdamped", window:
     """
     if sign == "thesis":
         return 0.5
+    if species.n_subunits > WAKE_COUPLING_MAX_SUBUNITS:
+        raise TimeStepError(f"the Oseen wake of particle {species.name!r} ({species.n_subunits} subunits) cannot be "
+                            f"checked: at most {WAKE_COUPLING_MAX_SUBUNITS} subunits (the check needs its dense Oseen "
+                            "matrix); use a smaller particle, or wake = false")
     if species.n_subunits <= WAKE_EXACT_MAX_SUBUNITS:
         return min(1.0, exact_wake_factor(species, sign, scheme, window))
     g_min, g_max = oseen_coupling_range(species, window)
@@ -479,3 +488,149 @@ def wake_factor(species: Species, sign: str, scheme: str = "overdamped", window:
         return 0.0
     bound = min(2.0 / (1.0 + max(0.0, -g_min)), 1.0 / g_max if g_max > 0 else np.inf)
     return min(1.0, bound / 2.0)
+
+
+# The coupling between particles is computed from the dense matrix of all subunits (every pair
+# and periodic image within the window): refused above this many subunits (a 3N x 3N matrix).
+WAKE_COUPLING_MAX_SUBUNITS = 2000
+
+
+def wake_coupling_between(layout, interactions, cell=None, shear=0.0) -> tuple[float, float]:
+    """(smallest, largest) eigenvalue of the lagged wake's coupling between particles: zeta Omega
+    over every pair of subunits of different particles, and every periodic image (of any subunit
+    but itself), within the window of influence, as :func:`~openmm_fibre.interactions.pairs.oseen_velocity`
+    sums them. Symmetrised as sqrt(zeta_i zeta_j) Omega_ij, which has the eigenvalues of zeta Omega.
+
+    A point force q_j of another particle's subunit moves subunit i by Omega_ij q_j one step
+    later; summed over the subunits within the window this is the gain of the wake's feedback
+    between particles. Only the modes that bonds can push feed it (the point forces are bond
+    forces, which do not move a particle as a rigid body), so the eigenvalues are those over the
+    subunit motions orthogonal to every particle's rigid-body motions (a sphere has none left).
+    An eigenvalue below -1 is then a negative mobility of a stiff mode: with x' = x - a x - a g x_prev
+    (a = k dt / zeta) the root 1 - a (1 + g) exceeds 1 at every time step, as touching subunits of
+    one particle give (:func:`oseen_coupling_range`).
+    """
+    x = np.asarray(layout.positions, float)
+    n = len(x)
+    if n > WAKE_COUPLING_MAX_SUBUNITS:
+        raise TimeStepError(f"the Oseen wake between particles cannot be checked for {n} subunits (at most "
+                            f"{WAKE_COUPLING_MAX_SUBUNITS}: the check needs their dense coupling matrix); use fewer "
+                            "subunits, or wake = false")
+    bodies = np.asarray(layout.particle_of)
+    a = np.sqrt(np.asarray(layout.radius, float))
+    d0 = x[:, None, :] - x[None, :, :]
+    if cell is not None:
+        d0 = cell.minimum_image(d0, shear)
+        box = cell.box_vectors(shear)
+        L = int(interactions.wake_layers)
+        shifts = [i * box[0] + j * box[1] + k * box[2]
+                  for i in range(-L, L + 1) for j in range(-L, L + 1) for k in range(-L, L + 1)]
+    else:
+        shifts = [np.zeros(3)]
+    same = bodies[:, None] == bodies[None, :]
+    window2 = float(interactions.wake_window) ** 2
+    M = np.zeros((n, n, 3, 3))
+    eye = np.eye(3)
+    for s in shifts:
+        d = d0 + s
+        r2 = np.einsum("ijk,ijk->ij", d, d)
+        skip = (same if not np.any(s) else (r2 == 0)) | (r2 > window2)
+        r2 = np.where(skip, 1.0, r2)
+        w = np.where(skip, 0.0, 0.75 * a[:, None] * a[None, :] / np.sqrt(r2))
+        M += w[..., None, None] * (eye + d[..., :, None] * d[..., None, :] / r2[..., None, None])
+    M = M.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+    M = 0.5 * (M + M.T)
+    if not np.any(M):
+        return 0.0, 0.0
+    R = _rigid_modes(x, layout.offsets)
+    if R.shape[1] >= 3 * n:
+        return 0.0, 0.0
+    # Q M Q on the flexible modes; the rigid ones are lifted far above the spectrum.
+    MR = M @ R
+    QMQ = M - MR @ R.T - R @ MR.T + R @ (R.T @ MR) @ R.T
+    top = float(np.abs(M).sum(axis=1).max()) + 1.0
+    QMQ += 3.0 * top * (R @ R.T)
+    lo = sla.eigh(QMQ, eigvals_only=True, subset_by_index=[0, 0])[0]
+    hi = sla.eigh(M, eigvals_only=True, subset_by_index=[3 * n - 1, 3 * n - 1])[0]
+    return float(lo), float(hi)
+
+
+def _rigid_modes(x, offsets):
+    """(3N, r) orthonormal columns spanning every particle's rigid translations and rotations."""
+    n = len(x)
+    cols = []
+    for a, b in zip(offsets[:-1], offsets[1:]):
+        r = x[a:b] - x[a:b].mean(axis=0)
+        m = b - a
+        basis = np.zeros((3 * n, 6))
+        for d in range(3):
+            e = np.zeros(3)
+            e[d] = 1.0
+            t = np.zeros((m, 3))
+            t[:] = e
+            basis[3 * a:3 * b, d] = t.ravel()
+            basis[3 * a:3 * b, 3 + d] = np.cross(e, r).ravel()
+        u, sv, _ = np.linalg.svd(basis[3 * a:3 * b], full_matrices=False)
+        keep = sv > 1e-9 * max(1.0, sv.max())
+        block = np.zeros((3 * n, int(keep.sum())))
+        block[3 * a:3 * b] = u[:, keep]
+        cols.append(block)
+    return np.hstack(cols)
+
+
+def wake_between_factor(g_min: float) -> float:
+    """The fraction of the free-draining limit that the wake's coupling between particles
+    allows, from the smallest eigenvalue g_min of that coupling (:func:`wake_coupling_between`):
+    the modal bound of :func:`wake_factor`, a mode stepping as x' = x - a x - a g x_prev being
+    stable for a < 2 / (1 + |g|) when g < 0, i.e. 1 / (1 + |g_min|) of a < 2; 0 for g_min <= -1
+    (a negative mobility: unstable at every step). The bound's other half, a < 1 / g for g > 0,
+    is not applied between particles: its large positive couplings (hundreds, summed over a
+    periodic lattice) belong to collective motions of many particles, which bonds do not stiffen.
+    """
+    if g_min <= -1.0:
+        return 0.0
+    return 1.0 / (1.0 + max(0.0, -g_min))
+
+
+def check_wake(particles, layout, interactions, scheme, cell=None):
+    """(factor, particle index) of the lagged wake's stability: the smallest over each
+    particle's own wake (:func:`wake_factor`) and the coupling between particles and periodic
+    images (:func:`wake_between_factor`); the index is -1 when the coupling between particles
+    limits. Raises :class:`TimeStepError` where no time step is stable, naming the cause."""
+    own = interactions.wake_window if interactions.wake_same_particle else 0.0
+    factors = [wake_factor(p, interactions.wake_sign, scheme, own) for p in particles]
+    kw = int(np.argmin(factors))
+    if factors[kw] <= 0:
+        g_min = oseen_coupling_range(particles[kw], own)[0]
+        why = (f"between its nearby subunits the point-force Oseen tensor has a negative mobility (smallest "
+               f"eigenvalue of zeta Omega {g_min:.3f}, below -1)" if g_min <= -1 else
+               f"its linearised two-step recursion has a growing mode (smallest eigenvalue of zeta Omega "
+               f"{g_min:.3f})")
+        raise TimeStepError(
+            f"the Oseen wake makes particle {kw} ({particles[kw].name}) unstable at any time step: "
+            f"{why}, so one of its modes grows whatever dt. Subunits at centre distances of about 3a or "
+            "more avoid it (e.g. chain spacing = 3); there is no Rotne-Prager regularisation here")
+    factor = factors[kw]
+    if interactions.wake_sign == "physical" and (len(particles) > 1 or cell is not None):
+        g_min, _ = wake_coupling_between(layout, interactions, cell)
+        between = wake_between_factor(g_min)
+        if between <= 0:
+            raise TimeStepError(
+                f"the Oseen wake's coupling between particles makes this run unstable at any time step: over the "
+                f"subunits of different particles (and periodic images) within the window of influence "
+                f"({interactions.wake_window:g}), zeta Omega has the eigenvalue {g_min:.3f}, below -1 (a negative "
+                "mobility: the lagged wake of nearby particles feeds back with a gain above 1). Use a smaller "
+                "wake_window, a more dilute suspension, or wake = false")
+        if between < factor:
+            factor, kw = between, -1
+    return factor, kw
+
+
+def blow_up_hint(particles, interactions) -> str:
+    """The likely cause of a blow-up, for the run's stop message."""
+    if interactions is not None and getattr(interactions, "wake", False):
+        if len(particles) > 1:
+            return ("likely the Oseen wake's coupling between particles: lagged point forces of particles that came "
+                    "close feed back; try a smaller wake_window, a more dilute suspension, or wake = false")
+        return "likely the lagged Oseen wake: try a smaller dt, a smaller wake_window, or wake = false"
+    return "time step too large, or bonds too soft?"

@@ -231,11 +231,11 @@ class Species:
         isotropic (S_par along the symmetry axis, S_perp across) this is exactly Jeffery's
         equation (2.2) with lambda = (S_par - S_perp) / (S_par + S_perp), i.e. an ellipsoid of
         aspect ratio sqrt(S_par / S_perp). The symmetry axis is the one measured by
-        ``orientation_kind`` (long axis, or the normal of a plate). A sphere: 1 (Jeffery's
-        sphere, which spins without an orbit).
+        ``orientation_kind`` (long axis, or the normal of a plate). A sphere: NaN (it has no
+        orientation, hence no orbit; reports and plots skip it).
         """
         if not self.has_orientation:
-            return 1.0
+            return float("nan")
         w = np.linalg.eigvalsh(self.gyration_tensor)
         if self.orientation_kind == "normal":
             s_par, s_perp = w[0], 0.5 * (w[1] + w[2])
