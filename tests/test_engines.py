@@ -113,7 +113,8 @@ def test_bent_joint_torque_is_the_thesis_law_at_large_deflection():
         pos = np.array([[2.0, 0, 0], [0, 0, 0], [2 * np.cos(th), 2 * np.sin(th), 0]])
         ff = _ForceField(3, np.zeros((0, 2), int), [], [], [[0, 1, 2]], [theta0], [kb])
         assert ff.energy(pos) == pytest.approx(0.5 * kb * (th - theta0) ** 2, rel=1e-9)
-        sp = Species("joint", pos, [[0, 1], [1, 2]], 0.0, 0.0, angles=[[0, 1, 2]], bending_E=100.0,
+        # Bonds at their rest length (no force): a species needs E > 0 bonds to be one body.
+        sp = Species("joint", pos, [[0, 1], [1, 2]], 1.0, 0.0, angles=[[0, 1, 2]], bending_E=100.0,
                      rest_angles=[theta0])
         sims = [FibreSimulation([sp], SimpleShear(), 1.0, 1e-4, "overdamped", engine=e, platform="Reference",
                                 check_stability=False) for e in ("openmm", "reference")]
