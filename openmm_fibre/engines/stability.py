@@ -27,7 +27,7 @@ import scipy.sparse.linalg as spla
 
 from openmm_fibre.errors import ParameterError, TimeStepError
 from openmm_fibre.engines.reference.engine import _ForceField
-from openmm_fibre.particles.species import Species
+from openmm_fibre.particles.species import MAX_SUBUNITS, Species
 from openmm_fibre.particles.layout import bending_stiffness, extension_stiffness, stokes_drag
 
 __all__ = ["max_stiffness_eigenvalue", "stiffness_hessian", "scheme_limit", "stable_time_step", "TimeStepError",
@@ -35,14 +35,15 @@ __all__ = ["max_stiffness_eigenvalue", "stiffness_hessian", "scheme_limit", "sta
            "check_wake", "blow_up_hint", "MAX_CHECK_SUBUNITS"]
 
 
-# Particles larger than this are refused: the check (and the run) would not finish in reasonable
-# time or memory. Measured on 2 shared cores: the stiffness check takes about 3 s at 40,000 subunits
-# (square_rod of 10,000 levels) and grows linearly; a run steps such a particle at ~0.1 s a step.
-MAX_CHECK_SUBUNITS = 100_000
+# Particles larger than this are refused (species.MAX_SUBUNITS): the check and the run would not
+# finish in reasonable time or memory. Measured on 2 busy shared cores (square rods): 2.6 s at 3,200
+# subunits, 15 s at 8,000, 19 s at 40,000 (the Lanczos count varies; the cost grows about linearly).
+MAX_CHECK_SUBUNITS = MAX_SUBUNITS
 # Progress is reported (stderr by default) for particles at least this large.
 PROGRESS_SUBUNITS = 5_000
-# The dense eigensolver is exact and fast below this many degrees of freedom.
-DENSE_MAX_DOF = 1500
+# The dense eigensolver is exact and fast below this many degrees of freedom (above it, LAPACK on
+# a busy machine took 10 s for 600; the Lanczos recursion takes milliseconds).
+DENSE_MAX_DOF = 300
 # Relative accuracy of the Lanczos estimate of lambda_max (well inside the 2 % margin SAFETY).
 LANCZOS_RTOL = 1e-5
 
