@@ -1,4 +1,11 @@
-"""Running a scenario into an output folder: frames, observables, checkpoints, resume, plots."""
+"""Running a scenario into an output folder: a short driver over writers on strain triggers.
+
+:func:`run_scenario` prepares the folder, builds the :class:`FibreSimulation`, steps it one
+output frame at a time (flow-rate schedule, field-domain checks, blow-up checks) and hands each
+:class:`~openmm_fibre.io.writers.Frame` to the writers (:mod:`openmm_fibre.io.writers`): the
+observables, the trajectory formats asked for, the progress line, the checkpoint, and the plots
+at the end.
+"""
 
 from __future__ import annotations
 
@@ -13,15 +20,18 @@ import numpy as np
 from openmm_fibre.errors import RunError, SimulationBlowUp
 from openmm_fibre import __version__
 from openmm_fibre.analysis.observables import FrameObservables
-from openmm_fibre.io.output import (ObservablesWriter, TrajectoryWriter, load_checkpoint, save_checkpoint, write_topology)
-from openmm_fibre.io.progress import Progress
+from openmm_fibre.io.checkpoint import CheckpointWriter
+from openmm_fibre.io.output import load_checkpoint, write_topology
+from openmm_fibre.io.progress import ProgressWriter
+from openmm_fibre.io.writers import DEFAULT_FORMATS, Frame, Periodic, PlotsWriter, RunFiles, writer_class
 from openmm_fibre.scenario import Scenario
 from openmm_fibre.engines.simulation import FibreSimulation
 from openmm_fibre.particles.suspension import volume_fraction
 
 __all__ = ["run_scenario", "RunResult", "SimulationBlowUp", "RunError"]
 
-FILES = ("topology.pdb", "trajectory.dcd", "observables.h5", "checkpoint.npz", "scenario.toml")
+FILES = ("topology.pdb", "trajectory.dcd", "observables.h5", "checkpoint.npz", "scenario.toml", "trajectory.gsd",
+         "system.xml", "integrator.xml")
 BOND_STRAIN_LIMIT = 1.0  # |r - d| / d beyond which a bond has been "stretched past sense"
 ESCAPE_FACTOR = 20.0  # a subunit this many particle sizes from its centre has escaped
 
@@ -68,54 +78,32 @@ def _check_overlap(obs, sim):
                                "use a smaller dt or a larger contact_gap")
 
 
-def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resume=False, overwrite=False,
-                 progress=True, plots=True, max_frames=None) -> RunResult:
-    """Run a scenario, writing its files into ``output``.
-
-    Parameters
-    ----------
-    engine, platform : str, optional
-        Override the scenario's [engine] table.
-    resume : bool
-        Continue from the folder's last checkpoint; the scenario text and engine must match.
-    overwrite : bool
-        Replace a finished or partial run already in the folder.
-    max_frames : int, optional
-        Stop (as if killed, after a checkpoint-free stretch) once this many new frames are
-        written; for tests of resume.
-    """
-    out = Path(output)
-    engine = engine or scenario.engine
-    platform = platform or scenario.platform
-    paths = {name: out / name for name in FILES}
+def _prepare_folder(out, scenario, resume, overwrite):
+    """Refuse a folder that cannot take this run, on one line naming it; create it."""
+    if out.exists() and not out.is_dir():
+        raise RunError(f"{out}: exists and is not a folder; --output needs a folder (new or holding a run)")
     if resume:
-        if not paths["checkpoint.npz"].is_file():
+        if not (out / "checkpoint.npz").is_file():
             raise RunError(f"{out}: no checkpoint to resume from")
-        saved = paths["scenario.toml"].read_text() if paths["scenario.toml"].is_file() else None
-        if saved != scenario.text:
+        saved = out / "scenario.toml"
+        if not saved.is_file():
+            raise RunError(f"{saved}: missing; resume compares the scenario with the copy the run started with, "
+                           "so it cannot continue without it")
+        if saved.read_text() != scenario.text:
             raise RunError(f"{out}: the scenario differs from the one this run started with; resume needs the same file")
-    else:
-        existing = [n for n in FILES if paths[n].exists()]
-        if existing and not overwrite:
-            raise RunError(f"{out}: already holds a run ({', '.join(existing)}); use --resume to continue it "
-                           "or --overwrite to replace it")
+        return
+    existing = [n for n in FILES if (out / n).exists()]
+    if existing and not overwrite:
+        raise RunError(f"{out}: already holds a run ({', '.join(existing)}); use --resume to continue it "
+                       "or --overwrite to replace it")
+    try:
         out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise RunError(f"{out}: cannot create the output folder ({e.strerror or e})") from None
 
-    sim = FibreSimulation(scenario.particles, scenario.flow, scenario.viscosity, scenario.dt, scenario.scheme,
-                          engine=engine, platform=platform, precision=scenario.precision,
-                          rates=[r for _, r in scenario.schedule], interactions=scenario.interactions,
-                          cell=scenario.cell)
-    if overwrite and not resume:
-        # A stale checkpoint beside a new scenario.toml must never be resumed.
-        for name in FILES:
-            if paths[name].exists():
-                paths[name].unlink()
-    layout = sim.layout
-    offsets = layout.offsets
-    sizes = np.array([max(2.0 * p.radius, np.ptp(p.positions, axis=0).max()) for p in scenario.particles])
-    observe = FrameObservables(scenario.particles, layout, scenario.viscosity)
-    spf = scenario.steps_per_frame
-    change_steps = [(int(round(s / scenario.dt)), r) for s, r in scenario.schedule]
+
+def _attrs(scenario, sim, formats):
+    """The run attributes written into observables.h5 when the run starts."""
     attrs = {
         "config": scenario.text, "version": __version__, "engine": sim.engine_name, "platform": sim.platform,
         "scheme": scenario.scheme, "dt": scenario.dt, "viscosity": scenario.viscosity,
@@ -125,10 +113,10 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         "subunit_mass": [p.mass for p in scenario.particles],
         "flow_rate": scenario.flow.rate,
         "flow_schedule": json.dumps(scenario.schedule),
+        "output_formats": json.dumps(list(formats)),
         "complete": False,
     }
-    field = getattr(scenario.flow, "kind", "linear") == "field"
-    if field:
+    if getattr(scenario.flow, "kind", "linear") == "field":
         attrs["flow_kind"] = "field"
         attrs["flow_field"] = json.dumps(scenario.flow.describe())
         attrs["field_tabulation_error"] = json.dumps(scenario.flow.tabulation_error(n=5000))
@@ -143,138 +131,226 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     if scenario.cell is not None:
         attrs["cell_size"] = list(scenario.cell.size)
         attrs["volume_fraction"] = volume_fraction(scenario.particles, scenario.cell.size)
+    return attrs
 
+
+def _write_openmm_xml(out, sim):
+    """system.xml and integrator.xml of an OpenMM-engine run (the integrator restorable as its
+    class by :func:`openmm_fibre.engines.openmm.integrators.restore_integrator`)."""
+    import openmm as mm
+
+    engine = sim.engine
+    (out / "system.xml").write_text(mm.XmlSerializer.serialize(engine.context.getSystem()))
+    (out / "integrator.xml").write_text(mm.XmlSerializer.serialize(engine.integrator))
+
+
+class _Stepper:
+    """Steps the simulation one output frame at a time: rate changes of the schedule at their
+    step, and for field flows a domain check often enough that no subunit crosses the grid
+    margin unseen (``FieldFlow.safe_steps``); a particle leaving the mesh ends the run."""
+
+    def __init__(self, scenario, sim):
+        self.scenario, self.sim = scenario, sim
+        self.spf = scenario.steps_per_frame
+        self.changes = [(int(round(s / scenario.dt)), r) for s, r in scenario.schedule]
+        self.field = getattr(scenario.flow, "kind", "linear") == "field"
+        self.check_every = scenario.flow.safe_steps(scenario.dt / abs(scenario.flow.rate)) if self.field else None
+        self.steps = 0
+        self.t0 = time.perf_counter()
+
+    def speed(self):
+        el = time.perf_counter() - self.t0
+        return self.steps / el if el > 0 else None
+
+    def frame(self, index):
+        """Advance from frame ``index - 1`` to ``index``: (x, v, ended) with ``ended`` the reason
+        a field run stopped early, or None."""
+        sim = self.sim
+        s0, s1 = (index - 1) * self.spf, index * self.spf
+        cur = s0
+        for at, rate in self.changes:
+            if s0 <= at < s1:
+                self._step(at - cur)
+                cur = at
+                sim.set_rate(rate)
+        ended, state = self._advance(s1 - cur)
+        if state is None:   # field runs have just read (and checked) the state
+            state = sim.state()
+            _check_finite(state[0], sim.layout.offsets, sim.strain, self.scenario.particles)
+        return state[0], state[1], ended
+
+    def _step(self, n):
+        self.sim.step(n)
+        self.steps += n
+
+    def _advance(self, n):
+        if self.check_every is None:
+            self._step(n)
+            return None, None
+        sim, flow, offsets = self.sim, self.scenario.flow, self.sim.layout.offsets
+        done, state = 0, None
+        while done < n:
+            k = min(self.check_every, n - done)
+            self._step(k)
+            done += k
+            state = sim.state()
+            _check_finite(state[0], offsets, sim.strain, self.scenario.particles)
+            out_mask = flow.outside_mesh(state[0])
+            if np.any(out_mask):
+                i = int(np.flatnonzero(out_mask)[0])
+                kp = int(np.searchsorted(offsets, i, side="right") - 1)
+                xy = state[0][i, :2] / flow.scale
+                return (f"particle {kp} ({self.scenario.particles[kp].name}) left the flow field's mesh at strain "
+                        f"{sim.strain:.6g} (subunit {i} at field coordinates ({xy[0]:.6g}, {xy[1]:.6g}))"), state
+        return None, state
+
+
+def _lubrication_attrs(sim):
+    """The velocity solve's diagnostics (CG: the most iterations one solve took, and how many
+    solves stopped at the iteration limit instead of the tolerance) and, with split steps, the
+    sub-steps since the run began (one a step where no pair crossed the cutoff)."""
+    stats = sim.engine.lubrication_statistics()
+    if stats is None:
+        return {}
+    out = {"lubrication_solver": stats["solver"]}
+    for key, attr in (("iterations_max", "lubrication_cg_iterations_max"),
+                      ("unconverged", "lubrication_cg_unconverged"),
+                      ("iterations_mean", "lubrication_cg_iterations_mean"),
+                      ("substeps", "lubrication_substeps")):
+        if key in stats:
+            out[attr] = stats[key]
+    return out
+
+
+def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resume=False, overwrite=False,
+                 progress=True, plots=True, max_frames=None, formats=None) -> RunResult:
+    """Run a scenario, writing its files into ``output``.
+
+    Parameters
+    ----------
+    engine, platform : str, optional
+        Override the scenario's [engine] table.
+    resume : bool
+        Continue from the folder's last checkpoint; the scenario text and engine must match.
+    overwrite : bool
+        Replace a finished or partial run already in the folder.
+    max_frames : int, optional
+        Stop (as if killed, after a checkpoint-free stretch) once this many new frames are
+        written; for tests of resume.
+    formats : sequence of str, optional
+        Trajectory formats of :data:`openmm_fibre.io.writers.FORMATS` besides observables.h5
+        (always written); default :data:`~openmm_fibre.io.writers.DEFAULT_FORMATS` (DCD and
+        H5MD positions), on resume the formats the run started with.
+    """
+    out = Path(output)
+    engine = engine or scenario.engine
+    platform = platform or scenario.platform
+    _prepare_folder(out, scenario, resume, overwrite)
+    sim = FibreSimulation(scenario.particles, scenario.flow, scenario.viscosity, scenario.dt, scenario.scheme,
+                          engine=engine, platform=platform, precision=scenario.precision,
+                          rates=[r for _, r in scenario.schedule], interactions=scenario.interactions,
+                          cell=scenario.cell)
+    resume_frame = None
     if resume:
-        try:
-            data, meta = load_checkpoint(paths["checkpoint.npz"])
-        except Exception as e:  # a damaged file: say so on one line
-            raise RunError(f"{paths['checkpoint.npz']}: cannot read the checkpoint ({e})") from None
+        data, meta = load_checkpoint(out / "checkpoint.npz")
         if meta.get("ended"):
             raise RunError(f"{out}: the run has ended ({meta['ended']}); nothing to resume")
         if meta["engine"] != sim.engine_name or meta["platform"] != sim.platform:
             raise RunError(f"{out}: the run was started on {meta['engine']}/{meta['platform']}; "
                            f"resume it on the same engine and platform, not {sim.engine_name}/{sim.platform}")
+        started = tuple(meta.get("formats", ("dcd",)))   # checkpoints before the registry wrote DCD only
+        if formats is not None and tuple(formats) != started:
+            raise RunError(f"{out}: the run was started with formats {list(started)}; resume it with the same, "
+                           f"not {list(formats)}")
+        formats = started
         sim.restore(data)
-        frame = meta["frame"]
-        traj = TrajectoryWriter(paths["trajectory.dcd"], sim.topology, scenario.interval, append_after=frame + 1)
-        obsw = ObservablesWriter(paths["observables.h5"], len(scenario.particles), keep_frames=frame + 1)
+        resume_frame = meta["frame"]
     else:
-        x, v = sim.state()
-        write_topology(paths["topology.pdb"], sim.topology, x)
-        paths["scenario.toml"].write_text(scenario.text)
-        traj = TrajectoryWriter(paths["trajectory.dcd"], sim.topology, scenario.interval)
-        obsw = ObservablesWriter(paths["observables.h5"], len(scenario.particles), attrs)
-        obs0 = observe(x, v, sim.contacts(x))
-        traj.write(x)
-        obsw.add(sim.strain, obs0)
-        frame = 0
+        formats = tuple(DEFAULT_FORMATS if formats is None else formats)
+        for name in formats:
+            writer_class(name)   # an unknown or uninstalled format fails before any file is touched
+        if overwrite:
+            # A stale checkpoint beside a new scenario.toml must never be resumed.
+            for name in FILES:
+                if (out / name).exists():
+                    (out / name).unlink()
 
-    def checkpoint(ended=None):
-        obsw.flush()
-        traj.flush()
-        meta = {"frame": frame, "engine": sim.engine_name, "platform": sim.platform}
-        if ended:
-            meta["ended"] = ended
-        save_checkpoint(paths["checkpoint.npz"], sim.checkpoint(), meta)
+    run = RunFiles(out, sim.topology, sim.layout, scenario.particles, scenario.interval, scenario.cell,
+                   attrs=_attrs(scenario, sim, formats))
+    stepper = _Stepper(scenario, sim)
+    outputs = [writer_class("observables")()] + [writer_class(name)() for name in formats]
+    writers = outputs + [ProgressWriter(scenario.strain, start=sim.strain, enabled=progress, speed=stepper.speed)]
 
-    # Field flows: check the domain often enough that no subunit can cross the grid margin
-    # unseen (FieldFlow.safe_steps); a particle leaving the mesh ends the run.
-    check_every = scenario.flow.safe_steps(scenario.dt / abs(scenario.flow.rate)) if field else None
+    def flush_outputs():
+        for w in writers:
+            w.flush()
 
-    def advance(n):
-        """Step n times; for field flows in chunks with a domain check after each. Returns the
-        reason the run ended early (or None) and the last state read, (x, v) or None."""
-        nonlocal steps_run
-        if check_every is None:
-            sim.step(n)
-            steps_run += n
-            return None, None
-        done, state = 0, None
-        while done < n:
-            k = min(check_every, n - done)
-            sim.step(k)
-            steps_run += k
-            done += k
-            state = sim.state()
-            _check_finite(state[0], offsets, sim.strain, scenario.particles)
-            out_mask = scenario.flow.outside_mesh(state[0])
-            if np.any(out_mask):
-                i = int(np.flatnonzero(out_mask)[0])
-                kp = int(np.searchsorted(offsets, i, side="right") - 1)
-                xy = state[0][i, :2] / scenario.flow.scale
-                return (f"particle {kp} ({scenario.particles[kp].name}) left the flow field's mesh at strain "
-                        f"{sim.strain:.6g} (subunit {i} at field coordinates ({xy[0]:.6g}, {xy[1]:.6g}))"), state
-        return None, state
+    checkpoint = CheckpointWriter(sim, flush_outputs, Periodic(scenario.frames_per_checkpoint),
+                                  meta={"formats": list(formats)})
+    writers.append(checkpoint)
+    if plots:
+        writers.append(PlotsWriter())
 
-    if not resume:
-        checkpoint()
+    def emit(frame):
+        for w in writers:
+            if w.trigger(frame):
+                w.write(frame)
 
-    bar = Progress(scenario.strain, start=sim.strain, enabled=progress)
-    t0 = time.perf_counter()
-    steps_run = 0
-    written = 0
+    particles, offsets = scenario.particles, sim.layout.offsets
+    sizes = np.array([max(2.0 * p.radius, np.ptp(p.positions, axis=0).max()) for p in particles])
+    observe = FrameObservables(particles, sim.layout, scenario.viscosity)
+    box = (lambda: scenario.cell.box_vectors(sim.engine.shear)) if scenario.cell is not None else (lambda: None)
+    frame = resume_frame or 0
     ended = None
     try:
+        if resume:
+            for w in writers:
+                w.start(run, resume_frame)
+        else:
+            x, v = sim.state()
+            write_topology(out / "topology.pdb", sim.topology, x)
+            (out / "scenario.toml").write_text(scenario.text)
+            if sim.engine_name == "openmm":
+                _write_openmm_xml(out, sim)
+            for w in writers:
+                w.start(run, None)
+            emit(Frame(0, sim.strain, x, v, observe(x, v, sim.contacts(x)), box(), last=scenario.n_frames == 0))
+        written = 0
         while frame < scenario.n_frames:
             if max_frames is not None and written >= max_frames:
-                return RunResult(out, frame + 1, sim.strain, time.perf_counter() - t0, 0.0, sim.engine_name, sim.platform)
-            s0, s1 = frame * spf, (frame + 1) * spf
-            cur = s0
-            for at, rate in change_steps:
-                if s0 <= at < s1:
-                    sim.step(at - cur)
-                    steps_run += at - cur
-                    cur = at
-                    sim.set_rate(rate)
-            ended, state = advance(s1 - cur)
+                return RunResult(out, frame + 1, sim.strain, time.perf_counter() - stepper.t0, 0.0,
+                                 sim.engine_name, sim.platform)
+            x, v, ended = stepper.frame(frame + 1)
             frame += 1
             written += 1
-            if state is None:  # field runs have just read (and checked) the state
-                state = sim.state()
-                _check_finite(state[0], offsets, sim.strain, scenario.particles)
-            x, v = state
             obs = observe(x, v, sim.contacts(x))
             if not ended:
-                _check_frame(obs, x, offsets, sizes, sim.strain, scenario.particles)
+                _check_frame(obs, x, offsets, sizes, sim.strain, particles)
                 _check_overlap(obs, sim)
-            traj.write(x)
-            obsw.add(sim.strain, obs)
+            emit(Frame(frame, sim.strain, x, v, obs, box(), last=bool(ended) or frame == scenario.n_frames,
+                       ended=ended))
             if ended:
-                obsw.set_attr("ended", ended)
-                checkpoint(ended)
                 break
-            if frame % scenario.frames_per_checkpoint == 0 or frame == scenario.n_frames:
-                checkpoint()
-            el = time.perf_counter() - t0
-            bar.update(sim.strain, steps_run / el if el > 0 else None)
     except BaseException:
-        # Keep every frame written before the failure, in both files alike.
-        obsw.flush()
-        traj.flush()
+        # Keep every frame written before the failure, in every file alike (a file lost under
+        # the run has already said so: the failure that stops the run is reported, not that).
+        for w in writers:
+            if w is checkpoint:
+                continue
+            try:
+                w.flush()
+            except RunError:
+                pass
         raise
     finally:
-        bar.close()
-        traj.close()
-    wall = time.perf_counter() - t0
-    stats = sim.engine.lubrication_statistics()
-    if stats is not None:
-        # The velocity solve's diagnostics (CG: the most iterations one solve took, and how many
-        # solves stopped at the iteration limit instead of the tolerance) and, with split steps,
-        # the sub-steps since the run began (one a step where no pair crossed the cutoff).
-        obsw.set_attr("lubrication_solver", stats["solver"])
-        for key, attr in (("iterations_max", "lubrication_cg_iterations_max"),
-                          ("unconverged", "lubrication_cg_unconverged"),
-                          ("iterations_mean", "lubrication_cg_iterations_mean"),
-                          ("substeps", "lubrication_substeps")):
-            if key in stats:
-                obsw.set_attr(attr, stats[key])
+        for w in writers:
+            w.close()
+    wall = time.perf_counter() - stepper.t0
+    speed = stepper.steps / wall if wall > 0 else 0.0
     # This invocation's own cost (a resumed run: the part run now).
-    obsw.set_attr("wall_seconds", wall)
-    obsw.set_attr("steps_per_second", steps_run / wall if wall > 0 else 0.0)
-    obsw.set_attr("complete", True)
-    if plots:
-        from openmm_fibre.io.plots import plot_run
-
-        plot_run(out)
-    return RunResult(out, frame + 1, sim.strain, wall, steps_run / wall if wall > 0 else 0.0, sim.engine_name,
-                     sim.platform, ended)
+    run.final_attrs.update(_lubrication_attrs(sim), wall_seconds=wall, steps_per_second=speed, complete=True)
+    if ended:
+        run.final_attrs["ended"] = ended
+    for w in writers:
+        w.finish(run)
+    return RunResult(out, frame + 1, sim.strain, wall, speed, sim.engine_name, sim.platform, ended)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 import time
 
+from openmm_fibre.io.writers import Periodic, Writer
+
 
 class Progress:
     """Draws ``[#####-----] strain 12.3/300 (4%)  2.1e3 steps/s  ETA 3m12s`` on one line (a TTY), or
@@ -53,3 +55,29 @@ class Progress:
         if self.enabled and self.tty:
             self.stream.write("\n")
             self.stream.flush()
+
+
+class ProgressWriter(Writer):
+    """The progress line as a run writer: updated at every frame it is triggered for.
+
+    Parameters
+    ----------
+    total, start : float
+        Strain to reach, and where this invocation starts (a resume: the checkpoint's strain).
+    enabled : bool
+        False draws nothing (``--quiet``).
+    speed : callable, optional
+        Returns this invocation's steps per second so far (or None).
+    """
+
+    def __init__(self, total, start=0.0, enabled=True, stream=None, speed=None):
+        self.trigger = Periodic()
+        self.bar = Progress(total, start=start, enabled=enabled, stream=stream)
+        self.speed = speed or (lambda: None)
+
+    def write(self, frame):
+        if frame.index > 0:
+            self.bar.update(frame.strain, self.speed())
+
+    def close(self):
+        self.bar.close()
