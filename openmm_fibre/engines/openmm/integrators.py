@@ -49,9 +49,12 @@ from openmm_fibre.interactions.pairs import (CROSSING_MARGIN, LUBRICATION_CROSSI
 from openmm_fibre.particles.layout import stokes_drag
 
 
-__all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES"]
+__all__ = ["OverdampedStokesIntegrator", "InertialStokesIntegrator", "SCHEMES", "restore_integrator"]
 
 SCHEMES = ("overdamped", "heun", "exponential", "trapezoidal")
+# A global naming the scheme (1 + its index in SCHEMES), hence the class: it survives XML and
+# Context.getIntegrator(), where the Python subclass is lost (restore_integrator brings it back).
+SCHEME_VARIABLE = "stokes_scheme"
 
 
 def _check_flow(flow):
@@ -283,6 +286,7 @@ class OverdampedStokesIntegrator(_StokesIntegrator):
             raise ParameterError(f"overdamped scheme must be 'euler' or 'heun', got {scheme!r}")
         super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver)
         self.scheme = "overdamped" if scheme == "euler" else "heun"
+        self.addGlobalVariable(SCHEME_VARIABLE, SCHEMES.index(self.scheme) + 1)
         self._add_wake_velocity()
         if self.resolve_cutoff:
             self._add_split_step(heun=(scheme == "heun"))
@@ -398,6 +402,7 @@ class InertialStokesIntegrator(_StokesIntegrator):
             raise ParameterError(f"interactions resolve_cutoff needs the overdamped or heun scheme, not {scheme!r}")
         super().__init__(dt, flow, viscosity, radii, interactions, lubrication_solver, relax_tau)
         self.scheme = scheme
+        self.addGlobalVariable(SCHEME_VARIABLE, SCHEMES.index(scheme) + 1)
         self._add_wake_velocity()
         if scheme == "exponential":
             self._add_exponential_step()
@@ -438,3 +443,39 @@ class InertialStokesIntegrator(_StokesIntegrator):
         self.addComputePerDof("v_prev", "v")
         self.addComputePerDof("acc_prev", "acc")
         self.addComputePerDof("v", "v_next")
+
+
+def restore_integrator(integrator):
+    """A Stokes integrator as its own class again, after XML or ``Context.getIntegrator()``.
+
+    OpenMM gives back a plain :class:`openmm.CustomIntegrator`: the step program and the globals
+    (``rate``, ``strain``, ``strain_step``, ...) survive, the Python class does not. This reads
+    the scheme from the global ``stokes_scheme`` and returns the same object as an
+    :class:`OverdampedStokesIntegrator` or :class:`InertialStokesIntegrator`, whose
+    ``set_rate``, ``strain`` and ``sync_step_size`` work (in the manner of openmmtools'
+    ``RestorableOpenMMObject``).
+
+    Parameters
+    ----------
+    integrator : openmm.CustomIntegrator or str
+        The integrator, or its XML (``openmm.XmlSerializer.serialize``, e.g. a run's integrator.xml).
+    """
+    if isinstance(integrator, str):
+        integrator = mm.XmlSerializer.deserialize(integrator)
+    if not isinstance(integrator, mm.CustomIntegrator):
+        raise ParameterError(f"restore_integrator needs a CustomIntegrator or its XML, got {type(integrator).__name__}")
+    names = {integrator.getGlobalVariableName(i) for i in range(integrator.getNumGlobalVariables())}
+    dof = {integrator.getPerDofVariableName(i) for i in range(integrator.getNumPerDofVariables())}
+    code = round(integrator.getGlobalVariableByName(SCHEME_VARIABLE)) if SCHEME_VARIABLE in names else 0
+    if not 1 <= code <= len(SCHEMES):
+        raise ParameterError(f"this CustomIntegrator is no openmm-fibre Stokes integrator (no valid global "
+                             f"{SCHEME_VARIABLE!r})")
+    scheme = SCHEMES[code - 1]
+    integrator.__class__ = OverdampedStokesIntegrator if scheme in ("overdamped", "heun") else InertialStokesIntegrator
+    integrator.scheme = scheme
+    # The Python-side flags the engine reads, recovered from the variables each feature adds.
+    integrator.lubricated = "cg_x" in dof
+    integrator.waked = "wake_sign" in names
+    integrator.lubrication_solver = ("integrator" if "cg_rr" in names else "force") if integrator.lubricated else None
+    integrator.resolve_cutoff = "lub_substeps" in names
+    return integrator
