@@ -87,7 +87,7 @@ class DCDWriter(FileWriter):
         # Strain per written frame, as OpenMM's time unit: readers' time axis is then the strain.
         dt = self.trigger.period * run.frame_interval * unit.picosecond
         if resume_frame is None:
-            self.file = open(self.path, "wb")
+            self.file = open(self.path, "w+b")   # readable too: a deleted file is read back from it
             self.dcd = app.DCDFile(self.file, self.topology, dt)
         else:
             if not self.path.is_file():
@@ -95,6 +95,7 @@ class DCDWriter(FileWriter):
             truncate_dcd(self.path, self.trigger.count(resume_frame))
             self.file = open(self.path, "r+b")
             self.dcd = app.DCDFile(self.file, self.topology, dt, append=True)
+        self.raw = self.file
         self._remember()
 
     def write(self, frame):
@@ -113,4 +114,4 @@ class DCDWriter(FileWriter):
     def close(self):
         if self.file is not None:
             self.file.close()
-            self.file = None
+        self.file = self.raw = None

@@ -187,15 +187,17 @@ class FileWriter(Writer):
     """A writer holding one file open for the whole run (a DCD or GSD file).
 
     :meth:`check_file` notices that the file was deleted or replaced under the run (the open
-    descriptor then writes into a file nobody can read); a deleted file is written back from the
-    open descriptor before the run stops, so no frame is lost.
+    descriptor then writes into a file nobody can read). A deleted file whose descriptor the
+    writer holds (``raw``, a Python file object) is written back from it before the run stops,
+    so no frame is lost.
     """
 
     path: Path
     file = None
+    raw = None
 
     def _remember(self):
-        self._inode = os.fstat(self.file.fileno()).st_ino
+        self._inode = os.fstat(self.raw.fileno()).st_ino if self.raw is not None else os.stat(self.path).st_ino
 
     def check_file(self):
         try:
@@ -204,21 +206,22 @@ class FileWriter(Writer):
             same = None
         if same:
             return
-        fh = self.file
-        self.file = None   # refuse to write on: the run stops here
-        if same is None:
-            # Deleted: the data is still reachable through the open descriptor; put it back.
-            fh.flush()
-            fh.seek(0)
-            with open(self.path, "xb") as out:
-                while chunk := fh.read(1 << 20):
-                    out.write(chunk)
-            fh.close()
-            raise RunError(f"{self.path}: deleted during the run; its frames were written back and the run stopped "
-                           f"(continue it with --resume)")
-        fh.close()
-        raise RunError(f"{self.path}: replaced by another file during the run; the run stopped (the frames written "
-                       "to the old file are lost; start again with --overwrite)")
+        try:
+            if same is None and self.raw is not None:
+                # Deleted: the data is still reachable through the open descriptor; put it back.
+                self.raw.flush()
+                with open(self.raw.fileno(), "rb", closefd=False) as src, open(self.path, "xb") as out:
+                    src.seek(0)
+                    while chunk := src.read(1 << 20):
+                        out.write(chunk)
+                why = "deleted during the run; its frames were written back and the run stopped (continue it with --resume)"
+            else:
+                what = "deleted" if same is None else "replaced by another file"
+                why = (f"{what} during the run; the frames written to it are lost and the run stopped "
+                       "(start it again with --overwrite)")
+        finally:
+            self.close()   # nothing more goes into a file nobody can read
+        raise RunError(f"{self.path}: {why}")
 
 
 class PlotsWriter(Writer):
