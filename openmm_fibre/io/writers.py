@@ -34,6 +34,7 @@ FORMATS = {
     "observables": "openmm_fibre.io.h5md:ObservablesWriter",
     "dcd": "openmm_fibre.io.dcd:DCDWriter",
     "h5md": "openmm_fibre.io.h5md:H5MDWriter",
+    "gsd": "openmm_fibre.io.gsd:GSDWriter",
 }
 # What a run writes unless told otherwise (observables.h5 is always written: resume reads it).
 DEFAULT_FORMATS = ("dcd", "h5md")
