@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +30,8 @@ from openmm_fibre.engines.simulation import FibreSimulation
 from openmm_fibre.particles.suspension import volume_fraction
 
 __all__ = ["run_scenario", "RunResult", "SimulationBlowUp", "RunError"]
+
+log = logging.getLogger(__name__)
 
 FILES = ("topology.pdb", "trajectory.dcd", "observables.h5", "checkpoint.npz", "scenario.toml", "trajectory.gsd",
          "system.xml", "integrator.xml")
@@ -140,8 +143,13 @@ def _write_openmm_xml(out, sim):
     import openmm as mm
 
     engine = sim.engine
-    (out / "system.xml").write_text(mm.XmlSerializer.serialize(engine.context.getSystem()))
-    (out / "integrator.xml").write_text(mm.XmlSerializer.serialize(engine.integrator))
+    for name, obj in (("system.xml", engine.context.getSystem()), ("integrator.xml", engine.integrator)):
+        try:
+            text = mm.XmlSerializer.serialize(obj)
+        except Exception as e:  # a force without a serialization proxy: the run needs no XML
+            log.warning("%s not written: OpenMM cannot serialize it (%s)", name, e)
+            continue
+        (out / name).write_text(text)
 
 
 class _Stepper:
@@ -222,6 +230,40 @@ def _lubrication_attrs(sim):
     return out
 
 
+def _restore(out, sim, formats):
+    """Restore the engine from the folder's checkpoint: (its frame, the run's formats)."""
+    data, meta = load_checkpoint(out / "checkpoint.npz")
+    if meta.get("ended"):
+        raise RunError(f"{out}: the run has ended ({meta['ended']}); nothing to resume")
+    if meta["engine"] != sim.engine_name or meta["platform"] != sim.platform:
+        raise RunError(f"{out}: the run was started on {meta['engine']}/{meta['platform']}; "
+                       f"resume it on the same engine and platform, not {sim.engine_name}/{sim.platform}")
+    started = tuple(meta.get("formats", ("dcd",)))   # checkpoints before the registry wrote DCD only
+    if formats is not None and tuple(formats) != started:
+        raise RunError(f"{out}: the run was started with formats {list(started)}; resume it with the same, "
+                       f"not {list(formats)}")
+    sim.restore(data)
+    return meta["frame"], started
+
+
+def _writers(scenario, sim, formats, stepper, progress, plots):
+    """The run's writers in the order they write (observables first: the H5MD writer adds to
+    its file; the checkpoint after every output it flushes; the plots last), and the checkpoint."""
+    writers = [writer_class("observables")()] + [writer_class(name)() for name in formats]
+    writers.append(ProgressWriter(scenario.strain, start=sim.strain, enabled=progress, speed=stepper.speed))
+
+    def flush_outputs():
+        for w in writers:
+            w.flush()
+
+    checkpoint = CheckpointWriter(sim, flush_outputs, Periodic(scenario.frames_per_checkpoint),
+                                  meta={"formats": list(formats)})
+    writers.append(checkpoint)
+    if plots:
+        writers.append(PlotsWriter())
+    return writers, checkpoint
+
+
 def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resume=False, overwrite=False,
                  progress=True, plots=True, max_frames=None, formats=None) -> RunResult:
     """Run a scenario, writing its files into ``output``.
@@ -252,19 +294,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
                           cell=scenario.cell)
     resume_frame = None
     if resume:
-        data, meta = load_checkpoint(out / "checkpoint.npz")
-        if meta.get("ended"):
-            raise RunError(f"{out}: the run has ended ({meta['ended']}); nothing to resume")
-        if meta["engine"] != sim.engine_name or meta["platform"] != sim.platform:
-            raise RunError(f"{out}: the run was started on {meta['engine']}/{meta['platform']}; "
-                           f"resume it on the same engine and platform, not {sim.engine_name}/{sim.platform}")
-        started = tuple(meta.get("formats", ("dcd",)))   # checkpoints before the registry wrote DCD only
-        if formats is not None and tuple(formats) != started:
-            raise RunError(f"{out}: the run was started with formats {list(started)}; resume it with the same, "
-                           f"not {list(formats)}")
-        formats = started
-        sim.restore(data)
-        resume_frame = meta["frame"]
+        resume_frame, formats = _restore(out, sim, formats)
     else:
         formats = tuple(DEFAULT_FORMATS if formats is None else formats)
         for name in formats:
@@ -278,18 +308,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     run = RunFiles(out, sim.topology, sim.layout, scenario.particles, scenario.interval, scenario.cell,
                    attrs=_attrs(scenario, sim, formats))
     stepper = _Stepper(scenario, sim)
-    outputs = [writer_class("observables")()] + [writer_class(name)() for name in formats]
-    writers = outputs + [ProgressWriter(scenario.strain, start=sim.strain, enabled=progress, speed=stepper.speed)]
-
-    def flush_outputs():
-        for w in writers:
-            w.flush()
-
-    checkpoint = CheckpointWriter(sim, flush_outputs, Periodic(scenario.frames_per_checkpoint),
-                                  meta={"formats": list(formats)})
-    writers.append(checkpoint)
-    if plots:
-        writers.append(PlotsWriter())
+    writers, checkpoint = _writers(scenario, sim, formats, stepper, progress, plots)
 
     def emit(frame):
         for w in writers:
@@ -315,6 +334,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
             for w in writers:
                 w.start(run, None)
             emit(Frame(0, sim.strain, x, v, observe(x, v, sim.contacts(x)), box(), last=scenario.n_frames == 0))
+        stepper.t0 = time.perf_counter()   # the cost of stepping, not of setting up files
         written = 0
         while frame < scenario.n_frames:
             if max_frames is not None and written >= max_frames:

@@ -1,2 +1,4 @@
-"""What a run writes and shows: files (:mod:`.output`), progress (:mod:`.progress`) and plots
-(:mod:`.plots`)."""
+"""What a run writes and shows: writers on frame triggers and their registry (:mod:`.writers`),
+one module per format (:mod:`.dcd`, :mod:`.h5md`, :mod:`.gsd`), the checkpoint
+(:mod:`.checkpoint`), files read whole (:mod:`.output`), an OpenMM reporter (:mod:`.reporter`),
+progress (:mod:`.progress`) and plots (:mod:`.plots`)."""
