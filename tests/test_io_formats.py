@@ -10,7 +10,7 @@ import pytest
 
 from openmm_fibre.flows.cell import PeriodicCell
 from openmm_fibre.io.output import read_observables
-from openmm_fibre.io.writers import Frame, Periodic
+from openmm_fibre.io.writers import Frame, Periodic, Writer
 from openmm_fibre.runner import run_scenario
 from openmm_fibre.scenario import parse_scenario
 
@@ -268,3 +268,47 @@ def test_periodic_trigger_counts_match_its_firings():
     assert Periodic.every_strain(0.5, 0.1).period == 5
     with pytest.raises(ValueError, match="whole number"):
         Periodic.every_strain(0.25, 0.1)
+
+
+class StrainLog(Writer):
+    """A format registered by a test: one line "frame strain" every second frame, kept in
+    memory until flushed, cut back to the checkpoint's frames on resume."""
+
+    def __init__(self):
+        self.trigger = Periodic(2)
+        self.pending = []
+
+    def start(self, run, resume_frame):
+        self.path = run.folder / "strain.log"
+        if resume_frame is None:
+            self.path.write_text("")
+        else:
+            keep = self.path.read_text().splitlines(keepends=True)[:self.trigger.count(resume_frame)]
+            self.path.write_text("".join(keep))
+
+    def write(self, frame):
+        self.pending.append(f"{frame.index} {frame.strain:.6f}\n")
+
+    def flush(self):
+        with open(self.path, "a") as f:
+            f.writelines(self.pending)
+        self.pending = []
+
+
+def test_a_format_registered_by_one_line_writes_and_resumes(tmp_path, monkeypatch):
+    """A writer added to FORMATS (one line) is imported, started, triggered every second frame
+    and cut back on resume: an interrupted and resumed run's file equals the whole run's, frames
+    0, 2, ..., 20 with strain 0.1 per frame."""
+    from openmm_fibre.io import writers
+
+    monkeypatch.setitem(writers.FORMATS, "strainlog", f"{__name__}:StrainLog")
+    sc = parse_scenario(FREE.format(strain=2.0))
+    run_scenario(sc, tmp_path / "whole", progress=False, plots=False, formats=["strainlog"])
+    run_scenario(sc, tmp_path / "cut", progress=False, plots=False, formats=["strainlog"], max_frames=13)
+    run_scenario(sc, tmp_path / "cut", resume=True, progress=False, plots=False)
+    whole = (tmp_path / "whole" / "strain.log").read_text()
+    assert (tmp_path / "cut" / "strain.log").read_text() == whole
+    rows = np.loadtxt(tmp_path / "whole" / "strain.log")
+    np.testing.assert_array_equal(rows[:, 0], np.arange(0, 21, 2))
+    np.testing.assert_allclose(rows[:, 1], 0.1 * rows[:, 0], atol=1e-6)
+    assert not (tmp_path / "whole" / "trajectory.dcd").exists()
