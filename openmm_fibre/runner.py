@@ -26,6 +26,7 @@ from openmm_fibre.io.output import load_checkpoint, write_topology
 from openmm_fibre.io.progress import ProgressWriter
 from openmm_fibre.io.writers import DEFAULT_FORMATS, Frame, Periodic, PlotsWriter, RunFiles, writer_class
 from openmm_fibre.scenario import Scenario
+from openmm_fibre.engines.openmm.integrators import SCHEME_VARIABLE, SCHEMES
 from openmm_fibre.engines.simulation import FibreSimulation
 from openmm_fibre.particles.suspension import volume_fraction
 
@@ -243,6 +244,15 @@ def _restore(out, sim, formats):
         raise RunError(f"{out}: the run was started with formats {list(started)}; resume it with the same, "
                        f"not {list(formats)}")
     sim.restore(data)
+    integrator = getattr(sim.engine, "integrator", None)
+    if integrator is not None:
+        # A checkpoint of an integrator with other variables loads without complaint but
+        # misplaces them: the scheme global read back must be the one this integrator set.
+        want = SCHEMES.index(integrator.scheme) + 1
+        if integrator.getGlobalVariableByName(SCHEME_VARIABLE) != want:
+            raise RunError(f"{out / 'checkpoint.npz'}: written by an integrator with other variables (an older "
+                           "openmm-fibre?); it cannot be resumed by this version: resume with the version that "
+                           "started it, or start again with --overwrite")
     return meta["frame"], started
 
 

@@ -143,3 +143,31 @@ def test_missing_scenario_copy_on_resume_says_missing(tmp_path):
         run_scenario(sc, tmp_path, resume=True, progress=False, plots=False)
     _one_line(str(e.value), "scenario.toml", "missing")
     assert "differs" not in str(e.value)
+
+
+def test_checkpoint_of_an_integrator_with_other_variables_is_refused(tmp_path):
+    """A checkpoint written before the integrators gained their scheme global loads into the
+    new integrator without an error but shifts its variables (measured: the scheme global read
+    back the mobility 1/(6 pi eta a)); resume refuses it instead of continuing wrongly. The old
+    checkpoint is imitated by one of an integrator without that global."""
+    import openmm as mm
+
+    from openmm_fibre.engines.openmm.integrators import OverdampedStokesIntegrator
+    from openmm_fibre.engines.openmm.system import build_system
+    from openmm_fibre.io.output import load_checkpoint, save_checkpoint
+
+    sc = _interrupted(tmp_path)
+    _, meta = load_checkpoint(tmp_path / "checkpoint.npz")
+
+    class Older(OverdampedStokesIntegrator):
+        def addGlobalVariable(self, name, value):
+            return -1 if name == "stokes_scheme" else super().addGlobalVariable(name, value)
+
+    psys = build_system(sc.particles)
+    integ = Older(1e-3, sc.flow, 5.0, psys.layout.radius)
+    ctx = mm.Context(psys.system, integ, mm.Platform.getPlatformByName("Reference"))
+    ctx.setPositions(psys.layout.positions)
+    save_checkpoint(tmp_path / "checkpoint.npz", ctx.createCheckpoint(), meta)
+    with pytest.raises(RunError) as e:
+        run_scenario(sc, tmp_path, resume=True, progress=False, plots=False)
+    _one_line(str(e.value), "checkpoint.npz", "other variables")
