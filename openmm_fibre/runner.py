@@ -294,10 +294,13 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         written; for tests of resume.
     formats : sequence of str, optional
         Trajectory formats of :data:`openmm_fibre.io.writers.FORMATS` besides observables.h5
-        (always written); default :data:`~openmm_fibre.io.writers.DEFAULT_FORMATS` (DCD and
-        H5MD positions), on resume the formats the run started with.
+        (always written); default the scenario's ``[output] formats``, else
+        :data:`~openmm_fibre.io.writers.DEFAULT_FORMATS` (DCD and H5MD positions); on resume the
+        formats the run started with.
     """
     out = Path(output)
+    if formats is None:
+        formats = getattr(scenario, "formats", None)   # [output] formats
     engine = engine or scenario.engine
     platform = platform or scenario.platform
     _prepare_folder(out, scenario, resume, overwrite)

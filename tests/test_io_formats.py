@@ -12,7 +12,7 @@ from openmm_fibre.flows.cell import PeriodicCell
 from openmm_fibre.io.output import read_observables
 from openmm_fibre.io.writers import Frame, Periodic, Writer
 from openmm_fibre.runner import run_scenario
-from openmm_fibre.scenario import parse_scenario
+from openmm_fibre.scenario import ScenarioError, parse_scenario
 
 PERIODIC = """
 [fluid]
@@ -312,3 +312,14 @@ def test_a_format_registered_by_one_line_writes_and_resumes(tmp_path, monkeypatc
     np.testing.assert_array_equal(rows[:, 0], np.arange(0, 21, 2))
     np.testing.assert_allclose(rows[:, 1], 0.1 * rows[:, 0], atol=1e-6)
     assert not (tmp_path / "whole" / "trajectory.dcd").exists()
+
+
+def test_the_scenario_chooses_the_formats(tmp_path):
+    """``[output] formats`` reaches the runner: GSD alone writes trajectory.gsd and no DCD; a
+    format the package does not have is refused on one line naming the key."""
+    text = FREE.format(strain=0.3).replace("[output]\n", '[output]\nformats = ["gsd"]\n')
+    res = run_scenario(parse_scenario(text), tmp_path / "gsd", progress=False, plots=False)
+    assert (tmp_path / "gsd" / "trajectory.gsd").is_file() and not (tmp_path / "gsd" / "trajectory.dcd").exists()
+    assert res.frames > 1
+    with pytest.raises(ScenarioError, match=r"\[output\] formats"):
+        parse_scenario(FREE.format(strain=0.3).replace("[output]\n", '[output]\nformats = ["xyz"]\n'))

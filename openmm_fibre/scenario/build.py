@@ -51,6 +51,7 @@ class Scenario:
     source: str = "<string>"
     interactions: object = None  # openmm_fibre.interactions.pairs.Interactions, or None
     cell: object = None  # openmm_fibre.flows.cell.PeriodicCell, or None (free space)
+    formats: tuple | None = None  # [output] formats, or None: the runner's default
 
     @property
     def steps_per_frame(self) -> int:
@@ -259,7 +260,8 @@ def build_scenario(model: ScenarioModel, text: str = "", source: str = "<string>
                     interval=model.output.interval, checkpoint_interval=model.output.checkpoint_interval,
                     particles=particles, schedule=list(getattr(ft, "schedule", [])), engine=model.engine.name,
                     platform=model.engine.platform, precision=model.engine.precision, text=text, source=src,
-                    interactions=interactions, cell=cell)
+                    interactions=interactions, cell=cell,
+                    formats=None if model.output.formats is None else tuple(model.output.formats))
 
 
 def _suspension(t, src: str, base: Path, cell, subunit_mass):

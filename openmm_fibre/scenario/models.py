@@ -377,11 +377,19 @@ class OverdampedTable(Table):
     strain: Positive = Field(description="Total strain to run.")
 
 
+# The formats of openmm_fibre.io.writers.FORMATS a scenario may ask for (observables.h5 is always written).
+TRAJECTORY_FORMATS = ("dcd", "h5md", "gsd")
+
+
 class OutputTable(Table):
     """``[output]``."""
 
     interval: Positive = Field(None, description="Strain between frames (default: min(strain, 0.1)).")
     checkpoint_interval: Positive = Field(None, description="Strain between checkpoints (default: about strain/20).")
+    formats: list[Literal[TRAJECTORY_FORMATS]] = Field(
+        None, description="Trajectory files besides observables.h5 (always written): dcd (trajectory.dcd), "
+                          "h5md (positions in observables.h5), gsd (trajectory.gsd; needs the gsd package). "
+                          "Default: dcd and h5md.")
 
 
 class EngineTable(Table):
