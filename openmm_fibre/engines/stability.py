@@ -29,6 +29,7 @@ from openmm_fibre.errors import ParameterError, TimeStepError
 from openmm_fibre.engines.reference.engine import _ForceField
 from openmm_fibre.particles.species import MAX_SUBUNITS, Species
 from openmm_fibre.particles.layout import bending_stiffness, extension_stiffness, stokes_drag
+from openmm_fibre.interactions.pairs import image_separations
 
 __all__ = ["max_stiffness_eigenvalue", "stiffness_hessian", "scheme_limit", "stable_time_step", "TimeStepError",
            "wake_factor", "exact_wake_factor", "oseen_coupling_range", "wake_coupling_between", "wake_between_factor",
@@ -519,15 +520,7 @@ def wake_coupling_between(layout, interactions, cell=None, shear=0.0) -> tuple[f
                             "subunits, or wake = false")
     bodies = np.asarray(layout.particle_of)
     a = np.sqrt(np.asarray(layout.radius, float))
-    d0 = x[:, None, :] - x[None, :, :]
-    if cell is not None:
-        d0 = cell.minimum_image(d0, shear)
-        box = cell.box_vectors(shear)
-        L = int(interactions.wake_layers)
-        shifts = [i * box[0] + j * box[1] + k * box[2]
-                  for i in range(-L, L + 1) for j in range(-L, L + 1) for k in range(-L, L + 1)]
-    else:
-        shifts = [np.zeros(3)]
+    d0, shifts = image_separations(x, cell, shear, interactions.wake_layers)
     same = bodies[:, None] == bodies[None, :]
     window2 = float(interactions.wake_window) ** 2
     M = np.zeros((n, n, 3, 3))

@@ -53,7 +53,7 @@ import numpy as np
 from openmm_fibre.errors import ParameterError, PluginMissingError
 from openmm_fibre.flows.cell import MAX_REACH_FRACTION
 
-__all__ = ["Interactions", "wake_force", "oseen_velocity", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "LUBRICATION_CROSSING", "LUBRICATION_ELAPSED",
+__all__ = ["Interactions", "wake_force", "oseen_velocity", "image_separations", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "LUBRICATION_CROSSING", "LUBRICATION_ELAPSED",
            "CROSSING_MARGIN", "cutoff_crossing_time", "cutoff_substep", "lubrication_pairs", "lubrication_matrix",
            "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
 
@@ -257,21 +257,27 @@ def wake_force(layout, interactions: Interactions, viscosity: float, *, periodic
     return f
 
 
+def image_separations(x, cell=None, shear=0.0, layers=0):
+    """(d0, shifts): the separations x_i - x_j (N, N, 3), nearest image in a Lees-Edwards
+    ``cell`` at signed ``shear``, and the lattice shifts of the (2 layers + 1)^3 copies of the
+    cell around it (``[0]`` in free space), as the wake sums over them."""
+    d0 = x[:, None, :] - x[None, :, :]
+    if cell is None:
+        return d0, [np.zeros(3)]
+    d0 = cell.minimum_image(d0, shear)
+    box = cell.box_vectors(shear)
+    L = int(layers)
+    return d0, [a * box[0] + b * box[1] + c * box[2]
+                for a in range(-L, L + 1) for b in range(-L, L + 1) for c in range(-L, L + 1)]
+
+
 def oseen_velocity(x, q, viscosity, bodies, interactions: Interactions, cell=None, shear=0.0):
     """V'_n = sum over m and images of Omega(r_n - r_m') . q_m (see :class:`Interactions`),
     written independently of the plugin for the reference engine and the tests."""
     x = np.asarray(x, float)
     q = np.asarray(q, float)
     n = len(x)
-    d0 = x[:, None, :] - x[None, :, :]
-    if cell is not None:
-        d0 = cell.minimum_image(d0, shear)
-        box = cell.box_vectors(shear)
-        L = int(interactions.wake_layers)
-        shifts = [a * box[0] + b * box[1] + c * box[2]
-                  for a in range(-L, L + 1) for b in range(-L, L + 1) for c in range(-L, L + 1)]
-    else:
-        shifts = [np.zeros(3)]
+    d0, shifts = image_separations(x, cell, shear, interactions.wake_layers)
     primary_skip = np.eye(n, dtype=bool)
     if not interactions.wake_same_particle:
         bodies = np.asarray(bodies)
