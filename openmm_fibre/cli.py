@@ -87,21 +87,12 @@ def _cmd_run(args):
 
 
 def _keyword_options(fn):
-    """Keyword-only parameters of ``fn``: [(name, type, default)] (type float where none is given)."""
-    import inspect
+    """Keyword-only parameters of ``fn``: [(name, type, default)] (without an annotated type, the
+    default's type, else float)."""
+    from openmm_fibre.scenario.models import keyword_parameters
 
-    names = {"int": int, "float": float, "bool": bool, "str": str}
-    out = []
-    for k, p in inspect.signature(fn).parameters.items():
-        if p.kind is not p.KEYWORD_ONLY:
-            continue
-        ann = p.annotation
-        if isinstance(ann, str):
-            ann = names.get(ann.split("|")[0].strip())
-        if ann not in (int, float, bool, str):
-            ann = type(p.default) if isinstance(p.default, (bool, int, float, str)) else float
-        out.append((k, ann, None if p.default is inspect.Parameter.empty else p.default))
-    return out
+    return [(k, ann or (type(d) if isinstance(d, (bool, int, float, str)) else float), d)
+            for k, ann, d in keyword_parameters(fn)]
 
 
 def _geometry_options(fn):

@@ -283,21 +283,31 @@ class GradientFlowTable(LinearFlowTable):
     tensor: Mat3 = Field(description="Velocity gradient L[i][j] = d v_i / d x_j (3x3, traceless).")
 
 
-def _options_model(name, fn, base, **more):
-    """A model of ``fn``'s keyword-only parameters (each optional: absent keeps fn's default),
-    plus the fields ``more``. Annotations give the types (a union such as ``float | None``, or
-    none at all, reads as a real number)."""
-    types = {int: Integer, float: Real, bool: Boolean, str: Text}
+def keyword_parameters(fn):
+    """[(name, type, default)] of ``fn``'s keyword-only parameters: the annotated scalar type
+    (int, float, bool or str; the first member of a union such as ``float | None``), None where
+    the annotation is none of these; default None where there is none."""
     names = {"int": int, "float": float, "bool": bool, "str": str}
-    docs = param_docs(fn)
-    fields = dict(more)
+    out = []
     for key, p in inspect.signature(fn).parameters.items():
         if p.kind is not p.KEYWORD_ONLY:
             continue
         ann = p.annotation
         if isinstance(ann, str):
             ann = names.get(ann.split("|")[0].strip())
-        default = None if p.default is inspect.Parameter.empty else p.default
+        out.append((key, ann if ann in (int, float, bool, str) else None,
+                    None if p.default is inspect.Parameter.empty else p.default))
+    return out
+
+
+def _options_model(name, fn, base, **more):
+    """A model of ``fn``'s keyword-only parameters (each optional: absent keeps fn's default),
+    plus the fields ``more``. Annotations give the types (a union such as ``float | None``, or
+    none at all, reads as a real number)."""
+    types = {int: Integer, float: Real, bool: Boolean, str: Text}
+    docs = param_docs(fn)
+    fields = dict(more)
+    for key, ann, default in keyword_parameters(fn):
         extra = None if default is None else {"default": default}
         fields[key] = (types.get(ann, Real), Field(None, description=docs.get(key) or None, json_schema_extra=extra))
     return create_model(name, __base__=base, __doc__=(inspect.getdoc(fn) or "").split("\n")[0], **fields)
