@@ -218,6 +218,12 @@ Schedule = Annotated[list[tuple[float, float]], BeforeValidator(_schedule),
 
 
 # -- tables ------------------------------------------------------------------------------------
+def _did_you_mean(key: str, known) -> str:
+    """"did you mean 'x'? " for the valid key closest to a misspelt one, or ""."""
+    close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.6)
+    return f"did you mean {close[0]!r}? " if close else ""
+
+
 class Table(BaseModel):
     """A TOML table: unknown keys are refused by name, with the closest valid key suggested.
 
@@ -235,9 +241,7 @@ class Table(BaseModel):
     @classmethod
     def unknown_key(cls, key: str) -> str:
         known = cls.known_keys()
-        close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
-        hint = f"did you mean {close[0]!r}? " if close else ""
-        return f"unknown key ({hint}known keys here: {', '.join(sorted(known))})"
+        return f"unknown key ({_did_you_mean(key, known)}known keys here: {', '.join(sorted(known))})"
 
     @model_validator(mode="before")
     @classmethod
@@ -475,9 +479,7 @@ class ParticleTable(Table):
     @classmethod
     def unknown_key(cls, key: str) -> str:
         known = cls.known_keys()
-        close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
-        hint = f"did you mean {close[0]!r}? " if close else ""
-        return f"unknown key for species {cls.builder!r} ({hint}its keys: {', '.join(known)})"
+        return f"unknown key for species {cls.builder!r} ({_did_you_mean(key, known)}its keys: {', '.join(known)})"
 
     @model_validator(mode="after")
     def _orientation(self):
