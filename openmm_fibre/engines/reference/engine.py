@@ -234,12 +234,11 @@ class ReferenceEngine:
             raise ParameterError(f"flow rate must be finite and non-zero, got {rate}")
         self.rate = float(rate)
 
-    def forces(self):
-        return self.ff.forces(self.x)
-
     def conservative_forces(self):
         """(N, 3) bond and bending forces at the current positions."""
         return self.ff.forces(self.x)
+
+    forces = conservative_forces  # the NumPy engine has no other forces
 
     def state(self):
         """(positions, velocities), copies."""
