@@ -1,0 +1,322 @@
+"""The fibre-level step of the chain-of-spheres method (thesis section 3.3, the iteration of
+L910-955 as PART2_SPEC section 1.20 orders it), on NumPy: :class:`ChainEngine`.
+
+Each step, every fibre n
+
+1. translates: r_c' = exp(K dt) r_c + dt sum_nu F_int / (NE zeta) (affine, plus the force-free drift
+   of its interaction forces; eq. 3.27 read as A16);
+2. rotates by w = w_J + w_Delta (3.28): Jeffery's rate (3.29) for its stated aspect ratio and the
+   deviational rate (3.30-3.31) from the moment of the interaction forces, after the contact rule
+   (section 3.3.2) has removed rotation towards a touching fibre. ``rotation = "midpoint"``
+   evaluates w_J at the half-step orientation (second order on the rotation group);
+   ``"euler"`` at the start (the thesis's explicit scheme, A29);
+3. lays its beads on the new frame: the body-fixed shape (rigid fibres, straight or curved), or the
+   shape its joints take under the bead loads (:mod:`openmm_fibre.chain.joints`, elastic fibres);
+4. takes bead velocities as finite differences of the unwrapped positions (3.32);
+5. feels new bead forces: Stokes drag relative to the flow (3.4-3.6), lubrication between beads of
+   different fibres (3.10), and the Oseen wake of the other fibres and every periodic image from the
+   previous step's bare forces (single reflection, A4; :mod:`openmm_fibre.chain.hydro`);
+6. re-enters the cell whole when its centre of mass has left it (Lees-Edwards under shear).
+
+The *interaction* forces F_int = F_lub + zeta V' drive the deviational motion (A5): a lone fibre
+feels none and follows Jeffery's equation exactly (``deviation = "total"`` uses every bead force,
+as eq. 3.23 literally reads, and breaks that: A5).
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from openmm_fibre.chain.geometry import ChainFibre
+from openmm_fibre.chain.kinematics import (DEVIATION_SOLVES, deviational_angular_velocity,
+                                           jeffery_angular_velocity, rotation_matrices)
+from openmm_fibre.errors import ParameterError
+from openmm_fibre.particles.layout import stokes_drag
+
+__all__ = ["ChainEngine", "ChainMethod", "MODES", "ROTATIONS", "DEVIATIONS"]
+
+MODES = ("consistent", "thesis")
+ROTATIONS = ("midpoint", "euler")
+DEVIATIONS = ("interaction", "total")
+
+
+@dataclass(frozen=True)
+class ChainMethod:
+    """Settings of the chain-of-spheres method (PART2_SPEC section 1.19).
+
+    Parameters
+    ----------
+    mode : {"consistent", "thesis"}
+        How elastic joints respond. "thesis": each step the joints take the static response to
+        the current loads by the lesser-moment rule (3.21) and P becomes the bent chain's
+        end-to-end vector (the carry-forward of L947, A14). "consistent": torque-free loads, an
+        implicit joint step converged in dt, and P moved only by the fibre's angular velocity
+        (spec section 6). Rigid fibres move alike in both modes.
+    rotation : {"midpoint", "euler"}
+        Time integration of the rotation (A29); default midpoint (second order); "euler" is
+        the thesis's explicit first-order scheme.
+    deviation : {"interaction", "total"}
+        Which bead forces drive the deviational rotation and translation (A5).
+    deviation_solve : {"scalar", "tensor"}
+        Eq. 3.31's closed form, or the full resistance-tensor solve.
+    translate_deviation : bool
+        Add the interaction forces' drift sum F_int / (NE zeta) to the affine translation (A16).
+    lubrication_coefficient : float
+        c in F = -c eta a^2 / (h - 2a) V_sqz (3.10): the thesis's 3 pi, or 1.5 pi, the exact
+        leading term for equal spheres (A17).
+    contact_rule : bool
+        Remove rotation and translation towards a touching fibre (section 3.3.2, A18).
+    """
+
+    mode: str = "consistent"
+    rotation: str = "midpoint"
+    deviation: str = "interaction"
+    deviation_solve: str = "scalar"
+    translate_deviation: bool = True
+    lubrication_coefficient: float = 3.0 * np.pi
+    contact_rule: bool = True
+
+    def __post_init__(self):
+        for key, allowed in (("mode", MODES), ("rotation", ROTATIONS), ("deviation", DEVIATIONS),
+                             ("deviation_solve", DEVIATION_SOLVES)):
+            if getattr(self, key) not in allowed:
+                raise ParameterError(f"method {key} must be one of {allowed}, got {getattr(self, key)!r}")
+        if not (np.isfinite(self.lubrication_coefficient) and self.lubrication_coefficient > 0):
+            raise ParameterError(f"method lubrication_coefficient must be > 0, got {self.lubrication_coefficient!r}")
+
+
+def _frames_from(P) -> np.ndarray:
+    """Right-handed frames (NF, 3, 3) whose first column is P, for straight fibres started on P."""
+    P = np.asarray(P, float)
+    P = P / np.linalg.norm(P, axis=1, keepdims=True)
+    helper = np.where(np.abs(P[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+    e2 = np.cross(helper, P)
+    e2 /= np.linalg.norm(e2, axis=1, keepdims=True)
+    e3 = np.cross(P, e2)
+    return np.stack([P, e2, e3], axis=2)
+
+
+class ChainEngine:
+    """NumPy engine of the chain-of-spheres method; an :class:`~openmm_fibre.engines.base.Engine`.
+
+    Parameters
+    ----------
+    fibres : ChainFibre or list of ChainFibre
+        One species for every fibre, or one per fibre (all with the same NE).
+    centres : (NF, 3) array
+        Centres of mass.
+    frames : (NF, 3, 3) or (NF, 3) array
+        Body frames (columns: the chord direction P, then the curvature plane's in-plane normal,
+        then its binormal), or just P for straight fibres.
+    flow : LinearFlow
+    viscosity : float
+        eta_s (bead drag zeta = 6 pi eta a).
+    dt : float
+        Step in strain units (the thesis's d_gamma = 0.01).
+    method : ChainMethod, optional
+    interactions : Interactions, optional
+        Lubrication (``cutoff``, ``contact_gap``) and the wake (``wake_sign``, ``wake_layers``,
+        ``wake_window`` as the half-width of a cubic window); between beads of different fibres
+        and every periodic image (the fibre's own images included).
+    cell : PeriodicCell, optional
+        Lees-Edwards cell (simple shear only).
+    """
+
+    name = "reference"
+    platform = "numpy"
+
+    def __init__(self, fibres, centres, frames, flow, viscosity, dt, method=None, interactions=None, cell=None):
+        centres = np.array(centres, float).reshape(-1, 3)
+        nf = len(centres)
+        if nf == 0:
+            raise ParameterError("a chain simulation needs at least one fibre")
+        self.fibres = [fibres] * nf if isinstance(fibres, ChainFibre) else list(fibres)
+        if len(self.fibres) != nf:
+            raise ParameterError(f"{len(self.fibres)} fibre species for {nf} centres")
+        ne = {f.n_beads for f in self.fibres}
+        if len(ne) != 1:
+            raise ParameterError(f"every fibre must have the same number of beads, got {sorted(ne)}")
+        radii = {f.radius for f in self.fibres}
+        if len(radii) != 1:
+            raise ParameterError("every fibre must have the same bead radius")
+        self.n_beads = ne.pop()
+        self.radius = radii.pop()
+        if not (np.isfinite(viscosity) and viscosity > 0):
+            raise ParameterError(f"viscosity must be > 0, got {viscosity!r}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ParameterError(f"dt must be > 0, got {dt!r}")
+        self.method = method or ChainMethod()
+        self.viscosity = float(viscosity)
+        self.drag = float(stokes_drag(viscosity, self.radius))
+        self.flow = flow
+        self.rate = float(flow.rate)
+        self.strain_step = float(dt)
+        self.interactions = interactions if interactions is not None and interactions.active else None
+        self.cell = cell
+        self.shear = 0.0
+        self.aspect = np.array([f.aspect_ratio for f in self.fibres])
+        self.body = np.stack([f.body_offsets() for f in self.fibres])        # (NF, NE, 3)
+        frames = np.array(frames, float)
+        self.frame = _frames_from(frames) if frames.shape == (nf, 3) else frames.reshape(nf, 3, 3).copy()
+        self.com = centres
+        self.strain = 0.0
+        self.contact_events = 0
+        self.floor_hits = 0
+        self.x = self._overlay()
+        self.v = self.x @ self._gradient().T
+        zero = np.zeros_like(self.x)
+        self.f_bare, self.f_int, self.f_total = zero.copy(), zero.copy(), zero.copy()
+        self._contacts = None
+
+    # -- geometry -------------------------------------------------------------
+    def _gradient(self) -> np.ndarray:
+        return self.flow.unit_gradient * self.rate
+
+    @property
+    def orientations(self) -> np.ndarray:
+        """(NF, 3) P of every fibre: the unit chord, first bead to last (the end-to-end vector,
+        L910), of the beads as laid."""
+        d = self.x[:, -1] - self.x[:, 0]
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+    def _overlay(self) -> np.ndarray:
+        return self.com[:, None, :] + np.einsum("fij,fnj->fni", self.frame, self.body)
+
+    # -- the engine protocol ---------------------------------------------------
+    def state(self):
+        """(positions, velocities) of every bead, (NF * NE, 3), fibres whole."""
+        return self.x.reshape(-1, 3).copy(), self.v.reshape(-1, 3).copy()
+
+    def set_rate(self, rate):
+        if not np.isfinite(rate) or rate == 0:
+            raise ParameterError(f"flow rate must be finite and non-zero, got {rate}")
+        self.rate = float(rate)
+
+    def fluid_forces(self):
+        """(NF * NE, 3) force of the fluid on each bead after the last step: drag relative to
+        the flow and the wake, plus lubrication (eq. 3.9 with 3.10)."""
+        return self.f_total.reshape(-1, 3).copy()
+
+    def conservative_forces(self):
+        """(NF * NE, 3) the fibres' internal forces on each bead (connector tensions, joint and
+        rigidity reactions): an inertialess fibre's beads are in balance, so minus the fluid's."""
+        return -self.fluid_forces()
+
+    def lubrication_statistics(self):
+        if self.interactions is None or not self.interactions.lubrication:
+            return None
+        return {"solver": "explicit", "contact_events": self.contact_events}
+
+    def checkpoint(self) -> bytes:
+        buf = io.BytesIO()
+        np.savez(buf, com=self.com, frame=self.frame, x=self.x, v=self.v, f_bare=self.f_bare, f_int=self.f_int,
+                 f_total=self.f_total, strain=self.strain, rate=self.rate, shear=self.shear,
+                 contact_events=self.contact_events, floor_hits=self.floor_hits)
+        return buf.getvalue()
+
+    def restore(self, data: bytes):
+        z = np.load(io.BytesIO(data))
+        for key in ("com", "frame", "x", "v", "f_bare", "f_int", "f_total"):
+            setattr(self, key, z[key].copy())
+        self.strain, self.rate, self.shear = float(z["strain"]), float(z["rate"]), float(z["shear"])
+        self.contact_events, self.floor_hits = int(z["contact_events"]), int(z["floor_hits"])
+        self._contacts = None
+
+    # -- dynamics --------------------------------------------------------------
+    def step(self, n=1):
+        for _ in range(int(n)):
+            self._step()
+
+    def _deviation_forces(self):
+        return self.f_total if self.method.deviation == "total" else self.f_int
+
+    def _step(self):
+        dt = self.strain_step / abs(self.rate)
+        K = self._gradient()
+        x_old = self.x
+        F = self._deviation_forces()
+        R = x_old - self.com[:, None, :]
+        # 1. translation: exact affine motion of the centre, plus the interaction drift.
+        drift = F.sum(axis=1) / (self.n_beads * self.drag) if self.method.translate_deviation else 0.0
+        com_new = self.com @ expm(K * dt).T
+        # 2. rotation: Jeffery plus the deviational rate of the interaction moments.
+        w_dev, hits = deviational_angular_velocity(R, np.cross(R, F).sum(axis=1), self.drag,
+                                                   self.method.deviation_solve)
+        self.floor_hits += hits
+        if self._contacts is not None and self.method.contact_rule:
+            w_dev, drift = self._apply_contact_rule(w_dev, drift, R)
+        com_new = com_new + dt * drift
+        P = self.frame[:, :, 0]
+        w = jeffery_angular_velocity(P, K, self.aspect[:, None]) + w_dev
+        if self.method.rotation == "midpoint":
+            P_half = np.einsum("fij,fj->fi", rotation_matrices(0.5 * dt * w), P)
+            w = jeffery_angular_velocity(P_half, K, self.aspect[:, None]) + w_dev
+        self.frame = rotation_matrices(dt * w) @ self.frame
+        self.com = com_new
+        # 3. overlay the beads on the new frame.
+        x_new = self._overlay()
+        # 4. velocities (3.32), and the flow where the beads were over the step.
+        v = (x_new - x_old) / dt
+        at = x_new if self.method.rotation == "euler" else 0.5 * (x_old + x_new)
+        v_flow = at @ K.T
+        # 5. forces.
+        self.x, self.v = x_new, v
+        self._forces(v_flow, dt)
+        self.strain += self.strain_step
+        self.shear += self.rate * dt
+        # 6. re-entry.
+        if self.cell is not None:
+            self._reenter()
+
+    def _forces(self, v_flow, dt):
+        f_lub = np.zeros_like(self.x)
+        wake = np.zeros_like(self.x)
+        inter = self.interactions
+        self._contacts = None
+        if inter is not None:
+            from openmm_fibre.chain import hydro
+
+            if inter.wake:
+                window = None if not np.isfinite(inter.wake_window) else inter.wake_window
+                wake = hydro.wake_velocity(self.x, self.f_bare, self.radius, self.viscosity, cell=self.cell,
+                                           shear=self.shear, layers=inter.wake_layers, window=window,
+                                           sign=inter.wake_sign)
+            if inter.lubrication:
+                f_lub, contacts = hydro.lubrication_forces(
+                    self.x, self.v, self.radius, self.viscosity, cutoff=inter.cutoff, eps_gap=inter.contact_gap,
+                    coefficient=self.method.lubrication_coefficient, cell=self.cell, shear=self.shear,
+                    rate=self.rate)
+                self._contacts = contacts
+                self.contact_events += len(contacts.gap) if hasattr(contacts, "gap") else len(contacts)
+        self.f_bare = -self.drag * (self.v - v_flow) + f_lub
+        self.f_int = f_lub + self.drag * wake
+        self.f_total = self.f_bare + self.drag * wake
+
+    def _apply_contact_rule(self, w_dev, drift, R):
+        from openmm_fibre.chain import hydro
+
+        w_dev, _ = hydro.contact_projection(w_dev, self.com, self.x, self._contacts)
+        if np.ndim(drift):
+            drift = hydro.translation_projection(drift, self._contacts)
+        return w_dev, drift
+
+    def _reenter(self):
+        """Shift fibres whose centre left the cell by a lattice vector, whole (L955); across y the
+        Lees-Edwards image also moves at -rate L_y along x."""
+        a, b, c = self.cell.box_vectors(self.shear)
+        lx, ly, lz = self.cell.size
+        ny = np.floor(self.com[:, 1] / ly)
+        shift = -ny[:, None] * b
+        nz = np.floor(self.com[:, 2] / lz)
+        shift -= nz[:, None] * c
+        nx = np.floor((self.com[:, 0] + shift[:, 0]) / lx)
+        shift -= nx[:, None] * a
+        if not np.any(shift):
+            return
+        self.com = self.com + shift
+        self.x = self.x + shift[:, None, :]
+        self.v[:, :, 0] -= (ny * self.rate * ly)[:, None]
