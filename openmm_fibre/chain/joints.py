@@ -1,0 +1,338 @@
+"""Joint moments, stiffness and bending of a chain of spheres (thesis eqs. 3.12-3.22 and 4.2; spec
+1.7, 1.8 and section 6, item 2).
+
+Conventions are those of :mod:`openmm_fibre.chain.shape`: beads ``x`` of shape ``(NE, 3)``,
+forces on the beads ``F`` of the same shape, joint ``j`` at bead ``j+1`` linking connectors ``j``
+and ``j+1``, joint rotations ``rho`` of shape ``(NE-2, 3)`` taking connector ``j``'s direction to
+connector ``j+1``'s.
+
+Sign of the deflection
+----------------------
+``M_R(j)``, the moment about joint ``j`` of the loads on the far side, is the moment that turns the
+far part of the chain relative to the base part, so the far part turns about ``M_R_flex`` by
+``|M_R_flex| / k`` (spec 1.8) and ``rho = rho_eq + M_R_flex / k = rho_eq - Y / k`` with
+``Y = M_L_flex = -M_R_flex``. Checked from first principles in the tests: a straight chain along
++x with the self-equilibrated three-point load of AC9 (+F/2 y on the end beads, -F/2 y on the two
+middle beads) has ``M_L = -(F b / 2)(nu - 1) z`` at the 1-based joint nu <= 8, hence ``rho``
+along +z: every connector turns counter-clockwise from the one before, so the chain bends into a
+U whose ends move towards +y relative to its middle, along the applied end loads, and the loads
+do positive work on the deflection.
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Integral, Real
+
+import numpy as np
+
+from openmm_fibre.chain.shape import _array, _chain, _positive, chain_from_rotations, middle_connector, \
+    rebuild_jacobian
+from openmm_fibre.errors import ParameterError
+
+__all__ = ["FLEXURE_RULES", "joint_diameter", "joint_stiffness", "joint_moments", "flexure_moments",
+           "torque_free_loads", "joint_axes", "quasi_static_rotations", "implicit_joint_step"]
+
+#: The flexure rules of :func:`flexure_moments`.
+FLEXURE_RULES = ("thesis", "torque_free")
+
+
+def _modulus(name, value):
+    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value) or value < 0:
+        raise ParameterError(f"{name}={value!r} is invalid; {name} must be a finite number >= 0")
+    return float(value)
+
+
+def _loads(x, F):
+    x = _chain("x", x)
+    F = _array("F", F, x.shape)
+    return x, F
+
+
+# ---------------------------------------------------------------------------- stiffness
+def joint_diameter(n_beads, radius=1.0, length=None):
+    """Diameter of the joints' equivalent rod (thesis L618, spec 1.7 and A10).
+
+    The rod has the chain's volume ``NE (4/3) pi a^3`` over ``length``:
+    ``d_j^2 = (4/pi) NE (4/3) pi a^3 / length``. With the default length ``2 a NE`` (the chain's
+    extent, A10) ``d_j = sqrt(8/3) a = 1.632993 a`` for every NE; with the cell side
+    ``l = 33.8`` at NE = 16 it is 1.58892 a.
+
+    Parameters
+    ----------
+    n_beads : int
+        NE, beads per fibre (>= 1).
+    radius : float, optional
+        Bead radius a (> 0); 1 in the package's units.
+    length : float, optional
+        Length of the equivalent rod (> 0); default ``2 a NE``.
+
+    Returns
+    -------
+    float
+    """
+    if isinstance(n_beads, bool) or not isinstance(n_beads, Integral) or n_beads < 1:
+        raise ParameterError(f"n_beads={n_beads!r} is invalid; n_beads must be an integer >= 1")
+    a = _positive("radius", radius)
+    length = 2.0 * a * n_beads if length is None else _positive("length", length)
+    return math.sqrt(16.0 * int(n_beads) * a ** 3 / (3.0 * length))
+
+
+def joint_stiffness(E, G, radius=1.0, joint_diameter=None):
+    """Bending and torsional joint stiffness, eq. 4.2 (spec 1.7, A9).
+
+    ``k_b = E I / (2a)`` and ``k_t = G J / (2a)`` with ``I = pi d^4 / 64`` and the polar
+    ``J = 2 I`` (eq. 3.13 writes J in both; 4.2's I for bending is the reading, A9). With the
+    default ``d = sqrt(8/3) a``: ``k_b = (pi/18) E a^3 = 0.1745329 E a^3`` and
+    ``k_t = (pi/9) G a^3 = 0.3490659 G a^3``.
+
+    Parameters
+    ----------
+    E, G : float
+        Non-dimensional Young's and shear moduli E_sim, G_sim (>= 0; 0 is the limp thread).
+    radius : float, optional
+        Bead radius a (> 0).
+    joint_diameter : float, optional
+        Joint diameter d (> 0); default ``sqrt(8/3) a`` (:func:`joint_diameter`).
+
+    Returns
+    -------
+    (float, float)
+        ``(k_b, k_t)``, moment per radian.
+    """
+    E = _modulus("E", E)
+    G = _modulus("G", G)
+    a = _positive("radius", radius)
+    d = math.sqrt(8.0 / 3.0) * a if joint_diameter is None else _positive("joint_diameter", joint_diameter)
+    inertia = math.pi * d ** 4 / 64.0
+    return E * inertia / (2.0 * a), G * 2.0 * inertia / (2.0 * a)
+
+
+# ---------------------------------------------------------------------------- moments
+def joint_moments(x, F):
+    """Left and right moments about every interior joint, eq. 3.12 split as in spec A6.
+
+    ``M_L(j) = sum_{mu < j+1} (x_mu - x_{j+1}) x F_mu`` over the beads on the base side and
+    ``M_R(j) = sum_{mu > j+1} (x_mu - x_{j+1}) x F_mu`` over the far side; the lever arms are
+    measured from the joint bead, which contributes nothing.
+
+    Parameters
+    ----------
+    x : array_like, shape (NE, 3)
+        Bead positions.
+    F : array_like, shape (NE, 3)
+        Forces on the beads.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        ``(M_L, M_R)``, each of shape (NE-2, 3).
+    """
+    x, F = _loads(x, F)
+    ne = x.shape[0]
+    joint = np.arange(1, ne - 1)
+    arm = x[None, :, :] - x[joint, None, :]                  # (joint, bead, 3), arms measured at the joint
+    moment = np.cross(arm, F[None, :, :])
+    bead = np.arange(ne)[None, :, None]
+    left = np.where(bead < joint[:, None, None], moment, 0.0).sum(axis=1)
+    right = np.where(bead > joint[:, None, None], moment, 0.0).sum(axis=1)
+    return left, right
+
+
+def flexure_moments(M_L, M_R, rule="thesis"):
+    """The flexure moment ``Y`` (= M_L_flex = -M_R_flex) at every joint, eq. 3.21.
+
+    ``rule="thesis"`` is the lesser-opposing rule of spec A7: when ``M_L . M_R < 0`` the lesser
+    of the two is the flexure moment (``Y = M_L`` if ``|M_L| <= |M_R|``, else ``Y = -M_R``);
+    aligned moments cause no flexure (``Y = 0``, L843). ``rule="torque_free"`` is for loads from
+    which the rigid-body part has been removed (:func:`torque_free_loads`): then
+    ``M_L = -M_R`` exactly (rules 1 and 3 of L809-813 hold without a decision) and ``Y = M_L``.
+
+    Parameters
+    ----------
+    M_L, M_R : array_like, shape (NE-2, 3)
+        From :func:`joint_moments`.
+    rule : {"thesis", "torque_free"}
+
+    Returns
+    -------
+    numpy.ndarray, shape (NE-2, 3)
+    """
+    M_L = _array("M_L", M_L, (None, 3))
+    M_R = _array("M_R", M_R, M_L.shape)
+    if rule == "torque_free":
+        return M_L.copy()
+    if rule != "thesis":
+        raise ParameterError(f"rule={rule!r} is invalid; rule must be one of {FLEXURE_RULES}")
+    opposing = np.einsum("ij,ij->i", M_L, M_R) < 0
+    left_lesser = np.linalg.norm(M_L, axis=1) <= np.linalg.norm(M_R, axis=1)
+    y = np.where(left_lesser[:, None], M_L, -M_R)
+    return np.where(opposing[:, None], y, 0.0)
+
+
+def torque_free_loads(x, F, drag=1.0):
+    """Bead loads less their rigid-body drag distribution (spec 1.8, "Consistent alternative").
+
+    ``F'_mu = F_mu - (1/NE) sum F - drag (Omega x R_mu)`` with ``Omega = (drag I_g)^+ T``,
+    ``T = sum R x F`` and ``I_g = sum (|R|^2 delta - R R)``, R from the centroid (eq. 3.2): the
+    loads that a rigid chain with bead drag ``drag`` would translate and rotate away are removed,
+    leaving a self-equilibrated set (``sum F' = 0``, ``sum R x F' = 0``). The pseudo-inverse drops
+    eigenvalues of ``I_g`` below 1e-12 of its largest: the spin of a straight chain about its axis,
+    about which bead-centre loads have no moment. For a uniform drag the result does not depend on
+    ``drag``, which cancels.
+
+    Parameters
+    ----------
+    x : array_like, shape (NE, 3)
+        Bead positions.
+    F : array_like, shape (NE, 3)
+        Forces on the beads.
+    drag : float, optional
+        Stokes drag coefficient of one bead, ``6 pi eta_s a`` in the thesis (> 0).
+
+    Returns
+    -------
+    numpy.ndarray, shape (NE, 3)
+    """
+    x, F = _loads(x, F)
+    drag = _positive("drag", drag)
+    R = x - x.mean(axis=0)
+    torque = np.cross(R, F).sum(axis=0)
+    gyration = (R * R).sum() * np.eye(3) - R.T @ R
+    omega = np.linalg.pinv(drag * gyration, rcond=1e-12, hermitian=True) @ torque
+    return F - F.mean(axis=0) - drag * np.cross(omega, R)
+
+
+def joint_axes(x):
+    """Local axis of every joint: the unit bisector of its two connectors (spec 1.8).
+
+    Raises
+    ------
+    ParameterError
+        For a joint folded back on itself (no bisector).
+    """
+    x = _chain("x", x)
+    q = np.diff(x, axis=0)
+    d = q / np.linalg.norm(q, axis=1, keepdims=True)
+    t = d[:-1] + d[1:]
+    norm = np.linalg.norm(t, axis=1, keepdims=True)
+    if np.any(norm < 1e-12):
+        raise ParameterError(f"x folds back on itself at joints {np.flatnonzero(norm[:, 0] < 1e-12).tolist()}")
+    return t / norm
+
+
+def _joint_stiffness_blocks(axes, k_b, k_t):
+    """Per-joint 3x3 stiffness ``k_b (I - t t) + k_t t t`` (bending and torsion about the axis t)."""
+    tt = axes[:, :, None] * axes[:, None, :]
+    return k_b * (np.eye(3) - tt) + k_t * tt
+
+
+def quasi_static_rotations(x, F, k_b, k_t, rule="thesis", rho_eq=None):
+    """Joint rotations set to the static response to the loads (thesis L763, eqs. 3.12, 3.21, 3.13).
+
+    ``rho = rho_eq - Y_b / k_b - Y_t / k_t`` with ``Y`` from :func:`flexure_moments`,
+    ``Y_t = (Y . t) t`` its part about the joint axis ``t`` (:func:`joint_axes`) and
+    ``Y_b = Y - Y_t``. The angle is absolute, not an increment. The far part of the chain turns
+    about ``M_R_flex = -Y`` (module docstring, "Sign of the deflection"). With ``rule="torque_free"``
+    the loads first go through :func:`torque_free_loads`; for a self-equilibrated load the two
+    rules agree.
+
+    Parameters
+    ----------
+    x : array_like, shape (NE, 3)
+        Current bead positions (lever arms and joint axes).
+    F : array_like, shape (NE, 3)
+        Forces on the beads.
+    k_b, k_t : float
+        Bending and torsional stiffness (> 0), :func:`joint_stiffness`.
+    rule : {"thesis", "torque_free"}
+    rho_eq : array_like, shape (NE-2, 3), optional
+        Equilibrium rotations (0 for a straight fibre; ``joint_rotations(curved_offsets(...))``
+        in the fibre's frame for a curved one).
+
+    Returns
+    -------
+    numpy.ndarray, shape (NE-2, 3)
+    """
+    x, F = _loads(x, F)
+    k_b = _positive("k_b", k_b)
+    k_t = _positive("k_t", k_t)
+    if rule not in FLEXURE_RULES:
+        raise ParameterError(f"rule={rule!r} is invalid; rule must be one of {FLEXURE_RULES}")
+    rho_eq = np.zeros((x.shape[0] - 2, 3)) if rho_eq is None else _array("rho_eq", rho_eq, (x.shape[0] - 2, 3))
+    if rule == "torque_free":
+        F = torque_free_loads(x, F)
+    y = flexure_moments(*joint_moments(x, F), rule=rule)
+    t = joint_axes(x)
+    y_t = np.einsum("ij,ij->i", y, t)[:, None] * t
+    return rho_eq - (y - y_t) / k_b - y_t / k_t
+
+
+def implicit_joint_step(x, rho, F, k_b, k_t, drag, dt, rho_eq=None):
+    """One implicit-Euler step of the joint rotations with the beads' drag (spec section 6, item 2).
+
+    Co-rotational elasticity: the bead positions are ``x(rho)`` of :func:`chain_from_rotations`
+    at the current middle-connector direction and centroid, so the rigid-body modes are removed
+    by construction. With ``J = dx/drho`` (:func:`rebuild_jacobian`), ``K_s`` block-diagonal with
+    ``k_b (I - t t) + k_t t t`` per joint and the torque-free loads ``F'`` (:func:`torque_free_loads`),
+
+        (J^T drag J / dt + K_s) drho = J^T F' - K_s (rho - rho_eq)
+
+    and the result is ``rho + drho``. ``J^T F'`` is the moment ``M_R`` of ``F'`` about each joint,
+    so when every relaxation time (``~ drag b^2 / k_b`` for one joint) is far below ``dt`` one step
+    lands on :func:`quasi_static_rotations` with the torque-free rule. The step is unconditionally
+    stable and stays defined at ``k_b = k_t = 0`` (pure drag-following deformation, the thread of
+    spec A28): the matrix is solved by least squares, and directions with neither drag nor
+    stiffness (the twist of a straight chain about its own axis when ``k_t = 0``) do not move.
+
+    Parameters
+    ----------
+    x : array_like, shape (NE, 3)
+        Bead positions; must be the chain that ``rho`` describes (``chain_from_rotations`` of
+        its own middle connector, mean connector length and centroid, to 1e-8 of its size).
+    rho : array_like, shape (NE-2, 3)
+        Current joint rotations (with any twist), in the frame of ``x``.
+    F : array_like, shape (NE, 3)
+        Forces on the beads.
+    k_b, k_t : float
+        Bending and torsional joint stiffness (>= 0).
+    drag : float
+        Stokes drag coefficient of one bead (> 0), ``6 pi`` in the package's units.
+    dt : float
+        Time step (> 0), in strain units.
+    rho_eq : array_like, shape (NE-2, 3), optional
+        Equilibrium rotations; default 0.
+
+    Returns
+    -------
+    numpy.ndarray, shape (NE-2, 3)
+        The rotations after the step; rebuild the beads with :func:`chain_from_rotations`.
+    """
+    x, F = _loads(x, F)
+    ne = x.shape[0]
+    if ne < 3:
+        raise ParameterError(f"x has {ne} beads; a chain with joints needs at least 3")
+    rho = _array("rho", rho, (ne - 2, 3))
+    rho_eq = np.zeros_like(rho) if rho_eq is None else _array("rho_eq", rho_eq, (ne - 2, 3))
+    k_b = _modulus("k_b", k_b)
+    k_t = _modulus("k_t", k_t)
+    drag = _positive("drag", drag)
+    dt = _positive("dt", dt)
+    m = middle_connector(ne)
+    b = float(np.linalg.norm(np.diff(x, axis=0), axis=1).mean())
+    d_mid = x[m + 1] - x[m]
+    rebuilt = chain_from_rotations(d_mid, rho, b, x.mean(axis=0))
+    size = max(b * (ne - 1), 1.0)
+    if np.abs(rebuilt - x).max() > 1e-8 * size:
+        raise ParameterError("rho does not describe x: chain_from_rotations(x's middle connector, rho, b, "
+                             f"x's centroid) differs from x by {np.abs(rebuilt - x).max():.3g}")
+    jac = rebuild_jacobian(d_mid, rho, b)
+    stiff = np.zeros((3 * (ne - 2), 3 * (ne - 2)))
+    blocks = _joint_stiffness_blocks(joint_axes(x), k_b, k_t)
+    for j, block in enumerate(blocks):
+        stiff[3 * j:3 * j + 3, 3 * j:3 * j + 3] = block
+    load = jac.T @ torque_free_loads(x, F, drag).ravel()
+    lhs = (drag / dt) * (jac.T @ jac) + stiff
+    rhs = load - stiff @ (rho - rho_eq).ravel()
+    step = np.linalg.lstsq(lhs, rhs, rcond=1e-12)[0]
+    return rho + step.reshape(rho.shape)
