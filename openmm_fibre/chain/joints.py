@@ -278,10 +278,16 @@ def implicit_joint_step(x, rho, F, k_b, k_t, drag, dt, rho_eq=None):
 
         (J^T drag J / dt + K_s) drho = J^T F' - K_s (rho - rho_eq)
 
-    and the result is ``rho + drho``. ``J^T F'`` is the moment ``M_R`` of ``F'`` about each joint,
-    so when every relaxation time (``~ drag b^2 / k_b`` for one joint) is far below ``dt`` one step
-    lands on :func:`quasi_static_rotations` with the torque-free rule. The step is unconditionally
-    stable and stays defined at ``k_b = k_t = 0`` (pure drag-following deformation, the thread of
+    and the result is ``rho + drho``. For a straight chain ``J^T F'`` is exactly the moment ``M_R``
+    of ``F'`` about each joint, so when every relaxation time (``~ drag b^2 / k_b`` for one joint)
+    is far below ``dt`` one step lands on :func:`quasi_static_rotations` with the torque-free rule.
+    For a bent chain the two agree only to first order in the bend: ``rho`` are frame vectors, so
+    changing ``rho_j`` with the outer ``rho_k`` held does not turn the outer part rigidly (its
+    joints keep their frame axes). For a random torque-free load, ``J^T F'`` differs from ``M_R``
+    by up to 0.4 % on the 4-degree arc of :func:`~openmm_fibre.chain.shape.curved_offsets` and
+    18 % on the 40-degree arc, and the converged deflection of this step from
+    ``quasi_static_rotations``' by 0.5 % and 6 % (measured). The step is unconditionally stable
+    and stays defined at ``k_b = k_t = 0`` (pure drag-following deformation, the thread of
     spec A28): the matrix is solved by least squares, and directions with neither drag nor
     stiffness (the twist of a straight chain about its own axis when ``k_t = 0``) do not move.
 
