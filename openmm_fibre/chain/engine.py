@@ -32,7 +32,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from openmm_fibre.chain.geometry import ChainFibre
-from openmm_fibre.chain.kinematics import (DEVIATION_SOLVES, deviational_angular_velocity,
+from openmm_fibre.chain.kinematics import (DEVIATION_SOLVES, cross, deviational_angular_velocity,
                                            jeffery_angular_velocity, rotation_matrices)
 from openmm_fibre.errors import ParameterError
 from openmm_fibre.particles.layout import stokes_drag
@@ -227,6 +227,13 @@ class ChainEngine:
         self._contacts = None
 
     # -- dynamics --------------------------------------------------------------
+    def _propagator(self, K, dt):
+        """exp(K dt), the exact affine map of a linear flow over one step (cached per rate)."""
+        key = (self.rate, dt)
+        if getattr(self, "_prop_key", None) != key:
+            self._prop_key, self._prop = key, expm(K * dt)
+        return self._prop
+
     def step(self, n=1):
         for _ in range(int(n)):
             self._step()
@@ -242,11 +249,14 @@ class ChainEngine:
         R = x_old - self.com[:, None, :]
         # 1. translation: exact affine motion of the centre, plus the interaction drift.
         drift = F.sum(axis=1) / (self.n_beads * self.drag) if self.method.translate_deviation else 0.0
-        com_new = self.com @ expm(K * dt).T
+        com_new = self.com @ self._propagator(K, dt).T
         # 2. rotation: Jeffery plus the deviational rate of the interaction moments.
-        w_dev, hits = deviational_angular_velocity(R, np.cross(R, F).sum(axis=1), self.drag,
-                                                   self.method.deviation_solve)
-        self.floor_hits += hits
+        if self.interactions is None and self.method.deviation == "interaction":
+            w_dev = 0.0   # a fibre alone feels no interaction forces
+        else:
+            w_dev, hits = deviational_angular_velocity(R, cross(R, F).sum(axis=1), self.drag,
+                                                       self.method.deviation_solve)
+            self.floor_hits += hits
         if self._contacts is not None and self.method.contact_rule:
             w_dev, drift = self._apply_contact_rule(w_dev, drift, R)
         com_new = com_new + dt * drift

@@ -11,15 +11,23 @@ from __future__ import annotations
 
 import numpy as np
 
+from openmm_fibre.chain.shape import rotation_matrices
 from openmm_fibre.errors import ParameterError
 
-__all__ = ["jeffery_angular_velocity", "gyration_tensors", "deviational_angular_velocity", "rotation_matrices",
+__all__ = ["cross", "jeffery_angular_velocity", "gyration_tensors", "deviational_angular_velocity", "rotation_matrices",
            "DEVIATION_SOLVES", "GYRATION_FLOOR"]
 
 DEVIATION_SOLVES = ("scalar", "tensor")
 # Eq. 3.31's denominator is floored at this fraction of sum |R|^2 (A32): a moment nearly along a
 # straight fibre's axis meets almost no rotational drag in the bead model.
 GYRATION_FLOOR = 1e-6
+
+
+def cross(a, b) -> np.ndarray:
+    """a x b over the last axis (broadcasting); numpy.cross without its per-call overhead."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def jeffery_angular_velocity(P, gradient, aspect_ratio) -> np.ndarray:
@@ -30,7 +38,7 @@ def jeffery_angular_velocity(P, gradient, aspect_ratio) -> np.ndarray:
     r2 = np.asarray(aspect_ratio, float) ** 2
     K = np.asarray(gradient, float)
     P = np.asarray(P, float)
-    return np.cross(P, (r2 / (r2 + 1.0)) * (P @ K.T) - (1.0 / (r2 + 1.0)) * (P @ K))
+    return cross(P, (r2 / (r2 + 1.0)) * (P @ K.T) - (1.0 / (r2 + 1.0)) * (P @ K))
 
 
 def gyration_tensors(R) -> np.ndarray:
@@ -78,21 +86,3 @@ def deviational_angular_velocity(R, moments, drag, solve="scalar") -> tuple[np.n
     q = np.maximum(q, floor[live])
     out[live] = M[live] / (drag * q[:, None])
     return out, hits
-
-
-def rotation_matrices(theta) -> np.ndarray:
-    """Rodrigues: the rotations exp([theta]x) for rotation vectors theta (..., 3)."""
-    theta = np.asarray(theta, float)
-    angle = np.linalg.norm(theta, axis=-1)
-    small = angle < 1e-8
-    safe = np.where(small, 1.0, angle)
-    k = theta / safe[..., None]
-    kx = np.zeros(theta.shape[:-1] + (3, 3))
-    kx[..., 0, 1], kx[..., 0, 2] = -k[..., 2], k[..., 1]
-    kx[..., 1, 0], kx[..., 1, 2] = k[..., 2], -k[..., 0]
-    kx[..., 2, 0], kx[..., 2, 1] = -k[..., 1], k[..., 0]
-    s = np.where(small, 1.0, np.sin(angle) / safe)[..., None, None]
-    c = np.where(small, 0.5, (1.0 - np.cos(angle)) / (safe * safe))[..., None, None]
-    # For small angles use the series with theta itself, not the unit axis.
-    tx = kx * np.where(small, 1.0, safe)[..., None, None]
-    return np.eye(3) + np.where(small[..., None, None], tx + 0.5 * tx @ tx, s * tx + c * (tx @ tx))
