@@ -100,6 +100,16 @@ def _frames_from(P) -> np.ndarray:
     return np.stack([P, e2, e3], axis=2)
 
 
+def _rotation_between(a, b) -> np.ndarray:
+    """The smallest rotation taking unit vector a to unit vector b."""
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis)
+    c = float(np.dot(a, b))
+    if s < 1e-15:
+        return np.eye(3)
+    return rotation_matrices(axis / s * np.arctan2(s, c))
+
+
 class ChainEngine:
     """NumPy engine of the chain-of-spheres method; an :class:`~openmm_fibre.engines.base.Engine`.
 
@@ -166,6 +176,19 @@ class ChainEngine:
         self.strain = 0.0
         self.contact_events = 0
         self.floor_hits = 0
+        self.elastic = [not f.rigid for f in self.fibres]
+        for f in self.fibres:
+            if not f.rigid and f.curvature > 0:
+                raise ParameterError("curved fibres are rigid here (ch. 4 freezes their joints); elastic joints are "
+                                     "offered for straight fibres only (curvature = 0)")
+            if not f.rigid and self.method.mode == "thesis" and (f.E == 0 or f.G == 0):
+                raise ParameterError("the thesis mode's quasi-static joints need E > 0 and G > 0 (eq. 3.13 with k = 0 "
+                                     "gives infinite angles, A28); use mode = \"consistent\" for E = 0 or G = 0")
+        from openmm_fibre.chain.joints import joint_stiffness
+
+        self.stiffness = [joint_stiffness(f.E, f.G, f.radius) if not f.rigid else None for f in self.fibres]
+        # Joint rotations of the elastic fibres (lab frame), zero for straight ones at rest.
+        self.rho = np.zeros((nf, max(self.n_beads - 2, 0), 3))
         self.x = self._overlay()
         self.v = self.x @ self._gradient().T
         zero = np.zeros_like(self.x)
@@ -213,14 +236,14 @@ class ChainEngine:
 
     def checkpoint(self) -> bytes:
         buf = io.BytesIO()
-        np.savez(buf, com=self.com, frame=self.frame, x=self.x, v=self.v, f_bare=self.f_bare, f_int=self.f_int,
+        np.savez(buf, com=self.com, frame=self.frame, rho=self.rho, x=self.x, v=self.v, f_bare=self.f_bare, f_int=self.f_int,
                  f_total=self.f_total, strain=self.strain, rate=self.rate, shear=self.shear,
                  contact_events=self.contact_events, floor_hits=self.floor_hits)
         return buf.getvalue()
 
     def restore(self, data: bytes):
         z = np.load(io.BytesIO(data))
-        for key in ("com", "frame", "x", "v", "f_bare", "f_int", "f_total"):
+        for key in ("com", "frame", "rho", "x", "v", "f_bare", "f_int", "f_total"):
             setattr(self, key, z[key].copy())
         self.strain, self.rate, self.shear = float(z["strain"]), float(z["rate"]), float(z["shear"])
         self.contact_events, self.floor_hits = int(z["contact_events"]), int(z["floor_hits"])
@@ -265,10 +288,13 @@ class ChainEngine:
         if self.method.rotation == "midpoint":
             P_half = np.einsum("fij,fj->fi", rotation_matrices(0.5 * dt * w), P)
             w = jeffery_angular_velocity(P_half, K, self.aspect[:, None]) + w_dev
-        self.frame = rotation_matrices(dt * w) @ self.frame
+        turn = rotation_matrices(dt * w)
+        self.frame = turn @ self.frame
         self.com = com_new
-        # 3. overlay the beads on the new frame.
+        # 3. overlay the beads on the new frame (elastic fibres: in the shape their joints take).
         x_new = self._overlay()
+        if any(self.elastic):
+            x_new = self._deform(x_old, x_new, turn, K, dt)
         # 4. velocities (3.32), and the flow where the beads were over the step.
         v = (x_new - x_old) / dt
         at = x_new if self.method.rotation == "euler" else 0.5 * (x_old + x_new)
@@ -281,6 +307,42 @@ class ChainEngine:
         # 6. re-entry.
         if self.cell is not None:
             self._reenter()
+
+    def _deform(self, x_old, x_new, turn, K, dt):
+        """Bead positions of the elastic fibres after the step (joints of eqs. 3.12-3.22).
+
+        "thesis": the static response of the straight chain on the new P to the previous
+        iteration's total bead forces, by the lesser-moment rule, rebuilt from the middle
+        connector with the centre kept; P then becomes the bent chain's chord (A14).
+        "consistent": the previous shape turned with the fibre, then one implicit joint step
+        (spec section 6) under the torque-free part of the loads it meets moving rigidly over
+        the step (drag relative to the flow plus the interaction forces); the frame keeps P."""
+        from openmm_fibre.chain.joints import implicit_joint_step, quasi_static_rotations
+        from openmm_fibre.chain.shape import chain_from_rotations, middle_connector
+
+        m = middle_connector(self.n_beads)
+        out = x_new.copy()
+        for n, elastic in enumerate(self.elastic):
+            if not elastic:
+                continue
+            k_b, k_t = self.stiffness[n]
+            b = self.fibres[n].spacing
+            if self.method.mode == "thesis":
+                rho = quasi_static_rotations(x_new[n], self.f_total[n], k_b, k_t, rule="thesis")
+                out[n] = chain_from_rotations(x_new[n, m + 1] - x_new[n, m], rho, b, self.com[n])
+                chord = out[n, -1] - out[n, 0]
+                chord /= np.linalg.norm(chord)
+                self.frame[n] = _rotation_between(self.frame[n, :, 0], chord) @ self.frame[n]
+                self.rho[n] = rho
+                continue
+            rho = self.rho[n] @ turn[n].T
+            d_mid = turn[n] @ (x_old[n, m + 1] - x_old[n, m])
+            pre = chain_from_rotations(d_mid, rho, b, self.com[n])
+            loads = -self.drag * ((pre - x_old[n]) / dt - 0.5 * (x_old[n] + pre) @ K.T) + self.f_int[n]
+            rho = implicit_joint_step(pre, rho, loads, k_b, k_t, self.drag, dt)
+            out[n] = chain_from_rotations(d_mid, rho, b, self.com[n])
+            self.rho[n] = rho
+        return out
 
     def _forces(self, v_flow, dt):
         f_lub = np.zeros_like(self.x)
