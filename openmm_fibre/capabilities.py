@@ -26,7 +26,7 @@ GPU = ("OpenCL", "CUDA")
 
 #: The values each axis of a :class:`Combination` takes (the test walks their product).
 AXES = {
-    "method": ("subunit",),
+    "method": ("subunit", "chain"),
     "engine": ("openmm", "reference"),
     "platform": ("Reference", "CPU", "OpenCL", "CUDA"),
     "scheme": OVERDAMPED + INERTIAL,
@@ -45,8 +45,9 @@ class Combination:
 
     Attributes
     ----------
-    method : {"subunit"}
-        The simulation method (thesis Part III spaceframes).
+    method : {"subunit", "chain"}
+        The simulation method: Part III spaceframes of bonded subunits, or Part II's
+        chain-of-spheres fibres moved as whole bodies (:mod:`openmm_fibre.chain`).
     engine : {"openmm", "reference"}
         The OpenMM engine or the NumPy reference engine.
     platform : str or None
@@ -99,6 +100,21 @@ class Rule:
 
 
 RULES: tuple[Rule, ...] = (
+    Rule("chain-numpy-engine", "[engine] name",
+         "the chain method's fibre-level step (Jeffery rotation plus the deviational rotation of whole fibres) runs "
+         "on the NumPy engine (name = \"reference\") only: its compiled OpenMM step is not built yet, and a "
+         "per-degree-of-freedom CustomIntegrator cannot express rigid-body rates",
+         lambda c: c.method == "chain" and c.engine == "openmm", "the chain method on the OpenMM engine"),
+    Rule("chain-own-scheme", "[integrator] scheme",
+         "the chain method is inertialess (thesis Part II) and has its own time integration, [method] rotation "
+         "(\"midpoint\" or the thesis's \"euler\"): use [integrator] kind = \"overdamped\" with its default scheme",
+         lambda c: c.method == "chain" and c.scheme != "euler", "the chain method with a scheme other than euler"),
+    Rule("chain-linear-flows", "[flow] kind",
+         "the chain method needs a linear flow: Jeffery's equation (3.29) takes one velocity gradient per fibre",
+         lambda c: c.method == "chain" and c.flow == "field", "the chain method in a field flow"),
+    Rule("chain-fixed-steps", "[interactions] resolve_cutoff",
+         "the chain method steps at a fixed d_gamma (thesis L917); split steps belong to the subunit method",
+         lambda c: c.method == "chain" and c.resolve_cutoff, "resolve_cutoff with the chain method"),
     Rule("wake-needs-overdamped", "[interactions] wake",
          "the Oseen wake runs with the overdamped schemes (euler, heun) only: with inertia the point force "
          "zeta (v - v_inf) feeds the lagged wake back on itself with a gain of the summed Oseen couplings (above 1 "

@@ -21,7 +21,7 @@ import numpy as np
 
 from openmm_fibre.errors import ParameterError
 
-__all__ = ["ChainFibre", "connectivity", "straight_offsets", "THESIS_ASPECT_RATIO", "THESIS_BEADS"]
+__all__ = ["ChainFibre", "connectivity", "fibres_from_species", "straight_offsets", "THESIS_ASPECT_RATIO", "THESIS_BEADS"]
 
 THESIS_BEADS = 16           # NE of every Part II run (L994)
 THESIS_ASPECT_RATIO = 16.9  # a_r in (3.29) and TIF-PTG (L994, L1306, L1352)
@@ -142,3 +142,41 @@ class ChainFibre:
         from openmm_fibre.chain.shape import curved_offsets
 
         return curved_offsets(self.n_beads, self.spacing, self.curvature)
+
+
+def fibres_from_species(particles, aspect_ratio=THESIS_ASPECT_RATIO, E=None, G=None):
+    """(fibres, centres, frames) of chain-method fibres laid where bead chains (Species of the
+    ``chain`` builder, straight or arc) lie: each fibre's body frame is the rotation that best
+    maps its body offsets onto the beads (Kabsch), and the fit must be exact (1e-6 a), so a
+    chain of another shape (a sine thread, unequal spacing) is refused by name."""
+    fibres, centres, frames = [], [], []
+    for k, sp in enumerate(particles):
+        x = np.asarray(sp.positions, float)
+        n = len(x)
+        if n < 2:
+            raise ParameterError(f"particle {k} ({sp.name}): the chain method needs chains of >= 2 beads, got {n}")
+        gaps = np.linalg.norm(np.diff(x, axis=0), axis=1)
+        if np.ptp(gaps) > 1e-9 * gaps.max():
+            raise ParameterError(f"particle {k} ({sp.name}): the chain method needs equally spaced beads "
+                                 "(species \"chain\")")
+        # Total turning: the angle between the first and last connectors.
+        q0, q1 = x[1] - x[0], x[-1] - x[-2]
+        cosang = np.clip(np.dot(q0, q1) / (np.linalg.norm(q0) * np.linalg.norm(q1)), -1.0, 1.0)
+        curvature = float(np.degrees(np.arccos(cosang))) if n > 2 else 0.0
+        if curvature < 1e-9:
+            curvature = 0.0
+        f = ChainFibre(n_beads=n, radius=float(sp.radius), spacing=float(gaps.mean()), aspect_ratio=aspect_ratio,
+                       curvature=curvature, E=E, G=G, name=sp.name)
+        body = f.body_offsets()
+        c = x.mean(axis=0)
+        H = body.T @ (x - c)
+        U, _, Vt = np.linalg.svd(H)
+        Rm = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+        misfit = np.abs(body @ Rm.T + c - x).max()
+        if misfit > 1e-6 * f.radius:
+            raise ParameterError(f"particle {k} ({sp.name}): not a straight chain or a circular arc of equal joint "
+                                 f"angles (misfit {misfit:.3g}); the chain method lays fibres of those shapes only")
+        fibres.append(f)
+        centres.append(c)
+        frames.append(Rm)
+    return fibres, np.array(centres), np.array(frames)
