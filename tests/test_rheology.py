@@ -238,8 +238,8 @@ def test_particle_stress_antisymmetric_part_is_the_torque():
     ps = rh.particle_stress(x, F, [0, 16], 2.0)
     np.testing.assert_allclose(ps.torque, T / 2.0, rtol=1e-12)
     eps = np.zeros((3, 3, 3))
-    for (i, j, k), sign in {(0, 1, 2): 1, (1, 2, 0): 1, (2, 0, 1): 1, (0, 2, 1): -1, (2, 1, 0): -1, (1, 0, 2): -1}.items():
-        eps[i, j, k] = sign
+    for i, j, k in itertools.permutations(range(3)):
+        eps[i, j, k] = np.linalg.det(np.eye(3)[[i, j, k]])  # Levi-Civita symbol
     np.testing.assert_allclose(ps.antisymmetric, 0.5 * np.einsum("ijk,k->ij", eps, T / 2.0), atol=1e-12)
     np.testing.assert_allclose(ps.stresslet + ps.antisymmetric, ps.tensor, atol=1e-12)
     moved = rh.particle_stress(x + [10.0, -4.0, 7.0], F, [0, 16], 2.0)

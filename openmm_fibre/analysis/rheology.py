@@ -2,7 +2,7 @@
 bead-force particle stress, steady-window averages and the interaction coefficient C_i.
 
 Pure NumPy functions of orientation vectors, orientation tensors, bead positions and forces; no
-engine is needed. Conventions (non-dimensional, thesis section 3.2 and spec section 0): bead
+engine is needed. Conventions (non-dimensional, as in Part II of the thesis, chapters 2-4): bead
 radius a = 1, solvent viscosity eta_s = 1, rate 1, so stress is in units of eta_s * rate and a
 viscosity is relative to the solvent's. A velocity-gradient tensor ``gradient`` is the (3, 3)
 array K with ``K[i, j] = dv_i / dx_j`` (v = K.r); D = (K + K^T) / 2 and W = (K - K^T) / 2. Simple
@@ -543,7 +543,8 @@ def interaction_coefficient(a2, a4, gradient, aspect_ratio) -> InteractionCoeffi
     a2 = np.asarray(a2, float)
     a4 = np.asarray(a4, float)
     if a2.shape != (3, 3) or a4.shape != (3, 3, 3, 3) or not (np.all(np.isfinite(a2)) and np.all(np.isfinite(a4))):
-        raise ParameterError(f"a2 must be a finite (3, 3) and a4 a finite (3, 3, 3, 3) array, got {a2.shape}, {a4.shape}")
+        raise ParameterError("a2 must be a finite (3, 3) and a4 a finite (3, 3, 3, 3) array, "
+                             f"got {a2.shape}, {a4.shape}")
     K = _gradient(gradient)
     ar = float(aspect_ratio)
     if not ar > 0:
@@ -565,7 +566,8 @@ def interaction_coefficient(a2, a4, gradient, aspect_ratio) -> InteractionCoeffi
     basis = _sym_basis()
 
     def lhs(C):
-        return C @ a2 + a2 @ C - 2.0 * np.einsum("kl,klij->ij", C, a4) - (2.0 / 3.0) * C + (2.0 / 3.0) * a2 * np.trace(C)
+        return (C @ a2 + a2 @ C - 2.0 * np.einsum("kl,klij->ij", C, a4)
+                - (2.0 / 3.0) * C + (2.0 / 3.0) * a2 * np.trace(C))
 
     M = np.array([lhs(B).ravel() for B in basis]).T  # (9 equations, 6 unknowns)
     u, sv, vt = np.linalg.svd(M, full_matrices=False)
