@@ -70,6 +70,10 @@ class ChainMethod:
         leading term for equal spheres (A17).
     contact_rule : bool
         Remove rotation and translation towards a touching fibre (section 3.3.2, A18).
+    aspect_ratio, E, G : float
+        The material of fibres laid from bead chains (:func:`FibreSimulation` with this method,
+        scenarios): a_r of Jeffery's equation and TIF-PTG (thesis 16.9), and the joint moduli
+        (None: rigid; see :class:`~openmm_fibre.chain.geometry.ChainFibre`).
     """
 
     mode: str = "consistent"
@@ -79,6 +83,9 @@ class ChainMethod:
     translate_deviation: bool = True
     lubrication_coefficient: float = 3.0 * np.pi
     contact_rule: bool = True
+    aspect_ratio: float = 16.9
+    E: float | None = None
+    G: float | None = None
 
     def __post_init__(self):
         for key, allowed in (("mode", MODES), ("rotation", ROTATIONS), ("deviation", DEVIATIONS),
@@ -87,6 +94,7 @@ class ChainMethod:
                 raise ParameterError(f"method {key} must be one of {allowed}, got {getattr(self, key)!r}")
         if not (np.isfinite(self.lubrication_coefficient) and self.lubrication_coefficient > 0):
             raise ParameterError(f"method lubrication_coefficient must be > 0, got {self.lubrication_coefficient!r}")
+        ChainFibre(aspect_ratio=self.aspect_ratio, E=self.E, G=self.G)   # refuses a bad material by name
 
 
 def _frames_from(P) -> np.ndarray:

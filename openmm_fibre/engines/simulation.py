@@ -68,11 +68,17 @@ class FibreSimulation:
     cell : PeriodicCell, optional
         A periodic cell (:mod:`openmm_fibre.flows.cell`), sheared by Lees-Edwards boundaries; it needs
         simple shear (flow along x, gradient along y). Default: free space.
+    method : ChainMethod, optional
+        None (default): the subunit method (thesis Part III). A
+        :class:`~openmm_fibre.chain.engine.ChainMethod`: the chain-of-spheres method of Part II,
+        the particles being bead chains (``chain`` builder, straight or arc) moved as whole fibres
+        by :class:`~openmm_fibre.chain.engine.ChainEngine` (NumPy engine; no stability check:
+        the fibres have no bonds to step).
     """
 
     def __init__(self, particles, flow, viscosity, dt, scheme="overdamped", *,
                  engine="openmm", platform="auto", precision=None, check_stability=True, rates=(),
-                 interactions=None, cell=None):
+                 interactions=None, cell=None, method=None):
         if engine not in ENGINES:
             raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
         if scheme not in SCHEMES:
@@ -80,8 +86,10 @@ class FibreSimulation:
         if engine == "openmm" and platform not in PLATFORMS:
             raise ParameterError(f"platform must be one of {PLATFORMS}, got {platform!r}")
         # Every refusal of a combination comes from the one capability table, before any work.
+        self.method = method
         self.combination = check(combination_of(engine=engine, scheme=scheme, flow=flow, interactions=interactions,
-                                                cell=cell, platform=platform))
+                                                cell=cell, platform=platform,
+                                                method="subunit" if method is None else "chain"))
         if not (np.isfinite(viscosity) and viscosity > 0):
             raise ParameterError(f"viscosity must be > 0, got {viscosity}")
         if not (np.isfinite(dt) and dt > 0):
@@ -93,6 +101,9 @@ class FibreSimulation:
         self.scheme = scheme
         self._time_limit = np.inf
         waked = interactions is not None and interactions.wake
+        if method is not None:
+            self._chain(method, interactions, cell)
+            return
         if check_stability:
             slowest = min([abs(flow.rate)] + [abs(float(r)) for r in rates])
             limit, k = stable_time_step(self.particles, viscosity, scheme, slowest)
@@ -141,6 +152,17 @@ class FibreSimulation:
                                        cell, lubrication_solver=solver, relax_tau=relax_tau)
         else:
             self.engine = ReferenceEngine(self.psys.layout, flow, viscosity, dt, scheme, self.interactions, cell)
+
+    def _chain(self, method, interactions, cell):
+        from openmm_fibre.chain.engine import ChainEngine
+        from openmm_fibre.chain.geometry import fibres_from_species
+
+        fibres, centres, frames = fibres_from_species(self.particles, method.aspect_ratio, method.E, method.G)
+        self.interactions = interactions if interactions is not None and interactions.active else None
+        self.cell = cell
+        self.psys = build_system(self.particles, cell)
+        self.engine = ChainEngine(fibres, centres, frames, self.flow, self.viscosity, self.dt, method,
+                                  self.interactions, cell)
 
     # delegation
     @property

@@ -52,6 +52,7 @@ class Scenario:
     interactions: object = None  # openmm_fibre.interactions.pairs.Interactions, or None
     cell: object = None  # openmm_fibre.flows.cell.PeriodicCell, or None (free space)
     formats: tuple | None = None  # [output] formats, or None: the runner's default
+    method: object = None  # openmm_fibre.chain.engine.ChainMethod ([method] kind = "chain"), or None: subunits
 
     @property
     def steps_per_frame(self) -> int:
@@ -239,12 +240,13 @@ def build_scenario(model: ScenarioModel, text: str = "", source: str = "<string>
     if model.suspension is not None:
         particles += _suspension(model.suspension, src, base, cell, subunit_mass)
 
+    method = _method(model.method, particles, src)
     # What may run with what: the one capability table (the run checks again with the engine and
     # platform the command line chooses).
     try:
         capabilities.check(capabilities.combination_of(engine=model.engine.name, scheme=scheme, flow=flow,
                                                        interactions=interactions, cell=cell,
-                                                       platform=model.engine.platform))
+                                                       platform=model.engine.platform, method=model.method.kind))
     except CapabilityError as e:
         raise ScenarioError(f"{src}: {e}") from None
     if interactions is not None and cell is not None:
@@ -261,7 +263,26 @@ def build_scenario(model: ScenarioModel, text: str = "", source: str = "<string>
                     particles=particles, schedule=list(getattr(ft, "schedule", [])), engine=model.engine.name,
                     platform=model.engine.platform, precision=model.engine.precision, text=text, source=src,
                     interactions=interactions, cell=cell,
-                    formats=None if model.output.formats is None else tuple(model.output.formats))
+                    formats=None if model.output.formats is None else tuple(model.output.formats), method=method)
+
+
+def _method(t, particles, src: str):
+    """[method]: None for the subunit method, else the chain method's settings (the fibres are
+    laid on the particles' bead chains when the run starts; a chain they cannot be laid on is
+    refused here)."""
+    if t.kind == "subunit":
+        return None
+    from openmm_fibre.chain.engine import ChainMethod
+    from openmm_fibre.chain.geometry import fibres_from_species
+    from openmm_fibre.errors import ParameterError
+
+    keys = {k: getattr(t, k) for k in t.model_fields if k != "kind"}
+    try:
+        method = ChainMethod(**keys)
+        fibres_from_species(particles, method.aspect_ratio, method.E, method.G)
+    except ParameterError as e:
+        raise ScenarioError(f"{src}: [method]: {e}") from None
+    return method
 
 
 def _suspension(t, src: str, base: Path, cell, subunit_mass):

@@ -546,6 +546,36 @@ Flow = Annotated[Union[LinearFlowTable, GradientFlowTable, FieldFlowTable], Fiel
 Integrator = Annotated[Union[InertialTable, OverdampedTable], Field(discriminator="kind")]
 
 
+class MethodTable(Table):
+    """``[method]``: which simulation method (thesis Part III subunits, or Part II chains)."""
+
+    kind: Literal["subunit", "chain"] = Field("subunit", description=(
+        "subunit: bonded spaceframes (Part III); chain: chain-of-spheres fibres moved as whole bodies "
+        "(Part II), laid on the chains of species \"chain\""))
+    mode: Literal["consistent", "thesis"] = Field("consistent", description=(
+        "Elastic joints: thesis (quasi-static lesser-moment rule, chord carried forward) or consistent."))
+    rotation: Literal["midpoint", "euler"] = Field("midpoint", description="Rotation scheme (euler: the thesis's).")
+    deviation: Literal["interaction", "total"] = Field("interaction", description=(
+        "Forces behind the deviational rotation (A5)."))
+    deviation_solve: Literal["scalar", "tensor"] = Field("scalar", description="Eq. 3.31's closed form or the full solve.")
+    translate_deviation: Boolean = Field(True, description="Add the interaction forces' drift to the affine translation.")
+    lubrication_coefficient: Positive = Field(3 * math.pi, description="c of eq. 3.10 (thesis 3 pi; exact 1.5 pi).")
+    contact_rule: Boolean = Field(True, description="Remove rotation towards a touching fibre (section 3.3.2).")
+    aspect_ratio: Annotated[float, Strict(), Field(gt=1, allow_inf_nan=False)] = Field(
+        16.9, description="a_r of Jeffery's equation and TIF-PTG (> 1; thesis 16.9).")
+    E: NonNegative = Field(None, description="Joint Young's modulus E_sim (absent: rigid fibres; 0: the Hinch thread).")
+    G: NonNegative = Field(None, description="Joint shear modulus (default E / 2.7, Poisson ratio 0.35).")
+
+    @model_validator(mode="after")
+    def _chain_keys(self):
+        if self.kind == "subunit":
+            for key in self.model_fields_set - {"kind"}:
+                raise _refuse('is a key of the chain method: set [method] kind = "chain"', key)
+        if self.G is not None and self.E is None:
+            raise _refuse("needs E (G alone leaves the joints' bending stiffness undefined)", "G")
+        return self
+
+
 class ScenarioModel(Table):
     """A whole scenario file: the tables, checked one by one and then against each other.
 
@@ -560,6 +590,7 @@ class ScenarioModel(Table):
     engine: EngineTable = Field(default_factory=EngineTable)
     cell: CellTable = None
     interactions: InteractionsTable = None
+    method: MethodTable = Field(default_factory=MethodTable)
     suspension: Suspension = None
     particles: list[Particle] = Field([], description="Single particles, one table each.")
     _defaults: dict = PrivateAttr(default_factory=dict)
@@ -623,6 +654,18 @@ class ScenarioModel(Table):
                 raise _refuse('is only used with [flow] kind = "field"', where=where)
             if p.position is not None:
                 raise _refuse("give either position or field_position, not both", where=where)
+        if self.method.kind == "chain":
+            tables = ([("[suspension]", self.suspension)] if self.suspension is not None else []) + \
+                [(f"[[particles]] #{k + 1}", p) for k, p in enumerate(self.particles)]
+            for where, t in tables:
+                if t.species != "chain":
+                    raise _refuse(f'the chain method lays fibres on species "chain", not {t.species!r}',
+                                  where=f"{where} species")
+                if (getattr(t, "shape", None) or "straight") not in ("straight", "arc"):
+                    raise _refuse('the chain method takes shape "straight" or "arc" (a curved fibre of ch. 4)',
+                                  where=f"{where} shape")
+            if self.integrator.kind != "overdamped":
+                raise _refuse('the chain method is inertialess: use kind = "overdamped"', where="[integrator] kind")
         if self.suspension is not None and self.cell is None:
             raise _refuse("needs a periodic [cell] (size = [Lx, Ly, Lz])", where="[suspension]")
         return self
