@@ -1,0 +1,1 @@
+"""The chain-of-spheres fibre method of thesis Part II (ch. 2-4)."""
