@@ -111,9 +111,10 @@ def test_own_fibre_is_excluded_in_free_space():
                                                      (-0.2, 2, 1.5 * L), (0.1, 1, (20.0, 30.0, 12.0))])
 def test_periodic_wake_matches_explicit_lattice_sum(shear, layers, window):
     """Reference: brute_wake, the image sum written out with PeriodicCell.minimum_image and
-    explicit loops (own images included, own reference-cell beads excluded). Fibres of 5 beads
-    of spacing 2.1125, some longer than half... and aligned copies to put copies on the window's
-    faces (ties)."""
+    explicit loops (own images included, own reference-cell beads excluded). Random 5-bead fibres
+    of spacing 2.1125, one at the x of another (copies exactly on the window's faces), and beads
+    at integer-ish coordinates; Lees-Edwards shears, two layers, the minimum-image window l/2, a
+    window beyond the lattice and a box window."""
     rng = np.random.default_rng(7)
     cell = PeriodicCell((L, L, L))
     x = random_suspension(4, 5, rng, b=2.1125)
