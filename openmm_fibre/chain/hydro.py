@@ -125,68 +125,80 @@ def _classify(ok):
     return "mask", ok
 
 
+class _Buffers:
+    """Work arrays of one block shape, reused from block to block: NumPy's temporaries of a few
+    hundred kB would otherwise be mapped afresh (page faults) at every operation."""
+
+    def __init__(self, step, n):
+        self.step, self.n, self.store = step, n, {}
+
+    def __call__(self, name, rows):
+        buf = self.store.get(name)
+        if buf is None:
+            buf = self.store[name] = np.empty(self.step * self.n)
+        return buf[: rows * self.n].reshape(rows, self.n)
+
+
 class _Block:
     """The separations of a block of target beads (rows) from every source bead, reduced to the
-    nearest image, and the sums of the copies' Oseen terms (delta / r + d d / r^3) . f."""
+    nearest image, and the sums of the copies' Oseen terms (delta / r + d d / r^3) . f.
 
-    def __init__(self, xf, ne, f, rows, cell, shear, layers, half, same_fibre):
+    Each dense pass holds, for every pair of the block, the copy of given distance ranks along
+    y, x and z (nearest, next, ...: rank offsets m = 0, -1, +1, ... times the sign of the nearest
+    copy's coordinate); passes where few copies count (copies exactly on the window's faces) are
+    summed sparsely over their flat indices."""
+
+    def __init__(self, xf, cols, ne, f, rows, cell, shear, layers, half, same_fibre, buffers):
         self.rows, self.f, self.n = rows, f, len(xf)
         self.layers, self.same_fibre = layers, same_fibre
         self.half = half * (1 + _WINDOW_SLACK)
+        self.buf = lambda name: buffers(name, rows.stop - rows.start)     # noqa: E731
         fibre = np.arange(self.n) // ne
-        dx = xf[rows, 0, None] - xf[None, :, 0]
-        dy = xf[rows, 1, None] - xf[None, :, 1]
-        dz = xf[rows, 2, None] - xf[None, :, 2]
         # the columns of the block's own fibres, a narrow band around the diagonal
-        self.band = slice(fibre[rows.start] * ne, (fibre[rows.stop - 1] + 1) * ne)
-        self.own = fibre[rows, None] == fibre[None, self.band]
-        self.diag = np.arange(rows.start, rows.stop)[:, None] == np.arange(self.n)[None, self.band]
+        self.band = band = slice(fibre[rows.start] * ne, (fibre[rows.stop - 1] + 1) * ne)
+        self.own = fibre[rows, None] == fibre[None, band]
+        self.diag = np.arange(rows.start, rows.stop)[:, None] == np.arange(self.n)[None, band]
         self.fibre_rows, self.fibre = fibre[rows], fibre
         self.sum = np.zeros((rows.stop - rows.start, 3))
+        d = []
+        for k in range(3):
+            out = self.buf("d%d" % k)
+            np.subtract(xf[rows, k, None], cols[k][None, :], out=out)
+            d.append(out)
+        dx, dy, dz = d
+        self.base = (dx, dy, dz)
         if cell is None:
             self.lengths, self.delta = None, 0.0
-            self.base = (dx, dy, dz)
-            self.index = (0.0, 0.0, 0.0)
             return
         lx, ly, lz = self.lengths = cell.size
         self.delta = delta = cell.tilt(shear)
-        # minimum image, as PeriodicCell.minimum_image (y, then x, then z): the reference-cell
-        # separation is d0 + nx a + ny b + nz c
-        ny = np.rint(dy / ly)
-        y0 = dy - ny * ly
-        xs = dx - ny * delta
-        nx = np.rint(xs / lx)
-        x0 = xs - nx * lx
-        nz = np.rint(dz / lz)
-        z0 = dz - nz * lz
-        self.base = (x0, y0, z0)
+        # minimum image in place, as PeriodicCell.minimum_image (y, then x, then z); the
+        # reference-cell separation is d0 + nx a + ny b + nz c (kept on the band)
+        t, t2 = self.buf("t"), self.buf("t2")
+        index = []
+        for u, length, shift in ((dy, ly, delta), (dx, lx, 0.0), (dz, lz, 0.0)):
+            np.divide(u, length, out=t)
+            np.rint(t, out=t)
+            index.append(t[:, band].copy())
+            if shift:
+                np.multiply(t, shift, out=t2)
+                np.subtract(dx, t2, out=dx)
+            np.multiply(t, length, out=t)
+            np.subtract(u, t, out=u)
+        ny, nx, nz = index
         self.index = (nx, ny, nz)
 
-    # -- the copies
-
-    def _axis(self, u0, m, length):
-        k = m * np.where(u0 >= 0, 1.0, -1.0)
-        return k, u0 + k * length
-
-    def _x(self, x0, kb, m):
-        lx = self.lengths[0]
-        xb = x0 + kb * self.delta
-        kn = -np.rint(xb / lx)
-        ka, X = self._axis(xb + kn * lx, m, lx)
-        return kn + ka, X
-
-    def _excluded(self, r2, ka, kb, kc, where=None):
+    def _excluded(self, r2, k, where=None):
         """Set r2 = inf on the excluded copies: the target's own fibre at its reference-cell
-        separation (or only the bead itself with ``same_fibre``). ``where``: flat indices of a
-        sparse pass (else the dense block)."""
+        separation (or only the bead itself with ``same_fibre``). k = (ka, kb, kc): the copies'
+        lattice indices on the band (dense) or at the flat indices ``where`` (sparse)."""
         if where is None:
             own = self.diag if self.same_fibre else self.own
             b = self.band
             if self.lengths is None:
                 r2[:, b][own] = np.inf
                 return
-            nx, ny, nz = (i[:, b] for i in self.index)
-            direct = own & (ka[:, b] == nx) & (kb[:, b] == ny) & (kc[:, b] == nz)
+            direct = own & (k[0] == self.index[0]) & (k[1] == self.index[1]) & (k[2] == self.index[2])
             r2[:, b][direct] = np.inf
             return
         i, j = np.divmod(where, self.n)
@@ -194,33 +206,40 @@ class _Block:
             own = i + self.rows.start == j
         else:
             own = self.fibre_rows[i] == self.fibre[j]
-        if self.lengths is not None:
-            nx, ny, nz = (a.ravel()[where] for a in self.index)
-            own &= (ka == nx) & (kb == ny) & (kc == nz)
+        if self.lengths is not None and own.any():
+            sel = np.flatnonzero(own)
+            ii, jj = i[sel], j[sel] - self.band.start
+            direct = np.ones(len(sel), bool)
+            for a in range(3):
+                direct &= k[a][sel] == self.index[a][ii, jj]
+            own[sel] = direct
         r2[own] = np.inf
 
-    def dense(self, X, Y, Z, ka, kb, kc, mask, yz=None):
-        """Add the copies X, Y, Z (rows, N) where ``mask`` (None: all); ``yz``: the cached
-        (Y^2 + Z^2, Y f_y + Z f_z) of the pass's y and z ranks."""
+    def dense(self, X, Y, Z, k, mask, yz):
+        """Add the copies X, Y, Z (rows, N) where ``mask`` (None: all); ``yz``: the pass's cached
+        (Y^2 + Z^2, Y f_y + Z f_z); k: the lattice indices on the band."""
         f = self.f
-        if yz is None:
-            yz = (Y * Y + Z * Z, Y * f[:, 1] + Z * f[:, 2])
-        r2 = X * X
+        r2, w, g = self.buf("r2"), self.buf("w"), self.buf("g")
+        np.multiply(X, X, out=r2)
         r2 += yz[0]
         if mask is not None:
             r2[~mask] = np.inf
-        self._excluded(r2, ka, kb, kc)
-        inv2 = np.divide(1.0, r2, out=r2)                       # 1/r^2, 0 where excluded
-        w = np.sqrt(inv2)                                       # 1/r
-        g = X * f[:, 0]
+        self._excluded(r2, k)
+        np.divide(1.0, r2, out=r2)                              # 1/r^2, 0 where excluded
+        np.sqrt(r2, out=w)                                      # 1/r
+        np.multiply(X, f[:, 0], out=g)
         g += yz[1]
-        g *= inv2
+        g *= r2
         g *= w                                                  # (d . f) / r^3
         s = w @ f
         s[:, 0] += np.einsum("ij,ij->i", g, X)
         s[:, 1] += np.einsum("ij,ij->i", g, Y)
         s[:, 2] += np.einsum("ij,ij->i", g, Z)
         self.sum += s
+
+    def _axis(self, u0, m, length):
+        k = m * np.copysign(1.0, u0)
+        return k, u0 + k * length
 
     def sparse(self, requests):
         """Add the copies of rank offsets (my, mx, mz) at the flat indices ``where`` for every
@@ -234,16 +253,20 @@ class _Block:
             X, Y, Z = x0, y0, z0
             ka = kb = kc = np.zeros(len(where))
         else:
-            kb, Y = self._axis(y0, my, self.lengths[1])
-            kc, Z = self._axis(z0, mz, self.lengths[2])
-            ka, X = self._x(x0, kb, mx)
+            lx, ly, lz = self.lengths
+            kb, Y = self._axis(y0, my, ly)
+            kc, Z = self._axis(z0, mz, lz)
+            xb = x0 + kb * self.delta
+            kn = -np.rint(xb / lx)
+            ka, X = self._axis(xb + kn * lx, mx, lx)
+            ka += kn
         hx, hy, hz = self.half
         ok = (np.abs(X) <= hx) & (np.abs(Y) <= hy) & (np.abs(Z) <= hz) & (np.abs(ka) <= self.layers)
         if not ok.any():
             return
         where, X, Y, Z, ka, kb, kc = (a[ok] for a in (where, X, Y, Z, ka, kb, kc))
         r2 = X * X + Y * Y + Z * Z
-        self._excluded(r2, ka, kb, kc, where)
+        self._excluded(r2, (ka, kb, kc), where)
         w = 1.0 / np.sqrt(r2)
         fj = self.f[where % self.n]
         g = (X * fj[:, 0] + Y * fj[:, 1] + Z * fj[:, 2]) * w ** 3
@@ -270,13 +293,14 @@ class _Block:
 
     def run(self):
         hx, hy, hz = self.half
+        buf, band = self.buf, self.band
         if self.lengths is None:
             X, Y, Z = self.base
             kind, mask = _classify((np.abs(X) <= hx) & (np.abs(Y) <= hy) & (np.abs(Z) <= hz))
             if kind == "sparse":
                 self.sparse([(mask, 0, 0, 0)])
             elif kind != "none":
-                self.dense(X, Y, Z, None, None, None, mask)
+                self.dense(X, Y, Z, None, mask, (Y * Y + Z * Z, Y * self.f[:, 1] + Z * self.f[:, 2]))
             return self.sum
         lx, ly, lz = self.lengths
         x0, y0, z0 = self.base
@@ -285,52 +309,80 @@ class _Block:
         # under Lees-Edwards the x lattice index of the nearest copy in a layer kb != 0 is +-1
         xranks = _rank_offsets(2 * layers + 3) if self.delta != 0 else ranks
         ys, zs = [], []
-        for out, u0, h, length in ((ys, y0, hy, ly), (zs, z0, hz, lz)):
-            sign = np.where(u0 >= 0, 1.0, -1.0)
-            absu = np.abs(u0)
+        for name, out, u0, h, length in (("y", ys, y0, hy, ly), ("z", zs, z0, hz, lz)):
+            sign, absu = buf("s" + name), buf("a" + name)
+            np.copysign(1.0, u0, out=sign)
+            np.abs(u0, out=absu)
             for m in ranks:
                 kind, payload = self._rank(absu, m, length, h)
                 if kind == "none":
                     continue
-                k = m * sign
-                out.append((m, k, u0 + k * length if m else u0, kind, payload))
+                if m and kind != "sparse":
+                    u = buf("%s%d" % (name, m))
+                    np.multiply(sign, m * length, out=u)
+                    u += u0
+                else:
+                    u = u0
+                out.append((m, sign, u, kind, payload))
         requests, yz = [], {}
-        for my, kb, Y, ykind, ypay in ys:
+        xb, kn, r, sx, ar, X = (buf(s) for s in ("xb", "kn", "r", "sx", "ar", "X"))
+        for my, sy, Y, ykind, ypay in ys:
             if ykind == "sparse":
                 requests += [(ypay, my, mx, mz) for mx in xranks for mz, *_ in zs]
                 continue
-            if my and self.delta:
-                xb = x0 + kb * self.delta
-                kn = -np.rint(xb / lx)
-                r = xb + kn * lx
+            kb = my * sy[:, band]
+            shifted = bool(my and self.delta)
+            if shifted:
+                np.multiply(sy, my * self.delta, out=xb)
+                xb += x0
+                np.divide(xb, lx, out=kn)
+                np.rint(kn, out=kn)
+                np.negative(kn, out=kn)
+                np.multiply(kn, lx, out=r)
+                r += xb
+                rx = r
             else:
-                kn, r = None, x0
-            sign = np.where(r >= 0, 1.0, -1.0)
-            absr = np.abs(r)
+                rx = x0
+            np.copysign(1.0, rx, out=sx)
+            np.abs(rx, out=ar)
             for mx in xranks:
-                kind, xpay = self._rank(absr, mx, lx, hx)
+                kind, xpay = self._rank(ar, mx, lx, hx)
                 if kind == "none":
                     continue
-                if kind != "sparse":
-                    ka = mx * sign if kn is None else kn + mx * sign
-                    if abs(mx) + (kn is not None) > layers:
-                        kind, xpay = _classify((np.abs(ka) <= layers) if xpay is None else
-                                               (np.abs(ka) <= layers) & xpay)
+                if kind != "sparse" and abs(mx) + shifted > layers:
+                    ka = buf("ka")
+                    np.multiply(sx, mx, out=ka)
+                    if shifted:
+                        ka += kn
+                    ok = np.abs(ka) <= layers
+                    kind, xpay = _classify(ok if xpay is None else ok & xpay)
                 if kind == "none":
                     continue
                 if kind == "sparse":
                     requests += [(xpay, my, mx, mz) for mz, *_ in zs]
                     continue
-                X = r + (mx * lx) * sign if mx else r
-                for mz, kc, Z, zkind, zpay in zs:
+                ka = mx * sx[:, band] + (kn[:, band] if shifted else 0.0)
+                if mx:
+                    np.multiply(sx, mx * lx, out=X)
+                    X += rx
+                    Xm = X
+                else:
+                    Xm = rx
+                for mz, sz, Z, zkind, zpay in zs:
                     if zkind == "sparse":
                         requests.append((zpay, my, mx, mz))
                         continue
                     masks = [p for p in (ypay, xpay, zpay) if p is not None]
                     mask = None if not masks else np.logical_and.reduce(masks) if len(masks) > 1 else masks[0]
                     if (my, mz) not in yz:
-                        yz[my, mz] = (Y * Y + Z * Z, Y * self.f[:, 1] + Z * self.f[:, 2])
-                    self.dense(X, Y, Z, ka, kb, kc, mask, yz[my, mz])
+                        a, b = buf("yy%d_%d" % (my, mz)), buf("yf%d_%d" % (my, mz))
+                        np.multiply(Y, Y, out=a)
+                        np.multiply(Z, Z, out=b)
+                        a += b
+                        np.multiply(Y, self.f[:, 1], out=b)
+                        b += Z * self.f[:, 2]
+                        yz[my, mz] = (a, b)
+                    self.dense(Xm, Y, Z, (ka, kb, mz * sz[:, band]), mask, yz[my, mz])
         self.sparse(requests)
         return self.sum
 
@@ -341,9 +393,12 @@ def _oseen_sum(xf, ne, f, cell, shear, layers, half, same_fibre):
     n = len(xf)
     out = np.empty((n, 3))
     step = max(1, min(n, _BLOCK_ENTRIES // n))
+    buffers = _Buffers(step, n)
+    cols = [np.ascontiguousarray(xf[:, k]) for k in range(3)]
+    f = np.ascontiguousarray(f, float)
     for r0 in range(0, n, step):
         rows = slice(r0, min(n, r0 + step))
-        out[rows] = _Block(xf, ne, f, rows, cell, shear, layers, half, same_fibre).run()
+        out[rows] = _Block(xf, cols, ne, f, rows, cell, shear, layers, half, same_fibre, buffers).run()
     if not np.all(np.isfinite(out)):
         raise ParameterError("coincident beads: the Oseen tensor is singular at zero separation")
     return out
