@@ -206,6 +206,8 @@ def test_wake_rejects_bad_values():
         wake_velocity(x, np.zeros_like(x), cell=PeriodicCell((L, L, L)), layers=-1)
     with pytest.raises(ParameterError):
         wake_velocity(x, np.zeros_like(x), window=-1.0)
+    with pytest.raises(ParameterError):
+        wake_velocity(x, np.zeros_like(x), cell=PeriodicCell((L, L, L)), shear=np.nan)
 
 
 # ------------------------------------------------------------------------------------------

@@ -22,6 +22,10 @@ displacement ``shear`` (Lees-Edwards: the image layer one cell up in y is displa
 ``cell.tilt(shear)`` along x and, for velocities, moves at +rate L_y along x relative to the
 original). ``cell=None`` is free space. Fibres are whole (unwrapped), so the separation of two
 beads of one fibre in the reference cell is x_i - x_j itself, even where it exceeds half the cell.
+
+**Cost.** The wake is O((NF NE)^2): with the default window l every pair has 8 counted copies, and
+one call takes about 0.03 s at NF = 16, 0.15 s at NF = 46 and 0.45 s at NF = 90 (NE = 16, one
+core of the development machine). Lubrication uses the cell's k-d tree pair search and is cheap.
 """
 
 from __future__ import annotations
@@ -94,6 +98,16 @@ def _window(window, cell):
     if w.shape != (3,) or np.any(np.isnan(w)) or np.any(w <= 0):
         raise ParameterError(f"window must be a half-width > 0 (a number, three numbers, or inf), got {window!r}")
     return w
+
+
+def _finite(name, value):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a finite number, got {value!r}") from None
+    if not np.isfinite(value):
+        raise ParameterError(f"{name} must be a finite number, got {value!r}")
+    return value
 
 
 def _layers(layers):
@@ -471,7 +485,7 @@ def wake_velocity(x, forces, radius=1.0, viscosity=1.0, *, cell=None, shear=0.0,
     if sign not in WAKE_SIGNS:
         raise ParameterError(f"wake sign must be one of {WAKE_SIGNS}, got {sign!r}")
     nf, ne, _ = x.shape
-    s = _oseen_sum(x.reshape(-1, 3), ne, forces.reshape(-1, 3), cell, float(shear), layers, half, False)
+    s = _oseen_sum(x.reshape(-1, 3), ne, forces.reshape(-1, 3), cell, _finite("shear", shear), layers, half, False)
     scale = (1.0 if sign == "thesis" else -1.0) / (8 * np.pi * eta)
     return (scale * s).reshape(nf, ne, 3)
 
@@ -509,12 +523,13 @@ def wake_spectral_radius(x_fibres, radius=1.0, *, same_fibre=True, cell=None, sh
     cell = _cell(cell)
     layers = _layers(layers)
     half = _window(window, cell)
+    shear = _finite("shear", shear)
     nf, ne, _ = x.shape
     xf = x.reshape(-1, 3)
     n3 = 3 * len(xf)
 
     def apply(f):
-        return 0.75 * a * _oseen_sum(xf, ne, np.reshape(f, (-1, 3)), cell, float(shear), layers, half,
+        return 0.75 * a * _oseen_sum(xf, ne, np.reshape(f, (-1, 3)), cell, shear, layers, half,
                                      bool(same_fibre)).ravel()
 
     if n3 <= 480:
@@ -640,12 +655,10 @@ def lubrication_forces(x, v, radius=1.0, viscosity=1.0, *, cutoff=0.2, eps_gap=1
         raise ParameterError(f"eps_gap ({eps_gap}) must be smaller than the lubrication cutoff ({cutoff})")
     coefficient = _positive("coefficient", coefficient)
     cell = _cell(cell)
-    rate = float(rate)
-    if not np.isfinite(rate):
-        raise ParameterError(f"rate must be finite, got {rate!r}")
+    rate = _finite("rate", rate)
     nf, ne, _ = x.shape
     xf, vf = x.reshape(-1, 3), v.reshape(-1, 3)
-    i, j, d, gap = _pairs(xf, ne, a, cutoff, cell, float(shear), self_images)
+    i, j, d, gap = _pairs(xf, ne, a, cutoff, cell, _finite("shear", shear), self_images)
     forces = np.zeros_like(xf)
     if not len(i):
         return forces.reshape(x.shape), Contacts.empty()
