@@ -182,7 +182,8 @@ class ChainEngine:
         self.frame = _frames_from(frames) if frames.shape == (nf, 3) else frames.reshape(nf, 3, 3).copy()
         self.com = centres
         self.strain = 0.0
-        self.contact_events = 0
+        self.contact_events = 0       # bead pairs found closer than eps_gap, summed over steps
+        self.contact_removals = 0     # rotation and translation components the contact rule removed
         self.floor_hits = 0
         self.elastic = [not f.rigid for f in self.fibres]
         for f in self.fibres:
@@ -240,13 +241,13 @@ class ChainEngine:
     def lubrication_statistics(self):
         if self.interactions is None or not self.interactions.lubrication:
             return None
-        return {"solver": "explicit", "contact_events": self.contact_events}
+        return {"solver": "explicit", "contact_events": self.contact_events, "contact_removals": self.contact_removals}
 
     def checkpoint(self) -> bytes:
         buf = io.BytesIO()
         np.savez(buf, com=self.com, frame=self.frame, rho=self.rho, x=self.x, v=self.v, f_bare=self.f_bare, f_int=self.f_int,
                  f_total=self.f_total, strain=self.strain, rate=self.rate, shear=self.shear,
-                 contact_events=self.contact_events, floor_hits=self.floor_hits)
+                 contact_events=self.contact_events, contact_removals=self.contact_removals, floor_hits=self.floor_hits)
         return buf.getvalue()
 
     def restore(self, data: bytes):
@@ -255,6 +256,7 @@ class ChainEngine:
             setattr(self, key, z[key].copy())
         self.strain, self.rate, self.shear = float(z["strain"]), float(z["rate"]), float(z["shear"])
         self.contact_events, self.floor_hits = int(z["contact_events"]), int(z["floor_hits"])
+        self.contact_removals = int(z["contact_removals"])
         self._contacts = None
 
     # -- dynamics --------------------------------------------------------------
@@ -307,9 +309,16 @@ class ChainEngine:
         v = (x_new - x_old) / dt
         at = x_new if self.method.rotation == "euler" else 0.5 * (x_old + x_new)
         v_flow = at @ K.T
-        # 5. forces.
+        # 5. forces. The wake's sources are the bare forces of the fibres' undisturbed motion (affine
+        # translation, Jeffery rotation, deformation): a single reflection. With the deviational
+        # velocities in them, the wake a fibre answers feeds back into the wake it sends (gain
+        # ~ zeta Omega summed over the lattice, > 1: it diverges within tens of steps at NF = 16).
         self.x, self.v = x_new, v
-        self._forces(v_flow, dt)
+        R_new = x_new - self.com[:, None, :]
+        v_dev = (np.asarray(drift) + np.zeros((len(R_new), 3)))[:, None, :] + cross(
+            np.broadcast_to(np.asarray(w_dev, float) + np.zeros((len(R_new), 3)), (self.n_beads,) + (len(R_new), 3))
+            .transpose(1, 0, 2), R_new)
+        self._forces(v_flow + v_dev, dt, v_dev)
         self.strain += self.strain_step
         self.shear += self.rate * dt
         # 6. re-entry.
@@ -352,7 +361,10 @@ class ChainEngine:
             self.rho[n] = rho
         return out
 
-    def _forces(self, v_flow, dt):
+    def _forces(self, v_undisturbed, dt, v_dev):
+        """Bead forces at the new positions: the bare forces -zeta (V - V_dev - V_inf) + F_lub
+        (the wake's sources), the interaction forces F_lub + zeta V' and the total force of the
+        fluid -zeta (V - V_inf - V') + F_lub (eq. 3.9 with 3.10); ``v_undisturbed`` = V_inf + V_dev."""
         f_lub = np.zeros_like(self.x)
         wake = np.zeros_like(self.x)
         inter = self.interactions
@@ -371,17 +383,19 @@ class ChainEngine:
                     coefficient=self.method.lubrication_coefficient, cell=self.cell, shear=self.shear,
                     rate=self.rate)
                 self._contacts = contacts
-                self.contact_events += len(contacts.gap) if hasattr(contacts, "gap") else len(contacts)
-        self.f_bare = -self.drag * (self.v - v_flow) + f_lub
+                self.contact_events += len(contacts)
+        self.f_bare = -self.drag * (self.v - v_undisturbed) + f_lub
         self.f_int = f_lub + self.drag * wake
-        self.f_total = self.f_bare + self.drag * wake
+        self.f_total = self.f_bare - self.drag * v_dev + self.drag * wake
 
     def _apply_contact_rule(self, w_dev, drift, R):
         from openmm_fibre.chain import hydro
 
-        w_dev, _ = hydro.contact_projection(w_dev, self.com, self.x, self._contacts)
+        w_dev, removed = hydro.contact_projection(w_dev, self.com, self.x, self._contacts)
+        self.contact_removals += removed
         if np.ndim(drift):
-            drift = hydro.translation_projection(drift, self._contacts)
+            drift, removed = hydro.translation_projection(drift, self._contacts)
+            self.contact_removals += removed
         return w_dev, drift
 
     def _reenter(self):
