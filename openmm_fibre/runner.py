@@ -333,7 +333,8 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
 
     particles, offsets = scenario.particles, sim.layout.offsets
     sizes = np.array([max(2.0 * p.radius, np.ptp(p.positions, axis=0).max()) for p in particles])
-    observe = FrameObservables(particles, sim.layout, scenario.viscosity)
+    observe = FrameObservables(particles, sim.layout, scenario.viscosity, flow=scenario.flow, cell=scenario.cell,
+                               aspect_ratio=None if scenario.method is None else scenario.method.aspect_ratio)
     box = (lambda: scenario.cell.box_vectors(sim.engine.shear)) if scenario.cell is not None else (lambda: None)
     frame = resume_frame or 0
     ended = None
@@ -349,7 +350,8 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
                 _write_openmm_xml(out, sim)
             for w in writers:
                 w.start(run, None)
-            emit(Frame(0, sim.strain, x, v, observe(x, v, sim.contacts(x)), box(), last=scenario.n_frames == 0))
+            emit(Frame(0, sim.strain, x, v, observe(x, v, sim.contacts(x), sim.fluid_forces()), box(),
+                       last=scenario.n_frames == 0))
         stepper.t0 = time.perf_counter()   # the cost of stepping, not of setting up files
         written = 0
         while frame < scenario.n_frames:
@@ -359,7 +361,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
             x, v, ended = stepper.frame(frame + 1)
             frame += 1
             written += 1
-            obs = observe(x, v, sim.contacts(x))
+            obs = observe(x, v, sim.contacts(x), sim.fluid_forces())
             if not ended:
                 _check_frame(obs, x, offsets, sizes, sim.strain, particles, stepper.hint)
                 _check_overlap(obs, sim)
