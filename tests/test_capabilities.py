@@ -69,9 +69,12 @@ def _build(c: Combination):
         interactions = Interactions(lubrication=c.lubrication, wake=c.wake, cutoff=1.0,
                                     resolve_cutoff=c.resolve_cutoff, solver=c.solver)
     cell = PeriodicCell((30.0, 30.0, 30.0)) if c.cell else None
+    from openmm_fibre.chain.engine import ChainMethod
+
     return FibreSimulation(_rods(), FLOWS[c.flow](), 1.0, 1e-4, {"euler": "overdamped"}.get(c.scheme, c.scheme),
                            engine=c.engine, platform=c.platform if c.engine == "openmm" else "auto",
-                           interactions=interactions, cell=cell, check_stability=False)
+                           interactions=interactions, cell=cell, check_stability=False,
+                           method=ChainMethod() if c.method == "chain" else None)
 
 
 COMBINATIONS = list(_walk())
