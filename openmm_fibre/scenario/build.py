@@ -276,7 +276,7 @@ def _method(t, particles, src: str):
     from openmm_fibre.chain.geometry import fibres_from_species
     from openmm_fibre.errors import ParameterError
 
-    keys = {k: getattr(t, k) for k in t.model_fields if k != "kind"}
+    keys = {k: getattr(t, k) for k in type(t).model_fields if k != "kind"}
     try:
         method = ChainMethod(**keys)
         fibres_from_species(particles, method.aspect_ratio, method.E, method.G)

@@ -93,7 +93,7 @@ def _locate(loc: tuple, extra=()) -> str:
     head = parts.pop(0)
     if head == "particles" and isinstance(parts[0], int):
         where = f"[[particles]] #{parts.pop(0) + 1}"
-    elif head in ("fluid", "output", "engine", "cell", "interactions", "suspension", "flow", "integrator"):
+    elif head in ("fluid", "output", "engine", "cell", "interactions", "suspension", "flow", "integrator", "method"):
         where = f"[{head}]"
     else:
         return f"top level {head}." + ".".join(map(str, parts))
