@@ -31,7 +31,9 @@ def test_systems_folder_has_the_chapter_5_cases():
 @pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
 def test_scenario_loads_and_steps_on_the_reference_engine(path):
     sc = load_scenario(path)
-    sim = FibreSimulation(sc.particles, sc.flow, sc.viscosity, sc.dt, sc.scheme, engine="reference")
+    chain = sc.method is not None   # the chain method with its cell and interactions (cheap at 5 steps)
+    sim = FibreSimulation(sc.particles, sc.flow, sc.viscosity, sc.dt, sc.scheme, engine="reference", method=sc.method,
+                          interactions=sc.interactions if chain else None, cell=sc.cell if chain else None)
     x0, _ = sim.state()
     sim.step(5)
     x, v = sim.state()
@@ -39,7 +41,9 @@ def test_scenario_loads_and_steps_on_the_reference_engine(path):
     assert sim.strain == pytest.approx(5 * sc.dt)
     # Five small steps in a unit-rate flow move nothing by more than a few step lengths of the
     # fastest fluid velocity: a blow-up would show here first.
-    assert np.abs(x - x0).max() < 10 * 5 * sc.dt * (1 + np.abs(x0).max())
+    # (The chain method re-enters whole fibres into the cell: compare nearest images.)
+    d = sc.cell.minimum_image(x - x0, sim.engine.shear) if chain and sc.cell is not None else x - x0
+    assert np.abs(d).max() < 10 * 5 * sc.dt * (1 + np.abs(x0).max())
 
 
 @pytest.mark.parametrize("name", CHAPTER_5)
