@@ -142,12 +142,16 @@ class ChainEngine:
         and every periodic image (the fibre's own images included).
     cell : PeriodicCell, optional
         Lees-Edwards cell (simple shear only).
+    positions : (NF, NE, 3) array, optional
+        Start elastic fibres from these bead positions (equal spacing b, e.g. the S-shaped Hinch
+        thread) instead of their rest shape; their joint rotations are read from them.
     """
 
     name = "reference"
     platform = "numpy"
 
-    def __init__(self, fibres, centres, frames, flow, viscosity, dt, method=None, interactions=None, cell=None):
+    def __init__(self, fibres, centres, frames, flow, viscosity, dt, method=None, interactions=None, cell=None,
+                 positions=None):
         centres = np.array(centres, float).reshape(-1, 3)
         nf = len(centres)
         if nf == 0:
@@ -199,10 +203,32 @@ class ChainEngine:
         # Joint rotations of the elastic fibres (lab frame), zero for straight ones at rest.
         self.rho = np.zeros((nf, max(self.n_beads - 2, 0), 3))
         self.x = self._overlay()
+        if positions is not None:
+            self._start_from(np.asarray(positions, float))
         self.v = self.x @ self._gradient().T
         zero = np.zeros_like(self.x)
         self.f_bare, self.f_int, self.f_total = zero.copy(), zero.copy(), zero.copy()
         self._contacts = None
+
+    def _start_from(self, positions):
+        from openmm_fibre.chain.shape import joint_rotations
+
+        if positions.shape != self.x.shape:
+            raise ParameterError(f"positions must have shape {self.x.shape}, got {positions.shape}")
+        for n, f in enumerate(self.fibres):
+            x = positions[n]
+            gaps = np.linalg.norm(np.diff(x, axis=0), axis=1)
+            if np.abs(gaps - f.spacing).max() > 1e-9 * f.spacing:
+                raise ParameterError(f"fibre {n}: start positions must be {f.spacing:g} apart (inextensible connectors)")
+            if f.rigid:
+                if np.abs(x - self.x[n]).max() > 1e-6 * f.radius:
+                    raise ParameterError(f"fibre {n} is rigid: start positions must be its rest shape")
+                continue
+            self.rho[n] = joint_rotations(x)
+            self.x[n] = x
+            self.com[n] = x.mean(axis=0)
+            chord = (x[-1] - x[0]) / np.linalg.norm(x[-1] - x[0])
+            self.frame[n] = _rotation_between(self.frame[n, :, 0], chord) @ self.frame[n]
 
     # -- geometry -------------------------------------------------------------
     def _gradient(self) -> np.ndarray:
@@ -293,7 +319,9 @@ class ChainEngine:
         if self._contacts is not None and self.method.contact_rule:
             w_dev, drift = self._apply_contact_rule(w_dev, drift, R)
         com_new = com_new + dt * drift
-        P = self.frame[:, :, 0]
+        # Jeffery's rate at the fibre's orientation P, the chord of its beads (the frame's first
+        # axis for rigid fibres; for elastic ones the chord of the shape they have now).
+        P = self.orientations
         w = jeffery_angular_velocity(P, K, self.aspect[:, None]) + w_dev
         if self.method.rotation == "midpoint":
             P_half = np.einsum("fij,fj->fi", rotation_matrices(0.5 * dt * w), P)

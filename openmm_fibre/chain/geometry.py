@@ -147,8 +147,10 @@ class ChainFibre:
 def fibres_from_species(particles, aspect_ratio=THESIS_ASPECT_RATIO, E=None, G=None):
     """(fibres, centres, frames) of chain-method fibres laid where bead chains (Species of the
     ``chain`` builder, straight or arc) lie: each fibre's body frame is the rotation that best
-    maps its body offsets onto the beads (Kabsch), and the fit must be exact (1e-6 a), so a
-    chain of another shape (a sine thread, unequal spacing) is refused by name."""
+    maps its body offsets onto the beads (Kabsch), and the fit must be exact (1e-6 a), so a rigid
+    chain of another shape (a sine thread, unequal spacing) is refused by name. Elastic fibres
+    (E given) may start in any shape of equal spacing: they are straight at rest, and the engine
+    reads their joint rotations from the beads (``ChainEngine(positions=...)``)."""
     fibres, centres, frames = [], [], []
     for k, sp in enumerate(particles):
         x = np.asarray(sp.positions, float)
@@ -165,6 +167,8 @@ def fibres_from_species(particles, aspect_ratio=THESIS_ASPECT_RATIO, E=None, G=N
         curvature = float(np.degrees(np.arccos(cosang))) if n > 2 else 0.0
         if curvature < 1e-9:
             curvature = 0.0
+        if E is not None:
+            curvature = 0.0   # elastic fibres are straight at rest (curved fibres are rigid, ch. 4)
         f = ChainFibre(n_beads=n, radius=float(sp.radius), spacing=float(gaps.mean()), aspect_ratio=aspect_ratio,
                        curvature=curvature, E=E, G=G, name=sp.name)
         body = f.body_offsets()
@@ -173,7 +177,13 @@ def fibres_from_species(particles, aspect_ratio=THESIS_ASPECT_RATIO, E=None, G=N
         U, _, Vt = np.linalg.svd(H)
         Rm = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
         misfit = np.abs(body @ Rm.T + c - x).max()
-        if misfit > 1e-6 * f.radius:
+        if misfit > 1e-6 * f.radius and E is not None:
+            chord = (x[-1] - x[0]) / np.linalg.norm(x[-1] - x[0])
+            helper = np.array([0.0, 0.0, 1.0]) if abs(chord[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+            e2 = np.cross(helper, chord)
+            e2 /= np.linalg.norm(e2)
+            Rm = np.column_stack([chord, e2, np.cross(chord, e2)])
+        elif misfit > 1e-6 * f.radius:
             raise ParameterError(f"particle {k} ({sp.name}): not a straight chain or a circular arc of equal joint "
                                  f"angles (misfit {misfit:.3g}); the chain method lays fibres of those shapes only")
         fibres.append(f)

@@ -162,7 +162,7 @@ class FibreSimulation:
         self.cell = cell
         self.psys = build_system(self.particles, cell)
         self.engine = ChainEngine(fibres, centres, frames, self.flow, self.viscosity, self.dt, method,
-                                  self.interactions, cell)
+                                  self.interactions, cell, positions=np.array([p.positions for p in self.particles]))
 
     # delegation
     @property

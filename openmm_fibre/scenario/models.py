@@ -661,8 +661,10 @@ class ScenarioModel(Table):
                 if t.species != "chain":
                     raise _refuse(f'the chain method lays fibres on species "chain", not {t.species!r}',
                                   where=f"{where} species")
-                if (getattr(t, "shape", None) or "straight") not in ("straight", "arc"):
-                    raise _refuse('the chain method takes shape "straight" or "arc" (a curved fibre of ch. 4)',
+                shape = getattr(t, "shape", None) or "straight"
+                if shape not in ("straight", "arc") and self.method.E is None:
+                    raise _refuse(f'rigid chain-method fibres take shape "straight" or "arc" (a curved fibre of ch. 4), '
+                                  f'not {shape!r}; elastic ones ([method] E) may start in any shape',
                                   where=f"{where} shape")
             if self.integrator.kind != "overdamped":
                 raise _refuse('the chain method is inertialess: use kind = "overdamped"', where="[integrator] kind")
