@@ -147,12 +147,13 @@ class _Rheology:
         nan33 = np.full((3, 3), np.nan)
         out = {"stresslet_sum": nan33, "particle_stress": nan33, "tif_stress": nan33,
                "viscosity": np.full(2, np.nan), "normal_stress_coefficients": np.full((2, 2), np.nan)}
-        if self.flow is None:
-            return out
+        if forces is not None:
+            out["stresslet_sum"] = particle_stress(x, forces, self.offsets, 1.0).tensor
+        if self.flow is None or not hasattr(self.flow, "unit_gradient"):
+            return out   # a field flow has no one rate of strain to divide by
         rate = float(self.flow.rate)
         D = 0.5 * (self.flow.gradient + self.flow.gradient.T)
         if forces is not None:
-            out["stresslet_sum"] = particle_stress(x, forces, self.offsets, 1.0).tensor
             if self.volume is not None:
                 tau_p = out["stresslet_sum"] / self.volume
                 out["particle_stress"] = tau_p
