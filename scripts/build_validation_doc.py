@@ -9,7 +9,7 @@ measured and the command that reproduces them); this script only concatenates th
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
-ORDER = ["rods", "plate", "hinch", "couette", "y4", "diverging", "wake", "reversibility", "suspension"]
+ORDER = ["rods", "plate", "hinch", "couette", "y4", "diverging", "wake", "reversibility", "suspension", "chain"]
 
 HEADER = """# Validation against the thesis
 

@@ -40,6 +40,7 @@ from openmm_fibre.particles.layout import stokes_drag
 __all__ = ["ChainEngine", "ChainMethod", "MODES", "ROTATIONS", "DEVIATIONS"]
 
 MODES = ("consistent", "thesis")
+LUBRICATION_SOLVES = ("implicit", "lagged")
 ROTATIONS = ("midpoint", "euler")
 DEVIATIONS = ("interaction", "total")
 
@@ -69,7 +70,15 @@ class ChainMethod:
         c in F = -c eta a^2 / (h - 2a) V_sqz (3.10): the thesis's 3 pi, or 1.5 pi, the exact
         leading term for equal spheres (A17).
     contact_rule : bool
-        Remove rotation and translation towards a touching fibre (section 3.3.2, A18).
+        Remove rotation and translation towards a touching fibre (section 3.3.2, A18); with the
+        lagged lubrication only (the implicit solve resists contacts itself).
+    lubrication_solve : {"implicit", "lagged"}
+        "implicit" (default): the deviational motion of every fibre solved with the lubrication
+        it meets in the same step (:mod:`openmm_fibre.chain.resistance`). "lagged": eq. 3.10 from
+        the previous step's bead velocities, as the thesis iterates, which oscillates below gaps of
+        ~0.03 a and lets fibres interpenetrate.
+    hard_core : bool
+        Move overlapping fibres apart after each step (A18's safety net), counted.
     aspect_ratio, E, G : float
         The material of fibres laid from bead chains (:func:`FibreSimulation` with this method,
         scenarios): a_r of Jeffery's equation and TIF-PTG (thesis 16.9), and the joint moduli
@@ -83,18 +92,23 @@ class ChainMethod:
     translate_deviation: bool = True
     lubrication_coefficient: float = 3.0 * np.pi
     contact_rule: bool = True
+    lubrication_solve: str = "implicit"
+    hard_core: bool = True
     aspect_ratio: float = 16.9
     E: float | None = None
     G: float | None = None
 
     def __post_init__(self):
         for key, allowed in (("mode", MODES), ("rotation", ROTATIONS), ("deviation", DEVIATIONS),
-                             ("deviation_solve", DEVIATION_SOLVES)):
+                             ("deviation_solve", DEVIATION_SOLVES), ("lubrication_solve", LUBRICATION_SOLVES)):
             if getattr(self, key) not in allowed:
                 raise ParameterError(f"method {key} must be one of {allowed}, got {getattr(self, key)!r}")
         if not (np.isfinite(self.lubrication_coefficient) and self.lubrication_coefficient > 0):
             raise ParameterError(f"method lubrication_coefficient must be > 0, got {self.lubrication_coefficient!r}")
         ChainFibre(aspect_ratio=self.aspect_ratio, E=self.E, G=self.G)   # refuses a bad material by name
+        if self.lubrication_solve == "implicit" and self.deviation == "total":
+            raise ParameterError('method deviation = "total" needs lubrication_solve = "lagged" (the implicit solve '
+                                 'balances the interaction forces only)')
 
 
 def _frames_from(P) -> np.ndarray:
@@ -188,6 +202,8 @@ class ChainEngine:
         self.strain = 0.0
         self.contact_events = 0       # bead pairs found closer than eps_gap, summed over steps
         self.contact_removals = 0     # rotation and translation components the contact rule removed
+        self.hard_core_moves = 0      # overlapping bead pairs separated by the hard core
+        self.wake_v = None            # the wake velocity V' at every bead after the last step
         self.floor_hits = 0
         self.elastic = [not f.rigid for f in self.fibres]
         for f in self.fibres:
@@ -267,13 +283,15 @@ class ChainEngine:
     def lubrication_statistics(self):
         if self.interactions is None or not self.interactions.lubrication:
             return None
-        return {"solver": "explicit", "contact_events": self.contact_events, "contact_removals": self.contact_removals}
+        return {"solver": self.method.lubrication_solve, "contact_events": self.contact_events,
+                "contact_removals": self.contact_removals, "hard_core_moves": self.hard_core_moves}
 
     def checkpoint(self) -> bytes:
         buf = io.BytesIO()
         np.savez(buf, com=self.com, frame=self.frame, rho=self.rho, x=self.x, v=self.v, f_bare=self.f_bare, f_int=self.f_int,
                  f_total=self.f_total, strain=self.strain, rate=self.rate, shear=self.shear,
-                 contact_events=self.contact_events, contact_removals=self.contact_removals, floor_hits=self.floor_hits)
+                 contact_events=self.contact_events, contact_removals=self.contact_removals, floor_hits=self.floor_hits,
+                 hard_core_moves=self.hard_core_moves, wake_v=np.zeros_like(self.x) if self.wake_v is None else self.wake_v)
         return buf.getvalue()
 
     def restore(self, data: bytes):
@@ -283,6 +301,8 @@ class ChainEngine:
         self.strain, self.rate, self.shear = float(z["strain"]), float(z["rate"]), float(z["shear"])
         self.contact_events, self.floor_hits = int(z["contact_events"]), int(z["floor_hits"])
         self.contact_removals = int(z["contact_removals"])
+        self.hard_core_moves = int(z["hard_core_moves"])
+        self.wake_v = z["wake_v"].copy()
         self._contacts = None
 
     # -- dynamics --------------------------------------------------------------
@@ -302,6 +322,7 @@ class ChainEngine:
 
     def _step(self):
         dt = self.strain_step / abs(self.rate)
+        self._f_lub_solved = None
         K = self._gradient()
         x_old = self.x
         F = self._deviation_forces()
@@ -312,11 +333,13 @@ class ChainEngine:
         # 2. rotation: Jeffery plus the deviational rate of the interaction moments.
         if self.interactions is None and self.method.deviation == "interaction":
             w_dev = 0.0   # a fibre alone feels no interaction forces
+        elif self._implicit:
+            drift, w_dev = self._solve_deviation(x_old, R, K)
         else:
             w_dev, hits = deviational_angular_velocity(R, cross(R, F).sum(axis=1), self.drag,
                                                        self.method.deviation_solve)
             self.floor_hits += hits
-        if self._contacts is not None and self.method.contact_rule:
+        if self._contacts is not None and self.method.contact_rule and not self._implicit:
             w_dev, drift = self._apply_contact_rule(w_dev, drift, R)
         com_new = com_new + dt * drift
         # Jeffery's rate at the fibre's orientation P, the chord of its beads (the frame's first
@@ -333,6 +356,11 @@ class ChainEngine:
         x_new = self._overlay()
         if any(self.elastic):
             x_new = self._deform(x_old, x_new, turn, K, dt)
+        if self.method.hard_core and self.interactions is not None and self.interactions.lubrication:
+            from openmm_fibre.chain.resistance import hard_core
+
+            x_new, self.com, moves = hard_core(x_new, self.com, self.radius, self.cell, self.shear)
+            self.hard_core_moves += moves
         # 4. velocities (3.32), and the flow where the beads were over the step.
         v = (x_new - x_old) / dt
         at = x_new if self.method.rotation == "euler" else 0.5 * (x_old + x_new)
@@ -352,6 +380,26 @@ class ChainEngine:
         # 6. re-entry.
         if self.cell is not None:
             self._reenter()
+
+    @property
+    def _implicit(self) -> bool:
+        return (self.interactions is not None and self.interactions.lubrication
+                and self.method.lubrication_solve == "implicit")
+
+    def _solve_deviation(self, x, R, K):
+        """(drift, w_dev) solved with this step's lubrication (chain.resistance)."""
+        from openmm_fibre.chain.resistance import implicit_deviation
+
+        P = self.orientations
+        wJ = jeffery_angular_velocity(P, K, self.aspect[:, None])
+        v0 = (self.com @ K.T)[:, None, :] + cross(np.broadcast_to(wJ[:, None, :], R.shape), R)
+        wake = np.zeros_like(x) if self.wake_v is None else self.drag * self.wake_v
+        inter = self.interactions
+        U, W, self._f_lub_solved = implicit_deviation(
+            x, self.com, v0, wake, self.drag, radius=self.radius, viscosity=self.viscosity, cutoff=inter.cutoff,
+            eps_gap=inter.contact_gap, coefficient=self.method.lubrication_coefficient, cell=self.cell,
+            shear=self.shear, rate=self.rate, translate=self.method.translate_deviation)
+        return (U if self.method.translate_deviation else 0.0), W
 
     def _deform(self, x_old, x_new, turn, K, dt):
         """Bead positions of the elastic fibres after the step (joints of eqs. 3.12-3.22).
@@ -412,6 +460,9 @@ class ChainEngine:
                     rate=self.rate)
                 self._contacts = contacts
                 self.contact_events += len(contacts)
+                if self._f_lub_solved is not None:
+                    f_lub = self._f_lub_solved   # the lubrication the step was solved with
+        self.wake_v = wake
         self.f_bare = -self.drag * (self.v - v_undisturbed) + f_lub
         self.f_int = f_lub + self.drag * wake
         self.f_total = self.f_bare - self.drag * v_dev + self.drag * wake

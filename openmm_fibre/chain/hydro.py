@@ -582,7 +582,7 @@ class Contacts:
         return cls(z, z, z, z, np.zeros((0, 3)), np.zeros(0), np.inf)
 
 
-def _pairs(xf, ne, a, cutoff, cell, shear, self_images):
+def bead_pairs(xf, ne, a, cutoff, cell, shear, self_images=True):
     """(i, j, d, gap) for bead pairs with gap <= cutoff: d = r_i - r_j', j' the nearest image of
     j; pairs of one fibre only where j' is an image (``self_images``)."""
     fibre = np.arange(len(xf)) // ne
@@ -658,7 +658,7 @@ def lubrication_forces(x, v, radius=1.0, viscosity=1.0, *, cutoff=0.2, eps_gap=1
     rate = _finite("rate", rate)
     nf, ne, _ = x.shape
     xf, vf = x.reshape(-1, 3), v.reshape(-1, 3)
-    i, j, d, gap = _pairs(xf, ne, a, cutoff, cell, _finite("shear", shear), self_images)
+    i, j, d, gap = bead_pairs(xf, ne, a, cutoff, cell, _finite("shear", shear), self_images)
     forces = np.zeros_like(xf)
     if not len(i):
         return forces.reshape(x.shape), Contacts.empty()

@@ -1,0 +1,134 @@
+"""Implicit lubrication and the hard core for the chain method's whole-fibre motion.
+
+The thesis lags lubrication (eq. 3.10) by one iteration: the force comes from the previous
+step's bead velocities (3.32). For a fibre of NE beads the lag feeds a pair's resistance
+c = 3 pi eta a^2 / gap back with a gain of about c / (NE zeta) per step, above 1 for gaps below
+~0.03 a at NE = 16, so near-contacts oscillate and fibres interpenetrate (measured: overlaps of
+0.87 a within 10 strain at NF = 20). :func:`implicit_deviation` instead solves the deviational
+rigid-body motion of every fibre together with the lubrication it meets in the same step:
+
+    (Z + sum_pairs c g g^T) q = -sum_pairs c s0 g + J^T (zeta V')
+
+with q = (U_n, W_n) the deviational translation and rotation of every fibre, Z the fibres'
+bead drag (NE zeta for translation, zeta I_g for rotation, eq. 3.31's tensor, floored along a
+straight fibre's axis), g a pair's row of relative normal velocity (s = g.q + s0) and s0 that of
+the undisturbed motion (affine translation plus Jeffery rotation). For a straight fibre and
+forces at bead centres this is eq. 3.31 exactly (the moment is perpendicular to P), with the
+lubrication taken at the end of the step's velocities instead of the start. Below eps_gap the
+resistance is held at its eps_gap value (the thesis has none there and only the contact rule).
+
+:func:`hard_core` separates beads of different fibres that still overlap after a step by moving
+the two fibres apart, whole, along the pair's normal (A18's safety net), and counts the moves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from openmm_fibre.chain.hydro import bead_pairs
+from openmm_fibre.chain.kinematics import GYRATION_FLOOR, cross, gyration_tensors
+
+__all__ = ["implicit_deviation", "hard_core"]
+
+
+def _image_velocity_shift(xf, i, j, d, cell, rate):
+    """x-velocity of image j' relative to j (Lees-Edwards: k layers up move at +k rate L_y)."""
+    if cell is None:
+        return np.zeros(len(i))
+    return rate * ((xf[i, 1] - xf[j, 1]) - d[:, 1])
+
+
+def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutoff, eps_gap, coefficient,
+                       cell=None, shear=0.0, rate=0.0, translate=True):
+    """Deviational velocities (U (NF, 3), W (NF, 3)) and the lubrication force on each bead
+    (NF, NE, 3) at bead velocities v0 + U + W x R, solved together (module docstring).
+
+    Parameters
+    ----------
+    x : (NF, NE, 3) bead positions (fibres whole); com : (NF, 3) their centres
+    v0 : (NF, NE, 3) bead velocities of the undisturbed motion
+    wake_force : (NF, NE, 3) zeta V', the wake's force on each bead (zero without the wake)
+    drag : float, zeta = 6 pi eta a
+    translate : bool
+        Solve the deviational translation too (A16); False holds it at zero.
+    """
+    nf, ne, _ = x.shape
+    xf = x.reshape(-1, 3)
+    R = x - com[:, None, :]
+    Rf = R.reshape(-1, 3)
+    fibre = np.arange(nf * ne) // ne
+    n = 6 * nf
+    A = np.zeros((n, n))
+    b = np.zeros(n)
+    # Drag of the deviational motion, and the wake's force and moment on each fibre.
+    Ig = gyration_tensors(R)
+    floor = GYRATION_FLOOR * np.einsum("fni,fni->f", R, R)
+    ev, vec = np.linalg.eigh(Ig)
+    Ig = np.einsum("fij,fj,fkj->fik", vec, np.maximum(ev, floor[:, None]), vec)
+    for k in range(nf):
+        A[6 * k:6 * k + 3, 6 * k:6 * k + 3] = np.eye(3) * (ne * drag if translate else 1e30)
+        A[6 * k + 3:6 * k + 6, 6 * k + 3:6 * k + 6] = drag * Ig[k]
+    if translate:
+        b[np.arange(nf)[:, None] * 6 + np.arange(3)] = wake_force.sum(axis=1)
+    b[np.arange(nf)[:, None] * 6 + 3 + np.arange(3)] = cross(R, wake_force).sum(axis=1)
+    i, j, d, gap = bead_pairs(xf, ne, radius, cutoff, cell, shear)
+    f_lub = np.zeros_like(xf)
+    if len(i):
+        h = np.linalg.norm(d, axis=1)
+        nh = d / h[:, None]
+        c = coefficient * viscosity * radius ** 2 / np.maximum(gap, eps_gap)
+        vf = v0.reshape(-1, 3)
+        rel0 = vf[i] - vf[j]
+        rel0[:, 0] -= _image_velocity_shift(xf, i, j, d, cell, rate)
+        s0 = np.einsum("pk,pk->p", nh, rel0)
+        # g: s = s0 + g.q, with the translation rows only when translation is solved.
+        fi, fj = fibre[i], fibre[j]
+        gi_w = cross(Rf[i], nh)
+        gj_w = -cross(Rf[j], nh)
+        cols = np.concatenate([6 * fi[:, None] + np.arange(3), 6 * fi[:, None] + 3 + np.arange(3),
+                               6 * fj[:, None] + np.arange(3), 6 * fj[:, None] + 3 + np.arange(3)], axis=1)
+        vals = np.concatenate([nh, gi_w, -nh, gj_w], axis=1)
+        np.add.at(A, (np.broadcast_to(cols[:, :, None], cols.shape + (12,)),
+                      np.broadcast_to(cols[:, None, :], cols.shape + (12,))),
+                  c[:, None, None] * vals[:, :, None] * vals[:, None, :])
+        np.add.at(b, cols, -(c * s0)[:, None] * vals)
+        q = np.linalg.solve(A, b)
+        s = s0 + np.einsum("pk,pk->p", vals, q[cols])
+        f = -(c * s)[:, None] * nh
+        np.add.at(f_lub, i, f)
+        np.add.at(f_lub, j, -f)
+    else:
+        q = np.linalg.solve(A, b)
+    q = q.reshape(nf, 2, 3)
+    U = q[:, 0] if translate else np.zeros((nf, 3))
+    return U, q[:, 1], f_lub.reshape(x.shape)
+
+
+def hard_core(x, com, radius, cell=None, shear=0.0, sweeps=3):
+    """Move fibres apart, whole, where beads of different fibres overlap (gap < 0): each of the
+    pair's fibres by half the overlap along the pair's normal, over up to ``sweeps`` passes.
+    Returns (x, com, moves)."""
+    nf, ne, _ = x.shape
+    x, com = x.copy(), com.copy()
+    moves = 0
+    for _ in range(sweeps):
+        xf = x.reshape(-1, 3)
+        i, j, d, gap = bead_pairs(xf, ne, radius, 0.0, cell, shear)
+        over = gap < 0
+        if not np.any(over):
+            break
+        i, j, d, gap = i[over], j[over], d[over], gap[over]
+        fi, fj = i // ne, j // ne
+        nh = d / np.linalg.norm(d, axis=1)[:, None]
+        shift = np.zeros((nf, 3))
+        # The deepest overlap of each pair of fibres sets its push.
+        push = -0.5 * gap[:, None] * nh
+        for a_, b_, p in zip(fi, fj, push):
+            if np.dot(p, p) > np.dot(shift[a_], shift[a_]):
+                shift[a_] = p
+            if a_ != b_ and np.dot(p, p) > np.dot(shift[b_], shift[b_]):
+                shift[b_] = -p
+        x += shift[:, None, :]
+        com += shift
+        moves += len(i)
+    return x, com, moves

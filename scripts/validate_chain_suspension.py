@@ -1,0 +1,178 @@
+"""Interacting chain-method suspensions (thesis sections 3.5.2-3.5.4): rigid fibres with
+lubrication (and the wake where it is affordable) sheared to a steady window, their TIF-PTG
+viscosity and normal stress coefficients, the particle-stress viscosity beside them, and the
+interaction coefficient C_i (Fig. 3.23); then the stiffness result of Figs. 3.18-3.22 at NF 46
+in both joint modes with the step halved.
+
+Writes docs/validation/chain_suspension.md (+ .json) and docs/figures/chain_suspension.png.
+
+    python3 scripts/validate_chain_suspension.py                       # about 1 h on 2 cores
+    python3 scripts/validate_chain_suspension.py --strain 40 --stiff-strain 10   # ~10 min
+
+Cuts from the thesis (strain 1000, the wake at every NF, NF up to 90, 3 seeds) are listed in
+the output with the measured cost of the full runs (docs/PERFORMANCE.md, section chain).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from openmm_fibre.analysis.orientation import orientation_tensors  # noqa: E402
+from openmm_fibre.analysis.rheology import (interaction_coefficient, particle_stress, steady_mean,  # noqa: E402
+                                            tif_coefficient, tif_stress, shear_functions, volume_fraction)
+from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
+from openmm_fibre.chain.geometry import fibres_from_species  # noqa: E402
+from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
+from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
+from openmm_fibre.interactions.pairs import Interactions  # noqa: E402
+from openmm_fibre.particles.builders import BUILDERS  # noqa: E402
+from openmm_fibre.particles.suspension import random_suspension  # noqa: E402
+
+AR, SIDE = 16.9, 33.8
+CELL = PeriodicCell((SIDE,) * 3)
+
+
+def thesis_fit_rigid(phi):
+    """gamma(phi) of eq. 4.13 (the thesis's fit at theta_fibre = 0)."""
+    return 8904.6471 * phi**4 - 1716.2639 * phi**3 + 118.8461 * phi**2 + 5.2429 * phi + 0.9922
+
+
+def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent", label=""):
+    ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=nf, seed=seed, margin=0.1)
+    fibres, com, frames = fibres_from_species(ps, AR, E, G)
+    inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
+    e = ChainEngine(fibres, com, frames, SimpleShear(), 1.0, dt, ChainMethod(mode=mode, E=E, G=G), inter, CELL)
+    every = 0.5
+    spf = int(round(every / dt))
+    n_out = int(round(strain / every))
+    offsets = np.arange(nf + 1) * 16
+    phi = volume_fraction(nf, 16, 1.0, SIDE)
+    rec = {"strain": [], "P": [], "tau_p": []}
+    t0 = time.perf_counter()
+    for k in range(n_out + 1):
+        if k:
+            e.step(spf)
+        x, _ = e.state()
+        rec["strain"].append(e.strain)
+        rec["P"].append(e.orientations.copy())
+        rec["tau_p"].append(particle_stress(x, e.fluid_forces(), offsets, CELL.volume).stresslet)
+        if k % max(1, n_out // 10) == 0:
+            el = time.perf_counter() - t0
+            print(f"  {label} NF {nf}: strain {e.strain:.1f}/{strain} ({el:.0f} s)", file=sys.stderr, flush=True)
+    wall = time.perf_counter() - t0
+    t = np.array(rec["strain"])
+    P = np.array(rec["P"])
+    a2, a4 = orientation_tensors(P)
+    K = SimpleShear().unit_gradient
+    tau = tif_stress(None, K, phi, AR, a4=a4)
+    sf = shear_functions(tau, 1.0)
+    tau_p = np.array(rec["tau_p"])
+    eta_p = 1.0 + tau_p[:, 0, 1]
+    window = (strain / 2, strain)
+    eta = steady_mean(t, sf.viscosity, window, 5)
+    psi1 = steady_mean(t, sf.psi1, window, 5)
+    psi2 = steady_mean(t, sf.psi2, window, 5)
+    etap = steady_mean(t[1:], eta_p[1:], window, 5)
+    m2 = steady_mean(t, a2, window, 5).mean
+    m4 = steady_mean(t, a4, window, 5).mean
+    ci = interaction_coefficient(m2, m4, K, AR)
+    return {"label": label, "nf": nf, "phi": phi, "strain": strain, "dt": dt, "wake": wake, "E": E, "mode": mode,
+            "window": list(window), "eta_r": eta.mean, "eta_se": eta.stderr, "psi1": psi1.mean, "psi1_se": psi1.stderr,
+            "psi2": psi2.mean, "psi2_se": psi2.stderr, "eta_particle": etap.mean, "eta_particle_se": etap.stderr,
+            "ci": ci.ci, "ci_thesis_style": ci.thesis_ci, "ci_rank": int(ci.rank),
+            "thesis_fit": float(thesis_fit_rigid(phi)), "contact_events": e.contact_events,
+            "contact_removals": e.contact_removals, "wall_s": wall, "series": [t.tolist(), sf.viscosity.tolist()]}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--strain", type=float, default=200.0, help="strain of the rigid runs")
+    ap.add_argument("--wake-strain", type=float, default=60.0, help="strain of the NF 16 run with the wake")
+    ap.add_argument("--stiff-strain", type=float, default=30.0, help="strain of each stiffness run (NF 46)")
+    ap.add_argument("--skip-stiffness", action="store_true")
+    ap.add_argument("--out", default=str(ROOT / "docs"))
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    res = {"rigid": [], "stiffness": []}
+    res["rigid"].append(run(16, args.wake_strain, wake=True, label="rigid, lubrication + wake"))
+    for nf in (5, 16, 31, 46):
+        res["rigid"].append(run(nf, args.strain, wake=False, label="rigid, lubrication"))
+    if not args.skip_stiffness:
+        for dt in (0.01, 0.005):
+            res["stiffness"].append(run(46, args.stiff_strain, wake=False, dt=dt, label="rigid"))
+            for mode in ("thesis", "consistent"):
+                res["stiffness"].append(run(46, args.stiff_strain, wake=False, dt=dt, E=1e8, G=1e8 / 2.7, mode=mode,
+                                            label=f"E 1e8 {mode}"))
+    cmd = "python3 scripts/validate_chain_suspension.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    write(res, out, cmd.strip(), args)
+
+
+def write(res, out, cmd, args):
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    slim = {k: [{kk: vv for kk, vv in r.items() if kk != "series"} for r in v] for k, v in res.items()}
+    (out / "validation" / "chain_suspension.json").write_text(json.dumps(slim, indent=1, default=float))
+    fig = Figure(figsize=(11, 4))
+    ax1, ax2 = fig.subplots(1, 2)
+    for r in res["rigid"] + res["stiffness"]:
+        ax1.plot(*r["series"], lw=0.8, label=f"{r['label']} NF {r['nf']} dt {r['dt']:g}")
+    ax1.set_xlabel("strain")
+    ax1.set_ylabel("eta_r (TIF-PTG)")
+    ax1.legend(fontsize=6)
+    phis = np.linspace(0.001, 0.09, 50)
+    ax2.plot(phis, thesis_fit_rigid(phis), "k-", label="thesis fit (4.13), rigid")
+    ax2.plot(phis, 1 + 2 * tif_coefficient(phis, AR) * 0.015997, "k--", label="no interactions (isotropic)")
+    rl = [r for r in res["rigid"] if not r["wake"]]
+    ax2.errorbar([r["phi"] for r in rl], [r["eta_r"] for r in rl], [r["eta_se"] for r in rl], fmt="o",
+                 label="lubrication")
+    rw = [r for r in res["rigid"] if r["wake"]]
+    ax2.errorbar([r["phi"] for r in rw], [r["eta_r"] for r in rw], [r["eta_se"] for r in rw], fmt="s",
+                 label="lubrication + wake")
+    ax2.set_xlabel("phi")
+    ax2.set_ylabel("eta_r")
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "figures" / "chain_suspension.png", dpi=110)
+    L = ["## Chain-method suspensions with interactions (thesis 3.5.2-3.5.4)", "",
+         f"Produced by `{cmd}`. Rigid straight fibres (16 touching beads, a_r 16.9) placed without overlap "
+         "(margin 0.1a), seed 1, simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
+         "cutoff 0.2a, eps_gap 1e-3a) with the contact rule; the wake (single reflection, physical sign, window l) "
+         "only at NF 16, for cost. Means over the second half of each run with 5 block errors. Cut from the "
+         "thesis: strain (1000 there), one seed (3 asked by A33), NF <= 46 (placement stalls near NF 60), "
+         "the wake at NF > 16.", "",
+         "| run | NF | phi | strain | eta_r (TIF) | +- | thesis fit (4.13) | Psi_1 | Psi_2 | eta_r (particle stress) | "
+         "C_i (isotropic LS) | C_i thesis-style (gauge-dependent) | contact events | wall s |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in res["rigid"]:
+        L.append(f"| {r['label']} | {r['nf']} | {r['phi']:.4f} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
+                 f"{r['thesis_fit']:.4f} | {r['psi1']:.4f} | {r['psi2']:.4f} | {r['eta_particle']:.4f} | "
+                 f"{r['ci']:.2e} | {r['ci_thesis_style']:.2e} | {r['contact_events']} | {r['wall_s']:.0f} |")
+    if res["stiffness"]:
+        L += ["", "### Stiffness (Figs. 3.18-3.22): NF 46, lubrication, E = 1e8 against rigid, both modes, dt halved", "",
+              "The thesis reports +41 % for soft fibres at NF 46 (eq. 3.37's sigmoid: +39 % for E = 1e8).", "",
+              "| run | dt | strain | eta_r (TIF) | +- | ratio to rigid at the same dt | C_i |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
+        for dt in (0.01, 0.005):
+            rows = [r for r in res["stiffness"] if r["dt"] == dt]
+            base = rows[0]["eta_r"]
+            for r in rows:
+                L.append(f"| {r['label']} | {dt:g} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
+                         f"{r['eta_r'] / base:.3f} | {r['ci']:.2e} |")
+    L += ["", "![suspensions](../figures/chain_suspension.png)", ""]
+    (out / "validation" / "chain_suspension.md").write_text("\n".join(L) + "\n")
+    print("\n".join(L))
+
+
+if __name__ == "__main__":
+    main()
