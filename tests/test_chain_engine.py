@@ -228,3 +228,110 @@ def test_bad_method_keys_are_refused_by_name():
         ChainMethod(rotation="rk4")
     with pytest.raises(ParameterError, match="mode"):
         ChainMethod(mode="fast")
+
+
+# -- the batched elastic step --------------------------------------------------------------------
+class _PerFibreEngine(ChainEngine):
+    """The elastic step as it was written before the batch: one fibre at a time through the
+    single-fibre joint and rebuild functions (the reference for the batched _deform)."""
+
+    def _deform(self, x_old, x_new, turn, K, dt):
+        from openmm_fibre.chain.engine import _rotation_between
+        from openmm_fibre.chain.joints import implicit_joint_step, quasi_static_rotations
+        from openmm_fibre.chain.shape import chain_from_rotations, middle_connector
+
+        m = middle_connector(self.n_beads)
+        out = x_new.copy()
+        for n, elastic in enumerate(self.elastic):
+            if not elastic:
+                continue
+            k_b, k_t = self.stiffness[n]
+            b = self.fibres[n].spacing
+            if self.method.mode == "thesis":
+                rho = quasi_static_rotations(x_new[n], self.f_total[n], k_b, k_t, rule="thesis")
+                out[n] = chain_from_rotations(x_new[n, m + 1] - x_new[n, m], rho, b, self.com[n])
+                chord = out[n, -1] - out[n, 0]
+                chord /= np.linalg.norm(chord)
+                self.frame[n] = _rotation_between(self.frame[n, :, 0], chord) @ self.frame[n]
+                self.rho[n] = rho
+                continue
+            rho = self.rho[n] @ turn[n].T
+            d_mid = turn[n] @ (x_old[n, m + 1] - x_old[n, m])
+            pre = chain_from_rotations(d_mid, rho, b, self.com[n])
+            loads = -self.drag * ((pre - x_old[n]) / dt - 0.5 * (x_old[n] + pre) @ K.T) + self.f_int[n]
+            rho = implicit_joint_step(pre, rho, loads, k_b, k_t, self.drag, dt)
+            out[n] = chain_from_rotations(d_mid, rho, b, self.com[n])
+            self.rho[n] = rho
+        return out
+
+
+def _suspension(mode, species, interactions=True):
+    """A random suspension of 8 fibres in a periodic cell, the elastic ones started bent, and the
+    same with the per-fibre loop. "uniform": E = 1e9, G = 3.7e8 for all; "mixed": per-fibre moduli
+    from the limp thread (E = G = 0, consistent mode only) to 1e9, a torsion-free joint (G = 0,
+    consistent mode only), spacings 2 and 2.1125, and one rigid fibre among them."""
+    from openmm_fibre.chain.shape import chain_from_rotations
+    from openmm_fibre.interactions.pairs import Interactions
+
+    rng = np.random.default_rng(11)
+    nf = 8
+    if species == "uniform":
+        fibres = [ChainFibre(E=1e9, G=3.7e8)] * nf
+    else:
+        consistent = mode == "consistent"
+        moduli = [(1e3, 370.0), (1e5, 3.7e4), (1e9, 3.7e8), (30.0, 11.0), (1e7, 0.0 if consistent else 3.7e6),
+                  (1e4, 1e4), None, (0.0, 0.0) if consistent else (2e3, 7e2)]
+        fibres = [ChainFibre() if mg is None else ChainFibre(E=mg[0], G=mg[1], spacing=2.0 + 0.1125 * (k % 2))
+                  for k, mg in enumerate(moduli)]
+    cell = PeriodicCell((40.0, 40.0, 40.0))
+    inter = Interactions(lubrication=True, cutoff=2.0, wake=True, wake_layers=1, wake_same_particle=False) \
+        if interactions else None
+    args = (fibres, rng.uniform(0, 40.0, size=(nf, 3)), rng.normal(size=(nf, 3)), SimpleShear(), 1.0, 0.02,
+            ChainMethod(mode=mode))
+    start = ChainEngine(*args).x                       # rest shapes
+    for n, f in enumerate(fibres):
+        if not f.rigid:
+            start[n] = chain_from_rotations(start[n, 8] - start[n, 7], 0.05 * rng.normal(size=(14, 3)), f.spacing,
+                                            start[n].mean(axis=0))
+    return (ChainEngine(*args, interactions=inter, cell=cell, positions=start),
+            _PerFibreEngine(*args, interactions=inter, cell=cell, positions=start))
+
+
+def _assert_same_state(batched, looped, step):
+    for key in ("x", "rho", "frame", "f_total", "f_int"):
+        a, b = getattr(batched, key), getattr(looped, key)
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), (step, key, np.abs(a - b).max() / np.abs(b).max())
+
+
+@pytest.mark.parametrize("mode", ["consistent", "thesis"])
+@pytest.mark.parametrize("species", ["uniform", "mixed"])
+def test_batched_elastic_step_equals_the_per_fibre_loop(mode, species):
+    """The batched joint step of ChainEngine (one call for every elastic fibre) against the per-fibre
+    loop through the single-fibre functions, on a random 8-fibre suspension with lubrication and the
+    wake (:func:`_suspension`): from the same state, every step gives the same beads, joint rotations,
+    frames and forces to 1e-12 (relative to each quantity's largest entry), along 6 steps. The loop is
+    re-synchronised before each step: with interactions the method itself amplifies a rounding
+    difference ~50-fold per step (measured with the loop alone, from starts 1e-15 apart)."""
+    batched, looped = _suspension(mode, species)
+    assert batched.interactions is not None and batched.elastic.count(True) >= 7
+    for step in range(6):
+        looped.restore(batched.checkpoint())
+        looped._contacts = batched._contacts
+        batched.step()
+        looped.step()
+        _assert_same_state(batched, looped, step)
+    assert np.abs(looped.f_int).max() > 0
+    assert np.abs(looped.rho).max() > 1e-6              # the fibres do bend
+
+
+@pytest.mark.parametrize("mode", ["consistent", "thesis"])
+def test_batched_elastic_steps_follow_the_per_fibre_loop_without_interactions(mode):
+    """Without interactions the fibres' steps do not amplify rounding: the batched engine and the
+    per-fibre loop run apart from the same start for 10 steps and still agree to 1e-12 (mixed moduli,
+    bent fibres that keep bending)."""
+    batched, looped = _suspension(mode, "mixed", interactions=False)
+    for step in range(10):
+        batched.step()
+        looped.step()
+        _assert_same_state(batched, looped, step)
+    assert np.abs(looped.rho).max() > 1e-3

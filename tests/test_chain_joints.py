@@ -467,3 +467,73 @@ def test_bad_values_raise_parameter_error():
     for call in bad:
         with pytest.raises(ParameterError):
             call()
+
+
+# ---------------------------------------------------------------------------- batches over fibres
+def test_batched_functions_are_the_single_fibre_functions_row_by_row():
+    """Every *_batch function against its single-fibre function, fibre by fibre, on 6 random bent chains
+    with per-fibre spacings and stiffnesses (zero, torsion-free and stiff joints among them); k = 0
+    and G = 0 need the minimum-norm solve, the stiff ones take the batched LU: 1e-12 either way."""
+    from openmm_fibre.chain.joints import (implicit_joint_step_batch, quasi_static_rotations_batch,
+                                           torque_free_loads_batch)
+    from openmm_fibre.chain.shape import chain_from_rotations_batch, rebuild_jacobian_batch
+
+    rng = np.random.default_rng(23)
+    nf = 6
+    rho = 0.1 * rng.normal(size=(nf, NE - 2, 3))
+    d_mid, com, normal = rng.normal(size=(nf, 3)), rng.normal(size=(nf, 3)), rng.normal(size=(nf, 3))
+    b = np.array([2.0, 2.1125, 2.0, 2.5, 2.0, 3.0])
+    k_b = np.array([0.0, 1e5, 1.7e8, 10.0, 1e3, 1e9])
+    k_t = np.array([0.0, 0.0, 1.3e8, 20.0, 1e3, 3.7e8])
+    x = chain_from_rotations_batch(d_mid, rho, b, com)
+    F = 1e3 * rng.normal(size=(nf, NE, 3))
+    got = {"chain": x, "body": chain_from_rotations_batch(d_mid, rho, b, com, normal),
+           "base": chain_from_rotations_batch(d_mid, rho, b, com, base_anchored=True),
+           "jac": rebuild_jacobian_batch(d_mid, rho, b), "tfl": torque_free_loads_batch(x, F, 3.0),
+           "qs": quasi_static_rotations_batch(x, F, k_b + 1.0, k_t + 2.0),
+           "qs_tf": quasi_static_rotations_batch(x, F, k_b + 1.0, k_t + 2.0, "torque_free", 0.5 * rho),
+           "step": implicit_joint_step_batch(x, rho, F, k_b, k_t, ZETA, 0.01),
+           "step_eq": implicit_joint_step_batch(x, rho, F, k_b, k_t, ZETA, 0.01, 0.5 * rho)}
+    for n in range(nf):
+        want = {"chain": chain_from_rotations(d_mid[n], rho[n], b[n], com[n]),
+                "body": chain_from_rotations(d_mid[n], rho[n], b[n], com[n], normal[n]),
+                "base": chain_from_rotations(d_mid[n], rho[n], b[n], com[n], base_anchored=True),
+                "jac": rebuild_jacobian(d_mid[n], rho[n], b[n]), "tfl": torque_free_loads(x[n], F[n], 3.0),
+                "qs": quasi_static_rotations(x[n], F[n], k_b[n] + 1.0, k_t[n] + 2.0),
+                "qs_tf": quasi_static_rotations(x[n], F[n], k_b[n] + 1.0, k_t[n] + 2.0, "torque_free", 0.5 * rho[n]),
+                "step": implicit_joint_step(x[n], rho[n], F[n], k_b[n], k_t[n], ZETA, 0.01),
+                "step_eq": implicit_joint_step(x[n], rho[n], F[n], k_b[n], k_t[n], ZETA, 0.01, 0.5 * rho[n])}
+        for key, value in want.items():
+            scale = np.abs(value - rho[n]).max() if key.startswith("step") else np.abs(value).max()
+            assert np.abs(got[key][n] - value).max() <= 1e-12 * scale, (n, key)
+    # A scalar stiffness is every fibre's; a batch of one is the single-fibre function exactly.
+    np.testing.assert_array_equal(implicit_joint_step_batch(x, rho, F, 1e9, 3.7e8, ZETA, 0.01),
+                                  implicit_joint_step_batch(x, rho, F, [1e9] * nf, [3.7e8] * nf, ZETA, [0.01] * nf))
+    np.testing.assert_array_equal(implicit_joint_step_batch(x[:1], rho[:1], F[:1], 1.0, 2.0, ZETA, 0.01)[0],
+                                  implicit_joint_step(x[0], rho[0], F[0], 1.0, 2.0, ZETA, 0.01))
+
+
+def test_batched_functions_refuse_bad_values():
+    from openmm_fibre.chain.joints import implicit_joint_step_batch, quasi_static_rotations_batch
+    from openmm_fibre.chain.shape import chain_from_rotations_batch, rebuild_jacobian_batch
+
+    x = np.stack([straight(), straight()])
+    rho = np.zeros((2, NE - 2, 3))
+    F = np.zeros((2, NE, 3))
+    d = np.array([[1.0, 0, 0], [1.0, 0, 0]])
+    bad = [
+        lambda: chain_from_rotations_batch([[1, 0, 0], [0, 0, 0]], rho, 2.0, np.zeros((2, 3))),
+        lambda: chain_from_rotations_batch(d, rho, [2.0, -2.0], np.zeros((2, 3))),
+        lambda: chain_from_rotations_batch(d, rho, [2.0, 2.0, 2.0], np.zeros((2, 3))),
+        lambda: chain_from_rotations_batch(d, rho, 2.0, np.zeros((3, 3))),
+        lambda: chain_from_rotations_batch(d, rho, 2.0, np.zeros((2, 3)), normal=d),
+        lambda: rebuild_jacobian_batch(d, rho[0], 2.0),
+        lambda: quasi_static_rotations_batch(x, F, [1.0, 0.0], 1.0),
+        lambda: quasi_static_rotations_batch(x, F[:1], 1.0, 1.0),
+        lambda: implicit_joint_step_batch(x, rho, F, [1.0, -1.0], 1.0, ZETA, 0.01),
+        lambda: implicit_joint_step_batch(x, rho, F, 1.0, 1.0, ZETA, 0.0),
+        lambda: implicit_joint_step_batch(x, rho + 0.1, F, 1.0, 1.0, ZETA, 0.01),
+    ]
+    for call in bad:
+        with pytest.raises(ParameterError):
+            call()

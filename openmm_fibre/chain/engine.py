@@ -110,12 +110,19 @@ def _frames_from(P) -> np.ndarray:
 
 def _rotation_between(a, b) -> np.ndarray:
     """The smallest rotation taking unit vector a to unit vector b."""
+    return _rotations_between(np.asarray(a, float)[None], np.asarray(b, float)[None])[0]
+
+
+def _rotations_between(a, b) -> np.ndarray:
+    """(NF, 3, 3) the smallest rotations taking the unit vectors a[n] to b[n] ((NF, 3) each)."""
     axis = np.cross(a, b)
-    s = np.linalg.norm(axis)
-    c = float(np.dot(a, b))
-    if s < 1e-15:
-        return np.eye(3)
-    return rotation_matrices(axis / s * np.arctan2(s, c))
+    s = np.linalg.norm(axis, axis=-1)
+    c = np.einsum("fi,fi->f", a, b)
+    aligned = s < 1e-15
+    vec = axis / np.where(aligned, 1.0, s)[:, None] * np.arctan2(s, c)[:, None]
+    out = rotation_matrices(vec)
+    out[aligned] = np.eye(3)
+    return out
 
 
 class ChainEngine:
@@ -200,6 +207,11 @@ class ChainEngine:
         from openmm_fibre.chain.joints import joint_stiffness
 
         self.stiffness = [joint_stiffness(f.E, f.G, f.radius) if not f.rigid else None for f in self.fibres]
+        # The elastic fibres' indices, joint stiffness and connector lengths, for the batched joint step.
+        self._elastic_index = np.flatnonzero(self.elastic)
+        self._k_b = np.array([self.stiffness[n][0] for n in self._elastic_index], float)
+        self._k_t = np.array([self.stiffness[n][1] for n in self._elastic_index], float)
+        self._spacing = np.array([self.fibres[n].spacing for n in self._elastic_index], float)
         # Joint rotations of the elastic fibres (lab frame), zero for straight ones at rest.
         self.rho = np.zeros((nf, max(self.n_beads - 2, 0), 3))
         self.x = self._overlay()
@@ -361,32 +373,34 @@ class ChainEngine:
         connector with the centre kept; P then becomes the bent chain's chord (A14).
         "consistent": the previous shape turned with the fibre, then one implicit joint step
         (spec section 6) under the torque-free part of the loads it meets moving rigidly over
-        the step (drag relative to the flow plus the interaction forces); the frame keeps P."""
-        from openmm_fibre.chain.joints import implicit_joint_step, quasi_static_rotations
-        from openmm_fibre.chain.shape import chain_from_rotations, middle_connector
+        the step (drag relative to the flow plus the interaction forces); the frame keeps P.
+        Every elastic fibre at once (:func:`~openmm_fibre.chain.joints.implicit_joint_step_batch`,
+        :func:`~openmm_fibre.chain.joints.quasi_static_rotations_batch`)."""
+        from openmm_fibre.chain.joints import implicit_joint_step_batch, quasi_static_rotations_batch
+        from openmm_fibre.chain.shape import chain_from_rotations_batch, middle_connector
 
         m = middle_connector(self.n_beads)
         out = x_new.copy()
-        for n, elastic in enumerate(self.elastic):
-            if not elastic:
-                continue
-            k_b, k_t = self.stiffness[n]
-            b = self.fibres[n].spacing
-            if self.method.mode == "thesis":
-                rho = quasi_static_rotations(x_new[n], self.f_total[n], k_b, k_t, rule="thesis")
-                out[n] = chain_from_rotations(x_new[n, m + 1] - x_new[n, m], rho, b, self.com[n])
-                chord = out[n, -1] - out[n, 0]
-                chord /= np.linalg.norm(chord)
-                self.frame[n] = _rotation_between(self.frame[n, :, 0], chord) @ self.frame[n]
-                self.rho[n] = rho
-                continue
-            rho = self.rho[n] @ turn[n].T
-            d_mid = turn[n] @ (x_old[n, m + 1] - x_old[n, m])
-            pre = chain_from_rotations(d_mid, rho, b, self.com[n])
-            loads = -self.drag * ((pre - x_old[n]) / dt - 0.5 * (x_old[n] + pre) @ K.T) + self.f_int[n]
-            rho = implicit_joint_step(pre, rho, loads, k_b, k_t, self.drag, dt)
-            out[n] = chain_from_rotations(d_mid, rho, b, self.com[n])
-            self.rho[n] = rho
+        e = self._elastic_index
+        b, k_b, k_t, com = self._spacing, self._k_b, self._k_t, self.com[e]
+        if self.method.mode == "thesis":
+            xe = x_new[e]
+            rho = quasi_static_rotations_batch(xe, self.f_total[e], k_b, k_t, rule="thesis")
+            bent = chain_from_rotations_batch(xe[:, m + 1] - xe[:, m], rho, b, com)
+            chord = bent[:, -1] - bent[:, 0]
+            chord /= np.linalg.norm(chord, axis=1, keepdims=True)
+            frame = self.frame[e]
+            self.frame[e] = _rotations_between(frame[:, :, 0], chord) @ frame
+        else:
+            turn_e, xo = turn[e], x_old[e]
+            rho = self.rho[e] @ turn_e.swapaxes(1, 2)
+            d_mid = (turn_e @ (xo[:, m + 1] - xo[:, m])[:, :, None])[..., 0]
+            pre = chain_from_rotations_batch(d_mid, rho, b, com)
+            loads = -self.drag * ((pre - xo) / dt - 0.5 * (xo + pre) @ K.T) + self.f_int[e]
+            rho = implicit_joint_step_batch(pre, rho, loads, k_b, k_t, self.drag, dt)
+            bent = chain_from_rotations_batch(d_mid, rho, b, com)
+        out[e] = bent
+        self.rho[e] = rho
         return out
 
     def _forces(self, v_undisturbed, dt, v_dev):

@@ -17,6 +17,14 @@ middle beads) has ``M_L = -(F b / 2)(nu - 1) z`` at the 1-based joint nu <= 8, h
 along +z: every connector turns counter-clockwise from the one before, so the chain bends into a
 U whose ends move towards +y relative to its middle, along the applied end loads, and the loads
 do positive work on the deflection.
+
+Batches
+-------
+:func:`torque_free_loads_batch`, :func:`quasi_static_rotations_batch` and
+:func:`implicit_joint_step_batch` take NF chains at once: a leading fibre axis on ``x``, ``F``,
+``rho`` and ``rho_eq`` (``(NF, NE, 3)``, ``(NF, NE-2, 3)``) and a number or an ``(NF,)`` array for
+``k_b``, ``k_t`` and ``drag``. Row ``n`` of the result is the single-fibre function of row ``n``: the
+single-fibre functions are the batch of one.
 """
 
 from __future__ import annotations
@@ -26,12 +34,13 @@ from numbers import Integral, Real
 
 import numpy as np
 
-from openmm_fibre.chain.shape import _array, _chain, _positive, chain_from_rotations, middle_connector, \
-    rebuild_jacobian
+from openmm_fibre.chain.shape import _array, _chain, _chain_from_rotations, _per_fibre, _positive, \
+    _rebuild_jacobian, middle_connector
 from openmm_fibre.errors import ParameterError
 
 __all__ = ["FLEXURE_RULES", "joint_diameter", "joint_stiffness", "joint_moments", "flexure_moments",
-           "torque_free_loads", "joint_axes", "quasi_static_rotations", "implicit_joint_step"]
+           "torque_free_loads", "torque_free_loads_batch", "joint_axes", "quasi_static_rotations",
+           "quasi_static_rotations_batch", "implicit_joint_step", "implicit_joint_step_batch"]
 
 #: The flexure rules of :func:`flexure_moments`.
 FLEXURE_RULES = ("thesis", "torque_free")
@@ -47,6 +56,21 @@ def _loads(x, F):
     x = _chain("x", x)
     F = _array("F", F, x.shape)
     return x, F
+
+
+def _batch_loads(x, F):
+    """(NF, NE, 3) beads and forces, checked."""
+    x = _array("x", x, (None, None, 3))
+    if x.shape[1] < 2:
+        raise ParameterError(f"x has {x.shape[1]} beads; a chain needs at least 2")
+    F = _array("F", F, x.shape)
+    return x, F
+
+
+def _rule(rule):
+    if rule not in FLEXURE_RULES:
+        raise ParameterError(f"rule={rule!r} is invalid; rule must be one of {FLEXURE_RULES}")
+    return rule
 
 
 # ---------------------------------------------------------------------------- stiffness
@@ -128,14 +152,18 @@ def joint_moments(x, F):
     (numpy.ndarray, numpy.ndarray)
         ``(M_L, M_R)``, each of shape (NE-2, 3).
     """
-    x, F = _loads(x, F)
-    ne = x.shape[0]
+    return _joint_moments(*_loads(x, F))
+
+
+def _joint_moments(x, F):
+    """:func:`joint_moments` of checked arrays, over any leading axes of ``x`` and ``F``."""
+    ne = x.shape[-2]
     joint = np.arange(1, ne - 1)
-    arm = x[None, :, :] - x[joint, None, :]                  # (joint, bead, 3), arms measured at the joint
-    moment = np.cross(arm, F[None, :, :])
+    arm = x[..., None, :, :] - x[..., joint, None, :]        # (..., joint, bead, 3), arms measured at the joint
+    moment = np.cross(arm, F[..., None, :, :])
     bead = np.arange(ne)[None, :, None]
-    left = np.where(bead < joint[:, None, None], moment, 0.0).sum(axis=1)
-    right = np.where(bead > joint[:, None, None], moment, 0.0).sum(axis=1)
+    left = np.where(bead < joint[:, None, None], moment, 0.0).sum(axis=-2)
+    right = np.where(bead > joint[:, None, None], moment, 0.0).sum(axis=-2)
     return left, right
 
 
@@ -160,14 +188,17 @@ def flexure_moments(M_L, M_R, rule="thesis"):
     """
     M_L = _array("M_L", M_L, (None, 3))
     M_R = _array("M_R", M_R, M_L.shape)
+    return _flexure_moments(M_L, M_R, _rule(rule))
+
+
+def _flexure_moments(M_L, M_R, rule):
+    """:func:`flexure_moments` of checked arrays, over any leading axes."""
     if rule == "torque_free":
         return M_L.copy()
-    if rule != "thesis":
-        raise ParameterError(f"rule={rule!r} is invalid; rule must be one of {FLEXURE_RULES}")
-    opposing = np.einsum("ij,ij->i", M_L, M_R) < 0
-    left_lesser = np.linalg.norm(M_L, axis=1) <= np.linalg.norm(M_R, axis=1)
-    y = np.where(left_lesser[:, None], M_L, -M_R)
-    return np.where(opposing[:, None], y, 0.0)
+    opposing = np.einsum("...i,...i->...", M_L, M_R) < 0
+    left_lesser = np.linalg.norm(M_L, axis=-1) <= np.linalg.norm(M_R, axis=-1)
+    y = np.where(left_lesser[..., None], M_L, -M_R)
+    return np.where(opposing[..., None], y, 0.0)
 
 
 def torque_free_loads(x, F, drag=1.0):
@@ -195,12 +226,23 @@ def torque_free_loads(x, F, drag=1.0):
     numpy.ndarray, shape (NE, 3)
     """
     x, F = _loads(x, F)
-    drag = _positive("drag", drag)
-    R = x - x.mean(axis=0)
-    torque = np.cross(R, F).sum(axis=0)
-    gyration = (R * R).sum() * np.eye(3) - R.T @ R
-    omega = np.linalg.pinv(drag * gyration, rcond=1e-12, hermitian=True) @ torque
-    return F - F.mean(axis=0) - drag * np.cross(omega, R)
+    return _torque_free_loads(x[None], F[None], np.array([_positive("drag", drag)]))[0]
+
+
+def torque_free_loads_batch(x, F, drag=1.0):
+    """:func:`torque_free_loads` of NF chains: ``x``, ``F`` of shape (NF, NE, 3), ``drag`` a number or
+    (NF,); returns (NF, NE, 3)."""
+    x, F = _batch_loads(x, F)
+    return _torque_free_loads(x, F, _per_fibre("drag", drag, len(x)))
+
+
+def _torque_free_loads(x, F, drag):
+    """:func:`torque_free_loads` of checked (NF, NE, 3) arrays and (NF,) drag."""
+    R = x - x.mean(axis=1, keepdims=True)
+    torque = np.cross(R, F).sum(axis=1)
+    gyration = (R * R).sum(axis=(1, 2))[:, None, None] * np.eye(3) - R.swapaxes(1, 2) @ R
+    omega = (np.linalg.pinv(drag[:, None, None] * gyration, rcond=1e-12, hermitian=True) @ torque[:, :, None])[..., 0]
+    return F - F.mean(axis=1, keepdims=True) - drag[:, None, None] * np.cross(omega[:, None, :], R)
 
 
 def joint_axes(x):
@@ -211,20 +253,28 @@ def joint_axes(x):
     ParameterError
         For a joint folded back on itself (no bisector).
     """
-    x = _chain("x", x)
-    q = np.diff(x, axis=0)
-    d = q / np.linalg.norm(q, axis=1, keepdims=True)
-    t = d[:-1] + d[1:]
-    norm = np.linalg.norm(t, axis=1, keepdims=True)
-    if np.any(norm < 1e-12):
-        raise ParameterError(f"x folds back on itself at joints {np.flatnonzero(norm[:, 0] < 1e-12).tolist()}")
+    return _joint_axes(_chain("x", x))
+
+
+def _joint_axes(x):
+    """:func:`joint_axes` of a checked ``x``, (NE, 3) or (NF, NE, 3)."""
+    q = np.diff(x, axis=-2)
+    d = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    t = d[..., :-1, :] + d[..., 1:, :]
+    norm = np.linalg.norm(t, axis=-1, keepdims=True)
+    folded = norm[..., 0] < 1e-12
+    if np.any(folded):
+        where = np.flatnonzero(folded).tolist() if x.ndim == 2 else \
+            [f"fibre {f} joint {j}" for f, j in np.argwhere(folded).tolist()]
+        raise ParameterError(f"x folds back on itself at joints {where}")
     return t / norm
 
 
 def _joint_stiffness_blocks(axes, k_b, k_t):
-    """Per-joint 3x3 stiffness ``k_b (I - t t) + k_t t t`` (bending and torsion about the axis t)."""
-    tt = axes[:, :, None] * axes[:, None, :]
-    return k_b * (np.eye(3) - tt) + k_t * tt
+    """Per-joint 3x3 stiffness ``k_b (I - t t) + k_t t t`` (bending and torsion about the axis t), for
+    axes (NF, NE-2, 3) and (NF,) stiffnesses."""
+    tt = axes[..., :, None] * axes[..., None, :]
+    return k_b[:, None, None, None] * (np.eye(3) - tt) + k_t[:, None, None, None] * tt
 
 
 def quasi_static_rotations(x, F, k_b, k_t, rule="thesis", rho_eq=None):
@@ -257,15 +307,43 @@ def quasi_static_rotations(x, F, k_b, k_t, rule="thesis", rho_eq=None):
     x, F = _loads(x, F)
     k_b = _positive("k_b", k_b)
     k_t = _positive("k_t", k_t)
-    if rule not in FLEXURE_RULES:
-        raise ParameterError(f"rule={rule!r} is invalid; rule must be one of {FLEXURE_RULES}")
+    rule = _rule(rule)
     rho_eq = np.zeros((x.shape[0] - 2, 3)) if rho_eq is None else _array("rho_eq", rho_eq, (x.shape[0] - 2, 3))
+    return _quasi_static_rotations(x[None], F[None], np.array([k_b]), np.array([k_t]), rule, rho_eq[None])[0]
+
+
+def quasi_static_rotations_batch(x, F, k_b, k_t, rule="thesis", rho_eq=None):
+    """:func:`quasi_static_rotations` of NF chains at once.
+
+    Parameters
+    ----------
+    x, F : array_like, shape (NF, NE, 3)
+    k_b, k_t : float or array_like, shape (NF,)
+        Stiffness of every fibre, or one for all (> 0).
+    rule : {"thesis", "torque_free"}
+    rho_eq : array_like, shape (NF, NE-2, 3), optional
+
+    Returns
+    -------
+    numpy.ndarray, shape (NF, NE-2, 3)
+    """
+    x, F = _batch_loads(x, F)
+    nf, ne = x.shape[:2]
+    k_b = _per_fibre("k_b", k_b, nf)
+    k_t = _per_fibre("k_t", k_t, nf)
+    rule = _rule(rule)
+    rho_eq = np.zeros((nf, ne - 2, 3)) if rho_eq is None else _array("rho_eq", rho_eq, (nf, ne - 2, 3))
+    return _quasi_static_rotations(x, F, k_b, k_t, rule, rho_eq)
+
+
+def _quasi_static_rotations(x, F, k_b, k_t, rule, rho_eq):
+    """:func:`quasi_static_rotations` of checked (NF, ...) arrays and (NF,) stiffnesses."""
     if rule == "torque_free":
-        F = torque_free_loads(x, F)
-    y = flexure_moments(*joint_moments(x, F), rule=rule)
-    t = joint_axes(x)
-    y_t = np.einsum("ij,ij->i", y, t)[:, None] * t
-    return rho_eq - (y - y_t) / k_b - y_t / k_t
+        F = _torque_free_loads(x, F, np.ones(len(x)))
+    y = _flexure_moments(*_joint_moments(x, F), rule)
+    t = _joint_axes(x)
+    y_t = np.einsum("...i,...i->...", y, t)[..., None] * t
+    return rho_eq - (y - y_t) / k_b[:, None, None] - y_t / k_t[:, None, None]
 
 
 def implicit_joint_step(x, rho, F, k_b, k_t, drag, dt, rho_eq=None):
@@ -324,21 +402,87 @@ def implicit_joint_step(x, rho, F, k_b, k_t, drag, dt, rho_eq=None):
     k_t = _modulus("k_t", k_t)
     drag = _positive("drag", drag)
     dt = _positive("dt", dt)
+    return _implicit_joint_step(x[None], rho[None], F[None], np.array([k_b]), np.array([k_t]), np.array([drag]),
+                                np.array([dt]), rho_eq[None])[0]
+
+
+def implicit_joint_step_batch(x, rho, F, k_b, k_t, drag, dt, rho_eq=None):
+    """:func:`implicit_joint_step` of NF chains at once: one (3 (NE-2))^2 system per fibre.
+
+    Parameters
+    ----------
+    x, F : array_like, shape (NF, NE, 3)
+    rho : array_like, shape (NF, NE-2, 3)
+    k_b, k_t : float or array_like, shape (NF,)
+        Joint stiffness of every fibre, or one for all (>= 0).
+    drag, dt : float or array_like, shape (NF,)
+        (> 0).
+    rho_eq : array_like, shape (NF, NE-2, 3), optional
+
+    Returns
+    -------
+    numpy.ndarray, shape (NF, NE-2, 3)
+        Row ``n`` is ``implicit_joint_step(x[n], rho[n], F[n], k_b[n], k_t[n], drag[n], dt[n], rho_eq[n])``.
+    """
+    x, F = _batch_loads(x, F)
+    nf, ne = x.shape[:2]
+    if ne < 3:
+        raise ParameterError(f"x has {ne} beads; a chain with joints needs at least 3")
+    rho = _array("rho", rho, (nf, ne - 2, 3))
+    rho_eq = np.zeros_like(rho) if rho_eq is None else _array("rho_eq", rho_eq, (nf, ne - 2, 3))
+    return _implicit_joint_step(x, rho, F, _per_fibre("k_b", k_b, nf, positive=False),
+                                _per_fibre("k_t", k_t, nf, positive=False), _per_fibre("drag", drag, nf),
+                                _per_fibre("dt", dt, nf), rho_eq)
+
+
+def _min_norm_solve(lhs, rhs, safe):
+    """``lstsq(lhs[n], rhs[n], rcond=1e-12)`` for every n: the minimum-norm least-squares solution that
+    drops singular values below 1e-12 of the largest. Where ``safe[n]`` guarantees that none is that
+    small (a positive definite matrix, well conditioned), that is the unique solution, solved for
+    all such n at once by LU; the rest go through lstsq one by one. A lone system (the
+    single-fibre functions) always goes through lstsq, so the two routes agree to rounding (the
+    condition number times machine epsilon) and a lone fibre's step is what it always was."""
+    out = np.empty_like(rhs)
+    if len(lhs) > 1 and np.any(safe):
+        out[safe] = np.linalg.solve(lhs[safe], rhs[safe][..., None])[..., 0]
+    for n in np.flatnonzero(~safe) if len(lhs) > 1 else range(len(lhs)):
+        out[n] = np.linalg.lstsq(lhs[n], rhs[n], rcond=1e-12)[0]
+    return out
+
+
+def _implicit_joint_step(x, rho, F, k_b, k_t, drag, dt, rho_eq):
+    """:func:`implicit_joint_step` of checked (NF, ...) arrays and (NF,) parameters."""
+    nf, ne = x.shape[:2]
+    nj = ne - 2
     m = middle_connector(ne)
-    b = float(np.linalg.norm(np.diff(x, axis=0), axis=1).mean())
-    d_mid = x[m + 1] - x[m]
-    rebuilt = chain_from_rotations(d_mid, rho, b, x.mean(axis=0))
-    size = max(b * (ne - 1), 1.0)
-    if np.abs(rebuilt - x).max() > 1e-8 * size:
+    b = np.linalg.norm(np.diff(x, axis=1), axis=-1).mean(axis=-1)
+    d_mid = x[:, m + 1] - x[:, m]
+    length = np.linalg.norm(d_mid, axis=-1, keepdims=True)
+    if np.any(length == 0.0):
+        raise ParameterError("x has coincident middle beads; its middle connector has no direction")
+    d_mid = d_mid / length
+    rebuilt = _chain_from_rotations(d_mid, rho, b, x.mean(axis=1))
+    size = np.maximum(b * (ne - 1), 1.0)
+    gap = np.abs(rebuilt - x).max(axis=(1, 2))
+    if np.any(gap > 1e-8 * size):
+        f = int(np.argmax(gap / (1e-8 * size)))
+        where = f" (fibre {f})" if nf > 1 else ""
         raise ParameterError("rho does not describe x: chain_from_rotations(x's middle connector, rho, b, "
-                             f"x's centroid) differs from x by {np.abs(rebuilt - x).max():.3g}")
-    jac = rebuild_jacobian(d_mid, rho, b)
-    stiff = np.zeros((3 * (ne - 2), 3 * (ne - 2)))
-    blocks = _joint_stiffness_blocks(joint_axes(x), k_b, k_t)
-    for j, block in enumerate(blocks):
-        stiff[3 * j:3 * j + 3, 3 * j:3 * j + 3] = block
-    load = jac.T @ torque_free_loads(x, F, drag).ravel()
-    lhs = (drag / dt) * (jac.T @ jac) + stiff
-    rhs = load - stiff @ (rho - rho_eq).ravel()
-    step = np.linalg.lstsq(lhs, rhs, rcond=1e-12)[0]
+                             f"x's centroid) differs from x by {gap[f]:.3g}{where}")
+    jac = _rebuild_jacobian(d_mid, rho, b)                             # (NF, 3 NE, 3 NJ)
+    blocks = _joint_stiffness_blocks(_joint_axes(x), k_b, k_t)           # (NF, NJ, 3, 3)
+    jac_t = jac.swapaxes(1, 2)
+    load = (jac_t @ _torque_free_loads(x, F, drag).reshape(nf, 3 * ne, 1))[..., 0]
+    drag_matrix = (drag / dt)[:, None, None] * (jac_t @ jac)
+    lhs = drag_matrix.reshape(nf, nj, 3, nj, 3).copy()
+    joint = np.arange(nj)
+    lhs[:, joint, :, joint, :] += blocks.swapaxes(0, 1)                  # the block-diagonal K_s
+    lhs = lhs.reshape(nf, 3 * nj, 3 * nj)
+    rhs = load - np.einsum("fjab,fjb->fja", blocks, rho - rho_eq).reshape(nf, 3 * nj)
+    # lambda_min >= min(k_b, k_t) (drag J^T J is semi-definite) and lambda_max <= max(k_b, k_t) +
+    # (drag/dt) |J|_F^2: below a condition number of 1e3 lstsq's 1e-12 cut-off has nothing to drop and
+    # LU and lstsq agree to ~1e-13 (E >= 1e5 at NE = 16, dt = 0.01); softer fibres take lstsq.
+    bound = np.maximum(k_b, k_t) + (drag / dt) * np.einsum("fij,fij->f", jac, jac)
+    safe = 1e3 * np.minimum(k_b, k_t) > bound
+    step = _min_norm_solve(lhs, rhs, safe)
     return rho + step.reshape(rho.shape)

@@ -17,6 +17,12 @@ radians, in the frame of ``x``) that takes the direction of connector ``j`` to t
 connectors themselves moves no bead, so :func:`joint_rotations` can only return the minimal
 (twist-free) rotation, and any twist lives in the ``rho`` bookkeeping alone.
 
+Batches
+-------
+:func:`chain_from_rotations_batch` and :func:`rebuild_jacobian_batch` do the same for NF chains at
+once, with a leading fibre axis on every array (``x`` of shape ``(NF, NE, 3)``, ``rho`` of shape
+``(NF, NE-2, 3)``) and a connector length per fibre; the single-fibre functions are the batch of one.
+
 The middle connector
 --------------------
 The rebuild keeps one connector's direction fixed (spec A15: it is symmetric and does not depend
@@ -35,8 +41,8 @@ import numpy as np
 
 from openmm_fibre.errors import ParameterError
 
-__all__ = ["middle_connector", "rotation_matrices", "chain_from_rotations", "joint_rotations",
-           "rebuild_jacobian", "curved_offsets"]
+__all__ = ["middle_connector", "rotation_matrices", "chain_from_rotations", "chain_from_rotations_batch",
+           "joint_rotations", "rebuild_jacobian", "rebuild_jacobian_batch", "curved_offsets"]
 
 
 # ---------------------------------------------------------------------------- validation
@@ -81,13 +87,40 @@ def _chain(name, x):
     return x
 
 
+def _per_fibre(name, value, nf, *, positive=True):
+    """A number or an (NF,) array, as an (NF,) float array, every entry finite and > 0 (``positive``)
+    or >= 0."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} is invalid; it must be a number or an array of shape ({nf},)") from None
+    if isinstance(value, bool) or arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != nf):
+        raise ParameterError(f"{name} has shape {arr.shape}; it must be a number or have shape ({nf},)")
+    bad = ~np.isfinite(arr) | ((arr <= 0) if positive else (arr < 0))
+    if np.any(bad):
+        rule = "> 0" if positive else ">= 0"
+        raise ParameterError(f"{name}={np.asarray(value).tolist()!r} is invalid; {name} must be finite numbers {rule}")
+    return np.broadcast_to(arr, (nf,)).copy()
+
+
+def _units(name, value, nf):
+    """(NF, 3) array of non-zero vectors, normalised."""
+    v = _array(name, value, (nf, 3))
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    if np.any(n == 0.0):
+        raise ParameterError(f"{name} is invalid for fibres {np.flatnonzero(n[:, 0] == 0).tolist()}; "
+                             f"{name} must be non-zero vectors")
+    return v / n
+
+
 # ---------------------------------------------------------------------------- rotations
 def _skew(v):
     """Cross-product matrices ``[v]_x`` of vectors ``v`` of shape ``(..., 3)``."""
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+    k = np.zeros(v.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2] = -v[..., 2], v[..., 1]
+    k[..., 1, 0], k[..., 1, 2] = v[..., 2], -v[..., 0]
+    k[..., 2, 0], k[..., 2, 1] = -v[..., 1], v[..., 0]
+    return k
 
 
 def rotation_matrices(rho):
@@ -140,31 +173,47 @@ def middle_connector(ne):
     return (ne - 2) // 2
 
 
-def _directions(d_mid, rho, anchor):
-    """Unit connector directions from the anchored connector's direction and the joints."""
-    n_conn = rho.shape[0] + 1
-    rot = rotation_matrices(rho)
-    d = np.empty((n_conn, 3))
-    d[anchor] = d_mid
+def _directions(d_mid, rho, anchor, rot=None):
+    """Unit connector directions ``(NF, NE-1, 3)`` from the anchored connector's directions
+    ``d_mid`` ``(NF, 3)`` and the joints ``rho`` ``(NF, NE-2, 3)`` (``rot``: their matrices)."""
+    nf, n_conn = rho.shape[0], rho.shape[1] + 1
+    rot = rotation_matrices(rho) if rot is None else rot
+    d = np.empty((nf, n_conn, 3))
+    d[:, anchor] = d_mid
     for k in range(anchor, n_conn - 1):           # far side: d_{k+1} = Rot(rho_k) d_k
-        d[k + 1] = rot[k] @ d[k]
+        d[:, k + 1] = (rot[:, k] @ d[:, k, :, None])[..., 0]
     for k in range(anchor - 1, -1, -1):            # base side: d_k = Rot(-rho_k) d_{k+1}
-        d[k] = rot[k].T @ d[k + 1]
+        d[:, k] = (rot[:, k].swapaxes(-1, -2) @ d[:, k + 1, :, None])[..., 0]
     # Renormalise: the products of rotations drift from unit length by a few ulp per joint.
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
 def _frame(d_mid, normal):
-    """Body frame (columns e1, e2, e3) with e1 along ``d_mid`` and e2 along ``normal``'s part
-    perpendicular to it."""
-    n = _array("normal", normal, (3,))
-    n = n - (n @ d_mid) * d_mid
-    norm = np.linalg.norm(n)
-    if norm <= 1e-12 * max(1.0, float(np.linalg.norm(normal))):
-        raise ParameterError(f"normal={np.asarray(normal).tolist()!r} is invalid; it must not be parallel "
-                             f"to direction_mid={d_mid.tolist()!r}")
-    e2 = n / norm
-    return np.column_stack([d_mid, e2, np.cross(d_mid, e2)])
+    """Body frames ``(NF, 3, 3)`` (columns e1, e2, e3) with e1 along ``d_mid`` ``(NF, 3)`` (unit)
+    and e2 along ``normal``'s ``(NF, 3)`` part perpendicular to it."""
+    n = normal - np.einsum("fi,fi->f", normal, d_mid)[:, None] * d_mid
+    norm = np.linalg.norm(n, axis=-1)
+    bad = norm <= 1e-12 * np.maximum(1.0, np.linalg.norm(normal, axis=-1))
+    if np.any(bad):
+        f = int(np.flatnonzero(bad)[0])
+        where = f" (fibre {f})" if len(d_mid) > 1 else ""
+        raise ParameterError(f"normal={normal[f].tolist()!r} is invalid; it must not be parallel "
+                             f"to direction_mid={d_mid[f].tolist()!r}{where}")
+    e2 = n / norm[:, None]
+    return np.stack([d_mid, e2, np.cross(d_mid, e2)], axis=-1)
+
+
+def _chain_from_rotations(d_mid, rho, b, com, normal=None, base_anchored=False):
+    """The rebuild of NF chains, arguments checked: unit ``d_mid`` (NF, 3), ``rho`` (NF, NE-2, 3),
+    ``b`` (NF,), ``com`` (NF, 3), ``normal`` (NF, 3) or None."""
+    nf, ne = rho.shape[0], rho.shape[1] + 2
+    if normal is not None:
+        rho = rho @ _frame(d_mid, normal).swapaxes(-1, -2)     # body components -> frame of com
+    anchor = 0 if base_anchored else middle_connector(ne)
+    d = _directions(d_mid, rho, anchor)
+    y = np.zeros((nf, ne, 3))
+    y[:, 1:] = np.cumsum(b[:, None, None] * d, axis=1)
+    return y - y.mean(axis=1, keepdims=True) + com[:, None, :]
 
 
 def chain_from_rotations(direction_mid, rho, b, com, normal=None, *, base_anchored=False):
@@ -212,14 +261,35 @@ def chain_from_rotations(direction_mid, rho, b, com, normal=None, *, base_anchor
     rho = _array("rho", rho, (None, 3))
     b = _positive("b", b)
     com = _array("com", com, (3,))
-    ne = rho.shape[0] + 2
-    if normal is not None:
-        rho = rho @ _frame(d_mid, normal).T          # body components -> frame of com
-    anchor = 0 if base_anchored else middle_connector(ne)
-    d = _directions(d_mid, rho, anchor)
-    y = np.zeros((ne, 3))
-    y[1:] = np.cumsum(b * d, axis=0)
-    return y - y.mean(axis=0) + com
+    normal = None if normal is None else _array("normal", normal, (3,))[None]
+    return _chain_from_rotations(d_mid[None], rho[None], np.array([b]), com[None], normal, base_anchored)[0]
+
+
+def chain_from_rotations_batch(direction_mid, rho, b, com, normal=None, *, base_anchored=False):
+    """:func:`chain_from_rotations` of NF chains at once (a leading fibre axis on every array).
+
+    Parameters
+    ----------
+    direction_mid : array_like, shape (NF, 3)
+    rho : array_like, shape (NF, NE-2, 3)
+    b : float or array_like, shape (NF,)
+        Connector length of every fibre, or one for all (> 0).
+    com : array_like, shape (NF, 3)
+    normal : array_like, shape (NF, 3), optional
+    base_anchored : bool, optional
+
+    Returns
+    -------
+    numpy.ndarray, shape (NF, NE, 3)
+        Row ``n`` is ``chain_from_rotations(direction_mid[n], rho[n], b[n], com[n], normal[n])``.
+    """
+    rho = _array("rho", rho, (None, None, 3))
+    nf = rho.shape[0]
+    d_mid = _units("direction_mid", direction_mid, nf)
+    b = _per_fibre("b", b, nf)
+    com = _array("com", com, (nf, 3))
+    normal = None if normal is None else _array("normal", normal, (nf, 3))
+    return _chain_from_rotations(d_mid, rho, b, com, normal, base_anchored)
 
 
 def joint_rotations(x):
@@ -289,28 +359,53 @@ def rebuild_jacobian(direction_mid, rho, b):
     d_mid = _unit("direction_mid", direction_mid)
     rho = _array("rho", rho, (None, 3))
     b = _positive("b", b)
-    n_joint = rho.shape[0]
+    return _rebuild_jacobian(d_mid[None], rho[None], np.array([b]))[0]
+
+
+def rebuild_jacobian_batch(direction_mid, rho, b):
+    """:func:`rebuild_jacobian` of NF chains at once.
+
+    Parameters
+    ----------
+    direction_mid : array_like, shape (NF, 3)
+    rho : array_like, shape (NF, NE-2, 3)
+    b : float or array_like, shape (NF,)
+
+    Returns
+    -------
+    numpy.ndarray, shape (NF, 3 NE, 3 (NE-2))
+    """
+    rho = _array("rho", rho, (None, None, 3))
+    nf = rho.shape[0]
+    return _rebuild_jacobian(_units("direction_mid", direction_mid, nf), rho, _per_fibre("b", b, nf))
+
+
+def _rebuild_jacobian(d_mid, rho, b):
+    """The Jacobians of NF rebuilds, arguments checked (unit ``d_mid`` (NF, 3), ``b`` (NF,)).
+
+    ``dd[:, k, j] = d(d_k)/d(rho_j)``: on the far side (``j >= m``) connector ``j+1`` turns by
+    ``-[d_{j+1}]_x J_l(rho_j)`` and every later connector ``k`` carries the turn of connector
+    ``k-1`` through ``Rot(rho_{k-1})``; on the base side connector ``j`` turns by
+    ``[d_j]_x J_l(-rho_j)`` and every earlier connector ``k`` carries ``Rot(rho_k)^T`` of that of
+    ``k+1``. The loops run over connectors, each joint and fibre at once."""
+    nf, n_joint = rho.shape[:2]
     ne = n_joint + 2
     m = middle_connector(ne)
-    d = _directions(d_mid, rho, m)
     rot = rotation_matrices(rho)
+    d = _directions(d_mid, rho, m, rot)
     jl = _left_jacobians(rho)
     jl_neg = _left_jacobians(-rho)
-    jac = np.zeros((ne, 3, n_joint, 3))
-    for j in range(n_joint):
-        dd = np.zeros((ne - 1, 3, 3))                 # d(d_k)/d(rho_j), 3x3 per connector
-        if j >= m:                                    # far side: connectors j+1 .. NE-2 move
-            dd[j + 1] = -_skew(d[j + 1]) @ jl[j]
-            for k in range(j + 1, ne - 2):
-                dd[k + 1] = rot[k] @ dd[k]
-        else:                                         # base side: connectors j .. 0 move
-            dd[j] = _skew(d[j]) @ jl_neg[j]
-            for k in range(j - 1, -1, -1):
-                dd[k] = rot[k].T @ dd[k + 1]
-        dy = np.zeros((ne, 3, 3))
-        dy[1:] = np.cumsum(b * dd, axis=0)
-        jac[:, :, j, :] = dy - dy.mean(axis=0)
-    return jac.reshape(3 * ne, 3 * n_joint)
+    dd = np.zeros((nf, ne - 1, n_joint, 3, 3))
+    for k in range(m + 1, ne - 1):                    # far side: joints m .. k-1 move connector k
+        dd[:, k, m:k - 1] = rot[:, k - 1, None] @ dd[:, k - 1, m:k - 1]
+        dd[:, k, k - 1] = -_skew(d[:, k]) @ jl[:, k - 1]
+    for k in range(m - 1, -1, -1):                    # base side: joints k .. m-1 move connector k
+        dd[:, k, k + 1:m] = rot[:, k, None].swapaxes(-1, -2) @ dd[:, k + 1, k + 1:m]
+        dd[:, k, k] = _skew(d[:, k]) @ jl_neg[:, k]
+    dy = np.zeros((nf, ne, n_joint, 3, 3))
+    dy[:, 1:] = np.cumsum(b[:, None, None, None, None] * dd, axis=1)
+    dy -= dy.mean(axis=1, keepdims=True)
+    return dy.transpose(0, 1, 3, 2, 4).reshape(nf, 3 * ne, 3 * n_joint)
 
 
 # ---------------------------------------------------------------------------- curved fibre
