@@ -6,7 +6,8 @@ Two families, told apart by the command line:
   particle file, a parameter out of range, a time step above the stability limit, a combination
   the capability table does not offer). The CLI prints the message on one line and exits with
   code 2. Each is also a :class:`ValueError`, so ``except ValueError`` keeps working.
-* :class:`SimulationBlowUp`: a run that started but diverged; exit code 3, frames kept.
+* :class:`SimulationBlowUp`: a run that started but diverged, or (:class:`StabilityStop`) was
+  stopped because it was about to; exit code 3, frames kept.
 
 Anything else reaching the CLI is a bug in this package: it is shown with its traceback and
 exit code 1, never dressed up as a user error.
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 __all__ = ["FibreError", "InputError", "ParameterError", "ScenarioError", "PrimitiveFileError", "FieldError",
            "CellError", "SuspensionError", "TimeStepError", "CapabilityError", "RunError", "PluginMissingError",
-           "SimulationBlowUp", "FieldDomainError"]
+           "SimulationBlowUp", "StabilityStop", "FieldDomainError"]
 
 
 class FibreError(Exception):
@@ -86,6 +87,12 @@ class PluginMissingError(InputError, ImportError):
 
 class SimulationBlowUp(FibreError, RuntimeError):
     """The integration diverged; the message names the strain and the particle."""
+
+
+class StabilityStop(SimulationBlowUp):
+    """A run stopped before it diverged: its configuration moved to where its time step is above
+    the stability limit (the Oseen wake's coupling between particles that came close); the
+    message names the strain, the cause, the new limit and what to change."""
 
 
 class FieldDomainError(FibreError, RuntimeError):

@@ -14,7 +14,7 @@ from openmm_fibre.engines.reference.engine import _ForceField
 from openmm_fibre.engines.simulation import FibreSimulation
 from openmm_fibre.engines.stability import (TimeStepError, blow_up_hint, max_stiffness_eigenvalue, scheme_limit,
                                             stable_time_step, stiffness_hessian)
-from openmm_fibre.errors import ParameterError, PrimitiveFileError
+from openmm_fibre.errors import ParameterError, PrimitiveFileError, SimulationBlowUp, StabilityStop
 from openmm_fibre.flows.cell import PeriodicCell
 from openmm_fibre.flows.linear import SimpleShear
 from openmm_fibre.interactions.pairs import Interactions
@@ -175,3 +175,50 @@ def test_the_wake_coupling_between_particles_refuses_a_dense_case_that_blows_up(
     assert not np.isfinite(stretch) or stretch > 1.0
     assert "coupling between particles" in blow_up_hint(parts, inter)
     assert "time step" in blow_up_hint(parts, None)
+
+
+def _passing_dumbbells():
+    """Two stiff dumbbells along the vorticity axis (tilted a little, so that the shear loads their
+    bonds), 6 apart in x and 2.04 in y: the shear brings them past each other within the wake's
+    window (2.5), which holds no pair at the start."""
+    u = np.array([0.4, 0.4, 2.0])
+    u *= 2.0 / np.linalg.norm(u)
+    mk = lambda x, y: Species("dumbbell", [[x, y, 0.0], [x + u[0], y + u[1], u[2]]], [[0, 1]], [5000.0], [0.0])
+    return [mk(-3.0, 1.02), mk(3.0, -1.02)], Interactions(wake=True, wake_same_particle=False, wake_window=2.5)
+
+
+@pytest.mark.parametrize("engine", ["reference", "openmm"])
+def test_the_wake_coupling_is_rechecked_when_particles_come_close_and_stops_the_run_first(engine):
+    """The start passes (no pair within the window), the coupling of the particles that came close
+    lowers the limit below dt: the run stops with the cause, the strain and the new limit, before
+    any blow-up; a dt below the new limit is not stopped."""
+    parts, inter = _passing_dumbbells()
+    free = stable_time_step(parts, 1.0, "overdamped")[0]
+    sim = FibreSimulation(parts, SimpleShear(), 1.0, 0.9 * free, "overdamped", engine=engine, platform="CPU",
+                          interactions=inter)
+    assert sim.stable_dt == pytest.approx(free)          # the start vouches for dt
+    with pytest.raises(StabilityStop, match=r"run stopped at strain 2\.\d+ before it would blow up: the Oseen "
+                                            r"wake's coupling between particles that came close.*lowers the "
+                                            r"stability limit to 0\.001[78]\d* strain, below dt") as stop:
+        sim.run_to(4.0)
+    assert isinstance(stop.value, SimulationBlowUp)      # the CLI's exit code 3, frames kept
+    assert np.all(np.isfinite(sim.state()[0]))
+    slow = FibreSimulation(parts, SimpleShear(), 1.0, 0.5 * free, "overdamped", engine=engine, platform="CPU",
+                           interactions=inter)
+    slow.run_to(4.0)
+    watch = slow.wake_watch
+    assert watch.checks > 0 and watch.g_last < -0.1      # the coupling was re-checked as they passed
+    assert np.all(np.isfinite(slow.state()[0]))
+
+
+def test_the_wake_coupling_by_clusters_equals_the_dense_matrix():
+    """A finite window under half the cell: the pairs within it and one eigenproblem per cluster of
+    particles give the dense matrix's eigenvalues."""
+    parts, cell, _ = _dense_chains()
+    layout = SubunitLayout.from_particles(parts)
+    for window in (2.5, 4.0):
+        inter = Interactions(lubrication=True, cutoff=0.2, contact_gap=1e-3, wake=True, wake_same_particle=False,
+                             wake_window=window)
+        dense = stability._coupling_dense(np.asarray(layout.positions), np.asarray(layout.particle_of),
+                                          np.asarray(layout.radius, float), layout.offsets, inter, cell, 0.0)
+        assert stability.wake_coupling_between(layout, inter, cell) == pytest.approx(dense, rel=1e-9, abs=1e-12)

@@ -92,6 +92,8 @@ class FibreSimulation:
         self.dt = float(dt)
         self.scheme = scheme
         self._time_limit = np.inf
+        self._rate = float(flow.rate)
+        self.wake_watch = None
         waked = interactions is not None and interactions.wake
         if check_stability:
             slowest = min([abs(flow.rate)] + [abs(float(r)) for r in rates])
@@ -100,11 +102,15 @@ class FibreSimulation:
             if waked:
                 # The wake lags a step behind the forces it comes from: each particle's own wake
                 # and the coupling between particles (stability.check_wake) narrow the limit.
-                from openmm_fibre.engines.stability import check_wake
+                # The start only: as particles approach, the coupling grows, so the run re-checks it
+                # (stability.WakeWatch, from step()).
+                from openmm_fibre.engines.stability import WakeWatch, wake_check_parts
                 from openmm_fibre.particles.layout import SubunitLayout
 
-                factor, kw = check_wake(self.particles, SubunitLayout.from_particles(self.particles), interactions,
-                                        scheme, cell)
+                start = SubunitLayout.from_particles(self.particles)
+                factor, kw, own, g_min = wake_check_parts(self.particles, start, interactions, scheme, cell)
+                if g_min is not None:
+                    self.wake_watch = WakeWatch(start, interactions, cell, dt, limit / slowest, own, g_min)
                 limit *= factor
                 wake = (" with the Oseen wake (stability.wake_factor)" if kw >= 0 else
                         f" with the Oseen wake's coupling between particles (factor {factor:.3g}, "
@@ -164,7 +170,19 @@ class FibreSimulation:
         return self.engine.platform
 
     def step(self, n=1):
-        self.engine.step(n)
+        """Advance n steps. With the wake's coupling between particles re-checked
+        (:class:`~openmm_fibre.engines.stability.WakeWatch`) the engine steps in stretches of
+        ``wake_watch.steps`` and the positions are screened between them; a step that the coupling
+        of particles that came close makes unstable stops the run (StabilityStop)."""
+        watch = self.wake_watch
+        if watch is None:
+            self.engine.step(n)
+            return
+        while n > 0:
+            k = min(n, watch.steps)
+            self.engine.step(k)
+            n -= k
+            watch.screen(self.engine.state()[0], self.strain, self.engine.shear, self._rate)
 
     def state(self):
         """(positions, velocities), each (N, 3), in one engine query."""
@@ -184,6 +202,7 @@ class FibreSimulation:
                                 f"exceed the stability limit {self._time_limit:.4g}; use |rate| >= "
                                 f"{self.dt / self._time_limit:.4g} or a smaller dt")
         self.engine.set_rate(rate)
+        self._rate = float(rate)
 
     def contacts(self, positions=None):
         """(contact events now: pairs of different particles closer than the contact gap,

@@ -25,7 +25,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from openmm_fibre.errors import ParameterError, TimeStepError
+from openmm_fibre.errors import ParameterError, StabilityStop, TimeStepError
 from openmm_fibre.engines.reference.engine import _ForceField
 from openmm_fibre.particles.species import MAX_SUBUNITS, Species
 from openmm_fibre.particles.layout import bending_stiffness, extension_stiffness, stokes_drag
@@ -33,7 +33,7 @@ from openmm_fibre.interactions.pairs import image_separations
 
 __all__ = ["max_stiffness_eigenvalue", "stiffness_hessian", "scheme_limit", "stable_time_step", "TimeStepError",
            "wake_factor", "exact_wake_factor", "oseen_coupling_range", "wake_coupling_between", "wake_between_factor",
-           "check_wake", "blow_up_hint", "MAX_CHECK_SUBUNITS"]
+           "check_wake", "wake_check_parts", "WakeWatch", "blow_up_hint", "MAX_CHECK_SUBUNITS"]
 
 
 # Particles larger than this are refused (species.MAX_SUBUNITS): the check and the run would not
@@ -514,12 +514,78 @@ def wake_coupling_between(layout, interactions, cell=None, shear=0.0) -> tuple[f
     """
     x = np.asarray(layout.positions, float)
     n = len(x)
+    if _windowed(interactions, cell):
+        return _coupling_by_cluster(layout, interactions, cell, shear)
     if n > WAKE_COUPLING_MAX_SUBUNITS:
         raise TimeStepError(f"the Oseen wake between particles cannot be checked for {n} subunits (at most "
                             f"{WAKE_COUPLING_MAX_SUBUNITS}: the check needs their dense coupling matrix); use fewer "
                             "subunits, or wake = false")
+    return _coupling_dense(x, np.asarray(layout.particle_of), np.asarray(layout.radius, float), layout.offsets,
+                           interactions, cell, shear)
+
+
+def _windowed(interactions, cell):
+    """Whether the window of influence is finite and under half the cell's smallest edge: then
+    only the nearest image of a subunit can lie within it (a non-zero vector of the sheared lattice
+    is at least the smallest edge long), so the coupling comes from the pairs within the window."""
+    w = float(interactions.wake_window)
+    return np.isfinite(w) and (cell is None or w < 0.5 * min(cell.size))
+
+
+def _coupling_by_cluster(layout, interactions, cell, shear):
+    """:func:`wake_coupling_between` for a window under half the cell (:func:`_windowed`): the pairs
+    of subunits of different particles within the window (nearest images), and one dense
+    eigenproblem per cluster of particles they join. Exact: the coupling matrix and the rigid-mode
+    projection are block-diagonal over the clusters, and a particle that couples to none adds the
+    eigenvalue 0 (where it has flexible modes). Measured on the 736 subunits of the phi = 0.08
+    suspension (2 busy cores): milliseconds where the dense matrix took 4 to 30 s."""
+    from scipy.sparse.csgraph import connected_components
+
+    x = np.asarray(layout.positions, float)
     bodies = np.asarray(layout.particle_of)
-    a = np.sqrt(np.asarray(layout.radius, float))
+    radius = np.asarray(layout.radius, float)
+    offsets = np.asarray(layout.offsets)
+    i, j, _ = _pairs_between(x, bodies, float(interactions.wake_window), cell, shear)
+    if not len(i):
+        return 0.0, 0.0
+    P = len(offsets) - 1
+    graph = sp.coo_matrix((np.ones(len(i)), (bodies[i], bodies[j])), shape=(P, P))
+    _, label = connected_components(graph, directed=False)
+    coupled = np.zeros(P, bool)
+    coupled[bodies[i]] = True
+    lo, hi = np.inf, -np.inf
+    for c in np.unique(label[coupled]):
+        members = np.flatnonzero(label == c)
+        idx = np.concatenate([np.arange(offsets[k], offsets[k + 1]) for k in members])
+        sub_offsets = np.concatenate([[0], np.cumsum(offsets[members + 1] - offsets[members])])
+        l, h = _coupling_dense(x[idx], bodies[idx], radius[idx], sub_offsets, interactions, cell, shear)
+        lo, hi = min(lo, l), max(hi, h)
+    sizes = np.diff(offsets)
+    if np.any(~coupled & (sizes > 1)):   # particles coupled to none: their flexible modes see 0
+        lo, hi = min(lo, 0.0), max(hi, 0.0)
+    return float(lo), float(hi)
+
+
+def _pairs_between(x, bodies, reach, cell=None, shear=0.0):
+    """(i, j, d) for the pairs of subunits of different particles whose nearest-image distance is at
+    most ``reach`` (d = x_i - x_j')."""
+    if cell is None:
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
+        i, j = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, int), np.zeros(0, int))
+        d = x[i] - x[j]
+    else:
+        i, j, d = cell.pairs_within(x, reach, shear)
+    keep = bodies[i] != bodies[j]
+    return i[keep], j[keep], d[keep]
+
+
+def _coupling_dense(x, bodies, radius, offsets, interactions, cell, shear):
+    """:func:`wake_coupling_between` from the dense matrix of all the subunits x (every pair and
+    periodic image within the window)."""
+    n = len(x)
+    a = np.sqrt(radius)
     d0, shifts = image_separations(x, cell, shear, interactions.wake_layers)
     same = bodies[:, None] == bodies[None, :]
     window2 = float(interactions.wake_window) ** 2
@@ -536,7 +602,7 @@ def wake_coupling_between(layout, interactions, cell=None, shear=0.0) -> tuple[f
     M = 0.5 * (M + M.T)
     if not np.any(M):
         return 0.0, 0.0
-    R = _rigid_modes(x, layout.offsets)
+    R = _rigid_modes(x, offsets)
     if R.shape[1] >= 3 * n:
         return 0.0, 0.0
     # Q M Q on the flexible modes; the rigid ones are lifted far above the spectrum.
@@ -590,7 +656,17 @@ def check_wake(particles, layout, interactions, scheme, cell=None):
     """(factor, particle index) of the lagged wake's stability: the smallest over each
     particle's own wake (:func:`wake_factor`) and the coupling between particles and periodic
     images (:func:`wake_between_factor`); the index is -1 when the coupling between particles
-    limits. Raises :class:`TimeStepError` where no time step is stable, naming the cause."""
+    limits. Raises :class:`TimeStepError` where no time step is stable, naming the cause.
+
+    This is the configuration given (a run's start); during a run :class:`WakeWatch` re-checks
+    the coupling between particles as they come close."""
+    factor, kw, _, _ = wake_check_parts(particles, layout, interactions, scheme, cell)
+    return factor, kw
+
+
+def wake_check_parts(particles, layout, interactions, scheme, cell=None):
+    """:func:`check_wake` and its parts: (factor, index, own factor, g_min between particles or
+    None where the coupling between particles is not checked)."""
     own = interactions.wake_window if interactions.wake_same_particle else 0.0
     factors = [wake_factor(p, interactions.wake_sign, scheme, own) for p in particles]
     kw = int(np.argmin(factors))
@@ -604,8 +680,9 @@ def check_wake(particles, layout, interactions, scheme, cell=None):
             f"the Oseen wake makes particle {kw} ({particles[kw].name}) unstable at any time step: "
             f"{why}, so one of its modes grows whatever dt. Subunits at centre distances of about 3a or "
             "more avoid it (e.g. chain spacing = 3); there is no Rotne-Prager regularisation here")
-    factor = factors[kw]
-    if interactions.wake_sign == "physical" and (len(particles) > 1 or cell is not None):
+    factor = own_factor = factors[kw]
+    g_min = None
+    if couples_between(particles, interactions, cell):
         g_min, _ = wake_coupling_between(layout, interactions, cell)
         between = wake_between_factor(g_min)
         if between <= 0:
@@ -617,7 +694,134 @@ def check_wake(particles, layout, interactions, scheme, cell=None):
                 "wake_window, a more dilute suspension, or wake = false")
         if between < factor:
             factor, kw = between, -1
-    return factor, kw
+    return factor, kw, own_factor, g_min
+
+
+def couples_between(particles, interactions, cell=None) -> bool:
+    """Whether the wake's coupling between particles (or periodic images) is checked."""
+    return interactions.wake_sign == "physical" and (len(particles) > 1 or cell is not None)
+
+
+# The run-time re-check of the wake's coupling between particles (WakeWatch). The positions are
+# screened every WAKE_SCREEN_STRAIN of strain (a state read and a neighbour search: about a
+# millisecond for the 736 subunits at phi = 0.08); the coupling is re-checked when the closest
+# subunits of different particles have come WAKE_APPROACH (relatively) closer than at the last
+# check (the coupling of a pair grows as 1 / r), when a pair has entered the window of influence,
+# and at least every WAKE_RECHECK_STRAIN.
+WAKE_SCREEN_STRAIN = 0.005
+WAKE_APPROACH = 0.02
+WAKE_RECHECK_STRAIN = 0.5
+# Without a finite window every pair couples; the screen watches those closer than this gap.
+WAKE_SCREEN_GAP = 1.0
+
+
+class WakeWatch:
+    """Re-checks the lagged wake's coupling between particles during a run.
+
+    :func:`check_wake` vouches for the start only; as particles approach, the coupling between
+    them grows (g_min of :func:`wake_coupling_between` falls) and so does the step it allows to
+    fall. :meth:`screen` is given the positions every :attr:`steps` steps (by
+    :meth:`FibreSimulation.step`; the engine steps in between without Python work) and re-checks
+    when subunits of different particles came closer (see :data:`WAKE_APPROACH`). A re-check
+    first bounds g_min from below by the Gershgorin bound of the pairs within a finite window
+    (-max_i sum_j 1.5 sqrt(a_i a_j) / r_ij, below the smallest eigenvalue of zeta Omega, which is
+    below g_min), and solves the eigenproblem (:func:`wake_coupling_between`) only where that
+    bound cannot vouch for the step. A step above the new limit raises :class:`StabilityStop`
+    before the run diverges.
+    """
+
+    def __init__(self, layout, interactions, cell, dt, free_time_limit, own_factor, g_min, x=None, shear=0.0):
+        self.layout, self.interactions, self.cell = layout, interactions, cell
+        self.dt = float(dt)
+        self.free_time_limit = float(free_time_limit)   # the limit in time units without the wake
+        self.own_factor = float(own_factor)
+        self.g_start = self.g_last = float(g_min)
+        self.steps = max(1, int(round(WAKE_SCREEN_STRAIN / self.dt)))
+        self.windowed = _windowed(interactions, cell)
+        self.bodies = np.asarray(layout.particle_of)
+        self.radius = np.asarray(layout.radius, float)
+        amax = float(self.radius.max())
+        self.reach = float(interactions.wake_window) if self.windowed else 2 * amax + WAKE_SCREEN_GAP
+        self.checks = 0          # re-checks done (bound or eigenproblem)
+        self.solves = 0          # of which solved the eigenproblem
+        self.check_seconds = 0.0
+        self.screen_seconds = 0.0
+        x = np.asarray(layout.positions if x is None else x, float)
+        self.strain_last = 0.0
+        self.r_last, self.n_last, _ = self._closest(x, shear)
+
+    def _closest(self, x, shear):
+        i, j, d = _pairs_between(x, self.bodies, self.reach, self.cell, shear)
+        if not len(i):
+            return np.inf, 0, (i, j, np.zeros(0))
+        r = np.linalg.norm(d, axis=1)
+        return float(r.min()), len(i), (i, j, r)
+
+    def limit(self, g_min) -> float:
+        """The time-step limit (time units) at this coupling between particles."""
+        return self.free_time_limit * min(self.own_factor, wake_between_factor(g_min))
+
+    def screen(self, x, strain, shear, rate):
+        """Look at the positions after a stretch of steps; re-check when due."""
+        t0 = time.perf_counter()
+        x = np.asarray(x, float)
+        if not np.all(np.isfinite(x)):
+            return   # diverged already: the run's own checks report it
+        r_min, n_pairs, pairs = self._closest(x, shear)
+        due = (r_min < (1.0 - WAKE_APPROACH) * self.r_last or n_pairs > self.n_last
+               or abs(strain - self.strain_last) >= WAKE_RECHECK_STRAIN)
+        self.screen_seconds += time.perf_counter() - t0
+        if due:
+            self.check(x, strain, shear, rate, r_min, n_pairs, pairs)
+
+    def check(self, x, strain, shear, rate, r_min, n_pairs, pairs):
+        t0 = time.perf_counter()
+        self.checks += 1
+        step = self.dt / abs(rate)
+        g = None
+        if self.windowed:
+            i, j, r = pairs
+            w = 1.5 * np.sqrt(self.radius[i] * self.radius[j]) / r if len(i) else np.zeros(0)
+            rows = np.bincount(np.r_[i, j], np.r_[w, w], minlength=len(x)) if len(i) else np.zeros(1)
+            bound = -float(rows.max())
+            if step <= self.limit(bound):
+                g = None   # vouched for without the eigenproblem
+            else:
+                g = self._solve(x, shear)
+        else:
+            g = self._solve(x, shear)
+        self.strain_last, self.r_last, self.n_last = strain, r_min, n_pairs
+        self.check_seconds += time.perf_counter() - t0
+        if g is None:
+            return
+        self.g_last = g
+        limit = self.limit(g)
+        if step > limit:
+            raise StabilityStop(self._message(strain, g, limit * abs(rate), r_min, pairs))
+
+    def _solve(self, x, shear):
+        import dataclasses
+
+        self.solves += 1
+        return wake_coupling_between(dataclasses.replace(self.layout, positions=x), self.interactions, self.cell,
+                                     shear)[0]
+
+    def _message(self, strain, g, limit, r_min, pairs):
+        i, j, r = pairs
+        where = ""
+        if len(i):
+            k = int(np.argmin(r))
+            where = (f" (closest: subunits {int(i[k])} and {int(j[k])} of particles {int(self.bodies[i[k]])} and "
+                     f"{int(self.bodies[j[k]])}, {float(r[k]):.4g} apart)")
+        head = (f"run stopped at strain {strain:.6g} before it would blow up: the Oseen wake's coupling between "
+                f"particles that came close{where} has grown to a smallest eigenvalue of zeta Omega of {g:.3f} "
+                f"(it was {self.g_start:.3f} at the start)")
+        if not np.isfinite(limit) or limit <= 0:
+            return (f"{head}, below -1: a negative mobility, unstable at any time step. Use a smaller wake_window "
+                    f"(now {self.interactions.wake_window:g}), a more dilute suspension, or wake = false")
+        return (f"{head}, which lowers the stability limit to {limit:.4g} strain, below dt = {self.dt:.4g}. Use "
+                f"dt <= {limit:.4g} (the coupling may grow further as particles approach), a smaller wake_window "
+                f"(now {self.interactions.wake_window:g}), or wake = false")
 
 
 def blow_up_hint(particles, interactions) -> str:
