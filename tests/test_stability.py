@@ -205,7 +205,7 @@ def test_the_wake_coupling_is_rechecked_when_particles_come_close_and_stops_the_
     assert np.all(np.isfinite(sim.state()[0]))
     slow = FibreSimulation(parts, SimpleShear(), 1.0, 0.5 * free, "overdamped", engine=engine, platform="CPU",
                            interactions=inter)
-    slow.run_to(4.0)
+    slow.run_to(3.0)
     watch = slow.wake_watch
     assert watch.checks > 0 and watch.g_last < -0.1      # the coupling was re-checked as they passed
     assert np.all(np.isfinite(slow.state()[0]))

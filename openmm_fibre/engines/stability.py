@@ -557,6 +557,11 @@ def _coupling_by_cluster(layout, interactions, cell, shear):
     for c in np.unique(label[coupled]):
         members = np.flatnonzero(label == c)
         idx = np.concatenate([np.arange(offsets[k], offsets[k + 1]) for k in members])
+        if len(idx) > WAKE_COUPLING_MAX_SUBUNITS:
+            raise TimeStepError(f"the Oseen wake between particles cannot be checked: {len(members)} particles "
+                                f"({len(idx)} subunits) are joined by pairs within the window of influence, more "
+                                f"than the {WAKE_COUPLING_MAX_SUBUNITS} subunits its dense coupling matrix can take; "
+                                "use a smaller wake_window, fewer subunits, or wake = false")
         sub_offsets = np.concatenate([[0], np.cumsum(offsets[members + 1] - offsets[members])])
         l, h = _coupling_dense(x[idx], bodies[idx], radius[idx], sub_offsets, interactions, cell, shear)
         lo, hi = min(lo, l), max(hi, h)
@@ -610,9 +615,25 @@ def _coupling_dense(x, bodies, radius, offsets, interactions, cell, shear):
     QMQ = M - MR @ R.T - R @ MR.T + R @ (R.T @ MR) @ R.T
     top = float(np.abs(M).sum(axis=1).max()) + 1.0
     QMQ += 3.0 * top * (R @ R.T)
-    lo = sla.eigh(QMQ, eigvals_only=True, subset_by_index=[0, 0])[0]
-    hi = sla.eigh(M, eigvals_only=True, subset_by_index=[3 * n - 1, 3 * n - 1])[0]
-    return float(lo), float(hi)
+    return _extreme(QMQ, "SA"), _extreme(M, "LA")
+
+
+# Above this many degrees of freedom the extreme eigenvalues of the coupling come from the Lanczos
+# recursion (ARPACK) instead of LAPACK: for the 2208 of the phi = 0.08 suspension without a
+# window, 1.8 s instead of 22 s on 2 busy cores, the same to 10 digits.
+COUPLING_DENSE_MAX_DOF = 1500
+
+
+def _extreme(A, which):
+    """The smallest ("SA") or largest ("LA") eigenvalue of the symmetric matrix A."""
+    m = A.shape[0]
+    if m > COUPLING_DENSE_MAX_DOF:
+        try:
+            return float(spla.eigsh(A, k=1, which=which, tol=1e-10, return_eigenvectors=False)[0])
+        except spla.ArpackNoConvergence:
+            pass
+    k = 0 if which == "SA" else m - 1
+    return float(sla.eigh(A, eigvals_only=True, subset_by_index=[k, k])[0])
 
 
 def _rigid_modes(x, offsets):
@@ -703,15 +724,16 @@ def couples_between(particles, interactions, cell=None) -> bool:
 
 
 # The run-time re-check of the wake's coupling between particles (WakeWatch). The positions are
-# screened every WAKE_SCREEN_STRAIN of strain (a state read and a neighbour search: about a
-# millisecond for the 736 subunits at phi = 0.08); the coupling is re-checked when the closest
-# subunits of different particles have come WAKE_APPROACH (relatively) closer than at the last
-# check (the coupling of a pair grows as 1 / r), when a pair has entered the window of influence,
-# and at least every WAKE_RECHECK_STRAIN.
+# screened every WAKE_SCREEN_STRAIN of strain (a state read and the pairs within the window: a few
+# milliseconds for the 736 subunits at phi = 0.08). With a finite window each screen bounds the
+# coupling from below (Gershgorin; Weyl from the last eigenproblem) and solves the eigenproblem
+# only where neither bound vouches for dt, and at least every WAKE_RECHECK_STRAIN while the bounds
+# lean on it. Without a window every pair couples: the eigenproblem (the dense matrix) is solved
+# when a pair of subunits of different particles closer than WAKE_SCREEN_GAP came WAKE_APPROACH
+# (relatively) closer than at the last solve or entered that range, and every WAKE_RECHECK_STRAIN.
 WAKE_SCREEN_STRAIN = 0.005
 WAKE_APPROACH = 0.02
 WAKE_RECHECK_STRAIN = 0.5
-# Without a finite window every pair couples; the screen watches those closer than this gap.
 WAKE_SCREEN_GAP = 1.0
 
 
@@ -719,15 +741,18 @@ class WakeWatch:
     """Re-checks the lagged wake's coupling between particles during a run.
 
     :func:`check_wake` vouches for the start only; as particles approach, the coupling between
-    them grows (g_min of :func:`wake_coupling_between` falls) and so does the step it allows to
-    fall. :meth:`screen` is given the positions every :attr:`steps` steps (by
-    :meth:`FibreSimulation.step`; the engine steps in between without Python work) and re-checks
-    when subunits of different particles came closer (see :data:`WAKE_APPROACH`). A re-check
-    first bounds g_min from below by the Gershgorin bound of the pairs within a finite window
-    (-max_i sum_j 1.5 sqrt(a_i a_j) / r_ij, below the smallest eigenvalue of zeta Omega, which is
-    below g_min), and solves the eigenproblem (:func:`wake_coupling_between`) only where that
-    bound cannot vouch for the step. A step above the new limit raises :class:`StabilityStop`
-    before the run diverges.
+    them grows (g_min of :func:`wake_coupling_between` falls) and the step it allows with it.
+    :meth:`screen` is given the positions every :attr:`steps` steps (by
+    :meth:`FibreSimulation.step`; the engine steps in between without Python work).
+
+    With a finite window (:func:`_windowed`) the coupling is a sum of 3x3 blocks
+    B_ij = 0.75 sqrt(a_i a_j) / r (I + u u) over the pairs within it, and g_min is at least the
+    smallest eigenvalue of that matrix, so at least -max_i sum_j |B_ij| (Gershgorin, |B_ij| = 1.5
+    sqrt(a_i a_j) / r), and at least g_ref - max_i sum_j |B_ij - B_ij,ref| (Weyl: the change since
+    the configuration of the last eigenproblem, pairs that entered or left included). A screen
+    where either bound keeps dt within the limit costs no eigenproblem; otherwise (and when the
+    last one is WAKE_RECHECK_STRAIN old) it is solved. A step above the new limit raises
+    :class:`StabilityStop` before the run diverges.
     """
 
     def __init__(self, layout, interactions, cell, dt, free_time_limit, own_factor, g_min, x=None, shear=0.0):
@@ -740,74 +765,100 @@ class WakeWatch:
         self.windowed = _windowed(interactions, cell)
         self.bodies = np.asarray(layout.particle_of)
         self.radius = np.asarray(layout.radius, float)
-        amax = float(self.radius.max())
-        self.reach = float(interactions.wake_window) if self.windowed else 2 * amax + WAKE_SCREEN_GAP
-        self.checks = 0          # re-checks done (bound or eigenproblem)
-        self.solves = 0          # of which solved the eigenproblem
-        self.check_seconds = 0.0
-        self.screen_seconds = 0.0
+        self.reach = (float(interactions.wake_window) if self.windowed else
+                      2 * float(self.radius.max()) + WAKE_SCREEN_GAP)
+        self.screens = 0
+        self.checks = 0          # screens that had to bound or solve (did not pass on the Gershgorin bound)
+        self.solves = 0          # eigenproblems solved
+        self.screen_seconds = 0.0   # all of the screening, eigenproblems included
+        self.solve_seconds = 0.0
         x = np.asarray(layout.positions if x is None else x, float)
-        self.strain_last = 0.0
-        self.r_last, self.n_last, _ = self._closest(x, shear)
+        self._reference(self._pairs(x, shear), 0.0, self.g_start)
 
-    def _closest(self, x, shear):
+    def _pairs(self, x, shear):
+        """(keys, i, j, r, blocks) of the pairs of different particles within reach."""
+        n = len(x)
         i, j, d = _pairs_between(x, self.bodies, self.reach, self.cell, shear)
-        if not len(i):
-            return np.inf, 0, (i, j, np.zeros(0))
         r = np.linalg.norm(d, axis=1)
-        return float(r.min()), len(i), (i, j, r)
+        u = d / np.where(r > 0, r, 1.0)[:, None]
+        w = 0.75 * np.sqrt(self.radius[i] * self.radius[j]) / np.where(r > 0, r, np.inf)
+        blocks = w[:, None, None] * (np.eye(3) + u[:, :, None] * u[:, None, :])
+        return i * n + j, i, j, r, blocks
+
+    def _reference(self, pairs, strain, g):
+        self.ref_pairs, self.ref_strain, self.g_last = pairs, strain, g
 
     def limit(self, g_min) -> float:
         """The time-step limit (time units) at this coupling between particles."""
         return self.free_time_limit * min(self.own_factor, wake_between_factor(g_min))
 
-    def screen(self, x, strain, shear, rate):
-        """Look at the positions after a stretch of steps; re-check when due."""
-        t0 = time.perf_counter()
-        x = np.asarray(x, float)
-        if not np.all(np.isfinite(x)):
-            return   # diverged already: the run's own checks report it
-        r_min, n_pairs, pairs = self._closest(x, shear)
-        due = (r_min < (1.0 - WAKE_APPROACH) * self.r_last or n_pairs > self.n_last
-               or abs(strain - self.strain_last) >= WAKE_RECHECK_STRAIN)
-        self.screen_seconds += time.perf_counter() - t0
-        if due:
-            self.check(x, strain, shear, rate, r_min, n_pairs, pairs)
+    def _rows(self, i, j, w, n):
+        return np.bincount(np.r_[i, j], np.r_[w, w], minlength=n) if len(i) else np.zeros(1)
 
-    def check(self, x, strain, shear, rate, r_min, n_pairs, pairs):
+    def _change(self, now, n):
+        """max_i sum_j |B_ij - B_ij,ref| (Frobenius norms, over the pairs of either)."""
+        k1, i1, j1, _, b1 = now
+        k0, i0, j0, _, b0 = self.ref_pairs
+        both, a1, a0 = np.intersect1d(k1, k0, assume_unique=True, return_indices=True)
+        diff = np.linalg.norm(b1[a1] - b0[a0], axis=(1, 2))
+        only1 = np.setdiff1d(np.arange(len(k1)), a1, assume_unique=True)
+        only0 = np.setdiff1d(np.arange(len(k0)), a0, assume_unique=True)
+        norms1 = np.linalg.norm(b1[only1], axis=(1, 2))
+        norms0 = np.linalg.norm(b0[only0], axis=(1, 2))
+        return float(self._rows(np.r_[i1[a1], i1[only1], i0[only0]], np.r_[j1[a1], j1[only1], j0[only0]],
+                                np.r_[diff, norms1, norms0], n).max())
+
+    def screen(self, x, strain, shear, rate):
+        """Look at the positions after a stretch of steps: vouch for the step or solve."""
         t0 = time.perf_counter()
-        self.checks += 1
-        step = self.dt / abs(rate)
-        g = None
-        if self.windowed:
-            i, j, r = pairs
-            w = 1.5 * np.sqrt(self.radius[i] * self.radius[j]) / r if len(i) else np.zeros(0)
-            rows = np.bincount(np.r_[i, j], np.r_[w, w], minlength=len(x)) if len(i) else np.zeros(1)
-            bound = -float(rows.max())
-            if step <= self.limit(bound):
-                g = None   # vouched for without the eigenproblem
+        try:
+            x = np.asarray(x, float)
+            if not np.all(np.isfinite(x)):
+                return   # diverged already: the run's own checks report it
+            self.screens += 1
+            step = self.dt / abs(rate)
+            now = self._pairs(x, shear)
+            fresh = abs(strain - self.ref_strain) < WAKE_RECHECK_STRAIN
+            if self.windowed:
+                _, i, j, r, _ = now
+                if step <= self.limit(-float(self._rows(i, j, 1.5 * np.sqrt(self.radius[i] * self.radius[j]) / r,
+                                                        len(x)).max())):
+                    return
+                self.checks += 1
+                if fresh and step <= self.limit(self.g_last - self._change(now, len(x))):
+                    return
             else:
-                g = self._solve(x, shear)
-        else:
+                k1, _, _, r1, _ = now
+                k0, _, _, r0, _ = self.ref_pairs
+                _, a1, a0 = np.intersect1d(k1, k0, assume_unique=True, return_indices=True)
+                if fresh and len(a1) == len(k1) and np.all(r1[a1] >= (1.0 - WAKE_APPROACH) * r0[a0]):
+                    return
+                self.checks += 1
             g = self._solve(x, shear)
-        self.strain_last, self.r_last, self.n_last = strain, r_min, n_pairs
-        self.check_seconds += time.perf_counter() - t0
-        if g is None:
-            return
-        self.g_last = g
-        limit = self.limit(g)
-        if step > limit:
-            raise StabilityStop(self._message(strain, g, limit * abs(rate), r_min, pairs))
+            self._reference(now, strain, g)
+            limit = self.limit(g)
+            if step > limit:
+                raise StabilityStop(self._message(strain, g, limit * abs(rate), now))
+        finally:
+            self.screen_seconds += time.perf_counter() - t0
 
     def _solve(self, x, shear):
         import dataclasses
 
+        t0 = time.perf_counter()
         self.solves += 1
-        return wake_coupling_between(dataclasses.replace(self.layout, positions=x), self.interactions, self.cell,
-                                     shear)[0]
+        try:
+            g = wake_coupling_between(dataclasses.replace(self.layout, positions=x), self.interactions, self.cell,
+                                      shear)[0]
+        except TimeStepError as e:   # what the check cannot vouch for stops the run, frames kept
+            raise StabilityStop(f"run stopped: {e}") from None
+        finally:
+            self.solve_seconds += time.perf_counter() - t0
+        _LOG.info("wake coupling between particles re-checked: g_min %.4f (%.2f s)", g, time.perf_counter() - t0)
+        return g
 
-    def _message(self, strain, g, limit, r_min, pairs):
-        i, j, r = pairs
+    def _message(self, strain, g, limit, pairs):
+        _, i, j, r, _ = pairs
         where = ""
         if len(i):
             k = int(np.argmin(r))
