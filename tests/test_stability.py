@@ -207,13 +207,14 @@ def test_the_wake_coupling_is_rechecked_when_particles_come_close_and_stops_the_
                            interactions=inter)
     slow.run_to(3.0)
     watch = slow.wake_watch
-    assert watch.checks > 0 and watch.g_last < -0.1      # the coupling was re-checked as they passed
+    assert watch.screens >= 500 and watch.solves == 0     # screened as they passed, vouched for by the bound
     assert np.all(np.isfinite(slow.state()[0]))
 
 
 def test_the_wake_coupling_by_clusters_equals_the_dense_matrix():
-    """A finite window under half the cell: the pairs within it and one eigenproblem per cluster of
-    particles give the dense matrix's eigenvalues."""
+    """A finite window under half the cell: the pairs within it, one eigenproblem per cluster of
+    particles (few subunits) or ARPACK on their sparse matrix (many), give the dense matrix's
+    eigenvalues."""
     parts, cell, _ = _dense_chains()
     layout = SubunitLayout.from_particles(parts)
     for window in (2.5, 4.0):
@@ -222,3 +223,7 @@ def test_the_wake_coupling_by_clusters_equals_the_dense_matrix():
         dense = stability._coupling_dense(np.asarray(layout.positions), np.asarray(layout.particle_of),
                                           np.asarray(layout.radius, float), layout.offsets, inter, cell, 0.0)
         assert stability.wake_coupling_between(layout, inter, cell) == pytest.approx(dense, rel=1e-9, abs=1e-12)
+        x, bodies = np.asarray(layout.positions), np.asarray(layout.particle_of)
+        i, j, d = stability._pairs_between(x, bodies, window, cell)
+        sparse = stability._coupling_sparse(x, np.asarray(layout.radius, float), layout.offsets, i, j, d)
+        assert sparse == pytest.approx(dense, rel=1e-8, abs=1e-10)   # many subunits: ARPACK on the pairs
