@@ -573,12 +573,23 @@ def _coupling_by_cluster(layout, interactions, cell, shear):
     return float(lo), float(hi)
 
 
+def _one_blas_thread():
+    """A context with BLAS on one thread (threadpoolctl, where installed; otherwise as it is)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
 def _coupling_sparse(x, radius, offsets, i, j, d):
     """The windowed coupling of many subunits by the Lanczos recursion (ARPACK) on the sparse matrix
     of the pairs and the rigid-mode projection as an operator: Q M Q + 3 top R R^T, R the (3N, r)
     rigid modes, each product O(pairs + N r). The same eigenvalues as the dense clusters (to the
-    ARPACK tolerance, 1e-10); 0.7 s where their dense eigenproblems took 4 to 8 s at phi = 0.08
-    (2 busy cores)."""
+    ARPACK tolerance, 1e-10); 0.2 to 0.3 s where their dense eigenproblems took 4 to 8 s at
+    phi = 0.08 (2 busy cores)."""
     n = len(x)
     r = np.linalg.norm(d, axis=1)
     u = d / r[:, None]
@@ -597,9 +608,11 @@ def _coupling_sparse(x, radius, offsets, i, j, d):
 
     op = spla.LinearOperator((3 * n, 3 * n), matvec=qmq, dtype=float)
     try:
-        # A Krylov space of 20 (ARPACK's default for one eigenvalue, 3, took 5 times as long).
-        lo = float(spla.eigsh(op, k=1, which="SA", ncv=20, tol=1e-10, return_eigenvectors=False)[0])
-        hi = float(spla.eigsh(M, k=1, which="LA", ncv=20, tol=1e-10, return_eigenvectors=False)[0])
+        # A Krylov space of 20 (ARPACK's default for one eigenvalue, 3, took 5 times as long), and
+        # one BLAS thread: the products are small, and threads on busy cores made them 10 times slower.
+        with _one_blas_thread():
+            lo = float(spla.eigsh(op, k=1, which="SA", ncv=20, tol=1e-10, return_eigenvectors=False)[0])
+            hi = float(spla.eigsh(M, k=1, which="LA", ncv=20, tol=1e-10, return_eigenvectors=False)[0])
     except spla.ArpackNoConvergence:
         Md = M.toarray()
         lo = _extreme(Md - Md @ R @ R.T - R @ (R.T @ Md) + R @ (R.T @ Md @ R) @ R.T + 3.0 * top * (R @ R.T), "SA")
