@@ -212,7 +212,10 @@ def test_engines_and_solvers_split_the_same_steps(scheme, wake):
     Reference and CPU and the NumPy engine take the same sub-steps and positions (1e-9 a)."""
     parts, cell = _dumbbells()
     inter_kw = dict(lubrication=True, cutoff=L_LUB, contact_gap=1e-3, resolve_cutoff=True, wake=wake)
-    dt = 0.9 * stable_time_step(parts, 1.0, scheme, 1.0)[0]
+    # With the wake, headroom below the start's limit (0.906 of the free-draining one): the
+    # coupling between the dumbbells grows as they approach, and the run re-checks it
+    # (stability.WakeWatch; at 0.9 it stopped the run at strain 0.49, g_min -0.104 -> -0.114).
+    dt = (0.75 if wake else 0.9) * stable_time_step(parts, 1.0, scheme, 1.0)[0]
     runs, substeps = {}, {}
     cases = [("numpy", "reference", None, "auto"), ("force", "openmm", "Reference", "force"),
              ("cpu", "openmm", "CPU", "force"), ("integrator", "openmm", "Reference", "integrator")]
