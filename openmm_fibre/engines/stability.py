@@ -25,7 +25,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from openmm_fibre.errors import ParameterError, TimeStepError
+from openmm_fibre.errors import ParameterError, StabilityStop, TimeStepError
 from openmm_fibre.engines.reference.engine import _ForceField
 from openmm_fibre.particles.species import MAX_SUBUNITS, Species
 from openmm_fibre.particles.layout import bending_stiffness, extension_stiffness, stokes_drag
@@ -33,7 +33,7 @@ from openmm_fibre.interactions.pairs import image_separations
 
 __all__ = ["max_stiffness_eigenvalue", "stiffness_hessian", "scheme_limit", "stable_time_step", "TimeStepError",
            "wake_factor", "exact_wake_factor", "oseen_coupling_range", "wake_coupling_between", "wake_between_factor",
-           "check_wake", "blow_up_hint", "MAX_CHECK_SUBUNITS"]
+           "check_wake", "wake_check_parts", "WakeWatch", "blow_up_hint", "MAX_CHECK_SUBUNITS"]
 
 
 # Particles larger than this are refused (species.MAX_SUBUNITS): the check and the run would not
@@ -514,12 +514,132 @@ def wake_coupling_between(layout, interactions, cell=None, shear=0.0) -> tuple[f
     """
     x = np.asarray(layout.positions, float)
     n = len(x)
+    if _windowed(interactions, cell):
+        return _coupling_by_cluster(layout, interactions, cell, shear)
     if n > WAKE_COUPLING_MAX_SUBUNITS:
         raise TimeStepError(f"the Oseen wake between particles cannot be checked for {n} subunits (at most "
                             f"{WAKE_COUPLING_MAX_SUBUNITS}: the check needs their dense coupling matrix); use fewer "
                             "subunits, or wake = false")
+    return _coupling_dense(x, np.asarray(layout.particle_of), np.asarray(layout.radius, float), layout.offsets,
+                           interactions, cell, shear)
+
+
+def _windowed(interactions, cell):
+    """Whether the window of influence is finite and under half the cell's smallest edge: then
+    only the nearest image of a subunit can lie within it (a non-zero vector of the sheared lattice
+    is at least the smallest edge long), so the coupling comes from the pairs within the window."""
+    w = float(interactions.wake_window)
+    return np.isfinite(w) and (cell is None or w < 0.5 * min(cell.size))
+
+
+def _coupling_by_cluster(layout, interactions, cell, shear):
+    """:func:`wake_coupling_between` for a window under half the cell (:func:`_windowed`): the pairs
+    of subunits of different particles within the window (nearest images), and one dense
+    eigenproblem per cluster of particles they join. Exact: the coupling matrix and the rigid-mode
+    projection are block-diagonal over the clusters, and a particle that couples to none adds the
+    eigenvalue 0 (where it has flexible modes). Measured on the 736 subunits of the phi = 0.08
+    suspension (2 busy cores): milliseconds where the dense matrix took 4 to 30 s."""
+    from scipy.sparse.csgraph import connected_components
+
+    x = np.asarray(layout.positions, float)
     bodies = np.asarray(layout.particle_of)
-    a = np.sqrt(np.asarray(layout.radius, float))
+    radius = np.asarray(layout.radius, float)
+    offsets = np.asarray(layout.offsets)
+    i, j, d = _pairs_between(x, bodies, float(interactions.wake_window), cell, shear)
+    if not len(i):
+        return 0.0, 0.0
+    if 3 * len(x) > COUPLING_DENSE_MAX_DOF:
+        return _coupling_sparse(x, radius, offsets, i, j, d)
+    P = len(offsets) - 1
+    graph = sp.coo_matrix((np.ones(len(i)), (bodies[i], bodies[j])), shape=(P, P))
+    _, label = connected_components(graph, directed=False)
+    coupled = np.zeros(P, bool)
+    coupled[bodies[i]] = True
+    lo, hi = np.inf, -np.inf
+    for c in np.unique(label[coupled]):
+        members = np.flatnonzero(label == c)
+        idx = np.concatenate([np.arange(offsets[k], offsets[k + 1]) for k in members])
+        if len(idx) > WAKE_COUPLING_MAX_SUBUNITS:
+            raise TimeStepError(f"the Oseen wake between particles cannot be checked: {len(members)} particles "
+                                f"({len(idx)} subunits) are joined by pairs within the window of influence, more "
+                                f"than the {WAKE_COUPLING_MAX_SUBUNITS} subunits its dense coupling matrix can take; "
+                                "use a smaller wake_window, fewer subunits, or wake = false")
+        sub_offsets = np.concatenate([[0], np.cumsum(offsets[members + 1] - offsets[members])])
+        l, h = _coupling_dense(x[idx], bodies[idx], radius[idx], sub_offsets, interactions, cell, shear)
+        lo, hi = min(lo, l), max(hi, h)
+    sizes = np.diff(offsets)
+    if np.any(~coupled & (sizes > 1)):   # particles coupled to none: their flexible modes see 0
+        lo, hi = min(lo, 0.0), max(hi, 0.0)
+    return float(lo), float(hi)
+
+
+def _one_blas_thread():
+    """A context with BLAS on one thread (threadpoolctl, where installed; otherwise as it is)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def _coupling_sparse(x, radius, offsets, i, j, d):
+    """The windowed coupling of many subunits by the Lanczos recursion (ARPACK) on the sparse matrix
+    of the pairs and the rigid-mode projection as an operator: Q M Q + 3 top R R^T, R the (3N, r)
+    rigid modes, each product O(pairs + N r). The same eigenvalues as the dense clusters (to the
+    ARPACK tolerance, 1e-10); 0.2 to 0.3 s where their dense eigenproblems took 4 to 8 s at
+    phi = 0.08 (2 busy cores)."""
+    n = len(x)
+    r = np.linalg.norm(d, axis=1)
+    u = d / r[:, None]
+    w = 0.75 * np.sqrt(radius[i] * radius[j]) / r
+    blocks = w[:, None, None] * (np.eye(3) + u[:, :, None] * u[:, None, :])
+    M = _block_entries(i, j, blocks, n)
+    M = (M + M.T).tocsr()
+    R = _rigid_modes(x, offsets)
+    top = float(abs(M).sum(axis=1).max()) + 1.0
+
+    def qmq(v):
+        v = np.asarray(v).ravel()
+        pv = v - R @ (R.T @ v)
+        mv = M @ pv
+        return mv - R @ (R.T @ mv) + 3.0 * top * (R @ (R.T @ v))
+
+    op = spla.LinearOperator((3 * n, 3 * n), matvec=qmq, dtype=float)
+    try:
+        # A Krylov space of 20 (ARPACK's default for one eigenvalue, 3, took 5 times as long), and
+        # one BLAS thread: the products are small, and threads on busy cores made them 10 times slower.
+        with _one_blas_thread():
+            lo = float(spla.eigsh(op, k=1, which="SA", ncv=20, tol=1e-10, return_eigenvectors=False)[0])
+            hi = float(spla.eigsh(M, k=1, which="LA", ncv=20, tol=1e-10, return_eigenvectors=False)[0])
+    except spla.ArpackNoConvergence:
+        Md = M.toarray()
+        lo = _extreme(Md - Md @ R @ R.T - R @ (R.T @ Md) + R @ (R.T @ Md @ R) @ R.T + 3.0 * top * (R @ R.T), "SA")
+        hi = _extreme(Md, "LA")
+    return lo, hi
+
+
+def _pairs_between(x, bodies, reach, cell=None, shear=0.0):
+    """(i, j, d) for the pairs of subunits of different particles whose nearest-image distance is at
+    most ``reach`` (d = x_i - x_j')."""
+    if cell is None:
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
+        i, j = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, int), np.zeros(0, int))
+        d = x[i] - x[j]
+    else:
+        i, j, d = cell.pairs_within(x, reach, shear)
+    keep = bodies[i] != bodies[j]
+    return i[keep], j[keep], d[keep]
+
+
+def _coupling_dense(x, bodies, radius, offsets, interactions, cell, shear):
+    """:func:`wake_coupling_between` from the dense matrix of all the subunits x (every pair and
+    periodic image within the window)."""
+    n = len(x)
+    a = np.sqrt(radius)
     d0, shifts = image_separations(x, cell, shear, interactions.wake_layers)
     same = bodies[:, None] == bodies[None, :]
     window2 = float(interactions.wake_window) ** 2
@@ -536,7 +656,7 @@ def wake_coupling_between(layout, interactions, cell=None, shear=0.0) -> tuple[f
     M = 0.5 * (M + M.T)
     if not np.any(M):
         return 0.0, 0.0
-    R = _rigid_modes(x, layout.offsets)
+    R = _rigid_modes(x, offsets)
     if R.shape[1] >= 3 * n:
         return 0.0, 0.0
     # Q M Q on the flexible modes; the rigid ones are lifted far above the spectrum.
@@ -544,9 +664,25 @@ def wake_coupling_between(layout, interactions, cell=None, shear=0.0) -> tuple[f
     QMQ = M - MR @ R.T - R @ MR.T + R @ (R.T @ MR) @ R.T
     top = float(np.abs(M).sum(axis=1).max()) + 1.0
     QMQ += 3.0 * top * (R @ R.T)
-    lo = sla.eigh(QMQ, eigvals_only=True, subset_by_index=[0, 0])[0]
-    hi = sla.eigh(M, eigvals_only=True, subset_by_index=[3 * n - 1, 3 * n - 1])[0]
-    return float(lo), float(hi)
+    return _extreme(QMQ, "SA"), _extreme(M, "LA")
+
+
+# Above this many degrees of freedom the extreme eigenvalues of the coupling come from the Lanczos
+# recursion (ARPACK) instead of LAPACK: for the 2208 of the phi = 0.08 suspension without a
+# window, 1.8 s instead of 22 s on 2 busy cores, the same to 10 digits.
+COUPLING_DENSE_MAX_DOF = 1500
+
+
+def _extreme(A, which):
+    """The smallest ("SA") or largest ("LA") eigenvalue of the symmetric matrix A."""
+    m = A.shape[0]
+    if m > COUPLING_DENSE_MAX_DOF:
+        try:
+            return float(spla.eigsh(A, k=1, which=which, ncv=20, tol=1e-10, return_eigenvectors=False)[0])
+        except spla.ArpackNoConvergence:
+            pass
+    k = 0 if which == "SA" else m - 1
+    return float(sla.eigh(A, eigvals_only=True, subset_by_index=[k, k])[0])
 
 
 def _rigid_modes(x, offsets):
@@ -590,7 +726,17 @@ def check_wake(particles, layout, interactions, scheme, cell=None):
     """(factor, particle index) of the lagged wake's stability: the smallest over each
     particle's own wake (:func:`wake_factor`) and the coupling between particles and periodic
     images (:func:`wake_between_factor`); the index is -1 when the coupling between particles
-    limits. Raises :class:`TimeStepError` where no time step is stable, naming the cause."""
+    limits. Raises :class:`TimeStepError` where no time step is stable, naming the cause.
+
+    This is the configuration given (a run's start); during a run :class:`WakeWatch` re-checks
+    the coupling between particles as they come close."""
+    factor, kw, _, _ = wake_check_parts(particles, layout, interactions, scheme, cell)
+    return factor, kw
+
+
+def wake_check_parts(particles, layout, interactions, scheme, cell=None):
+    """:func:`check_wake` and its parts: (factor, index, own factor, g_min between particles or
+    None where the coupling between particles is not checked)."""
     own = interactions.wake_window if interactions.wake_same_particle else 0.0
     factors = [wake_factor(p, interactions.wake_sign, scheme, own) for p in particles]
     kw = int(np.argmin(factors))
@@ -604,8 +750,9 @@ def check_wake(particles, layout, interactions, scheme, cell=None):
             f"the Oseen wake makes particle {kw} ({particles[kw].name}) unstable at any time step: "
             f"{why}, so one of its modes grows whatever dt. Subunits at centre distances of about 3a or "
             "more avoid it (e.g. chain spacing = 3); there is no Rotne-Prager regularisation here")
-    factor = factors[kw]
-    if interactions.wake_sign == "physical" and (len(particles) > 1 or cell is not None):
+    factor = own_factor = factors[kw]
+    g_min = None
+    if couples_between(particles, interactions, cell):
         g_min, _ = wake_coupling_between(layout, interactions, cell)
         between = wake_between_factor(g_min)
         if between <= 0:
@@ -617,7 +764,164 @@ def check_wake(particles, layout, interactions, scheme, cell=None):
                 "wake_window, a more dilute suspension, or wake = false")
         if between < factor:
             factor, kw = between, -1
-    return factor, kw
+    return factor, kw, own_factor, g_min
+
+
+def couples_between(particles, interactions, cell=None) -> bool:
+    """Whether the wake's coupling between particles (or periodic images) is checked."""
+    return interactions.wake_sign == "physical" and (len(particles) > 1 or cell is not None)
+
+
+# The run-time re-check of the wake's coupling between particles (WakeWatch). The positions are
+# screened every WAKE_SCREEN_STRAIN of strain (a state read and the pairs within the window: a few
+# milliseconds for the 736 subunits at phi = 0.08). With a finite window each screen bounds the
+# coupling from below (Gershgorin; Weyl from the last eigenproblem) and solves the eigenproblem
+# only where neither bound vouches for dt, and at least every WAKE_RECHECK_STRAIN while the bounds
+# lean on it. Without a window every pair couples: the eigenproblem (the dense matrix) is solved
+# when a pair of subunits of different particles closer than WAKE_SCREEN_GAP came WAKE_APPROACH
+# (relatively) closer than at the last solve or entered that range, and every WAKE_RECHECK_STRAIN.
+WAKE_SCREEN_STRAIN = 0.005
+WAKE_APPROACH = 0.02
+WAKE_RECHECK_STRAIN = 0.5
+WAKE_SCREEN_GAP = 1.0
+
+
+class WakeWatch:
+    """Re-checks the lagged wake's coupling between particles during a run.
+
+    :func:`check_wake` vouches for the start only; as particles approach, the coupling between
+    them grows (g_min of :func:`wake_coupling_between` falls) and the step it allows with it.
+    :meth:`screen` is given the positions every :attr:`steps` steps (by
+    :meth:`FibreSimulation.step`; the engine steps in between without Python work).
+
+    With a finite window (:func:`_windowed`) the coupling is a sum of 3x3 blocks
+    B_ij = 0.75 sqrt(a_i a_j) / r (I + u u) over the pairs within it, and g_min is at least the
+    smallest eigenvalue of that matrix, so at least -max_i sum_j |B_ij| (Gershgorin, |B_ij| = 1.5
+    sqrt(a_i a_j) / r), and at least g_ref - max_i sum_j |B_ij - B_ij,ref| (Weyl: the change since
+    the configuration of the last eigenproblem, pairs that entered or left included). A screen
+    where either bound keeps dt within the limit costs no eigenproblem; otherwise (and when the
+    last one is WAKE_RECHECK_STRAIN old) it is solved. A step above the new limit raises
+    :class:`StabilityStop` before the run diverges.
+    """
+
+    def __init__(self, layout, interactions, cell, dt, free_time_limit, own_factor, g_min, x=None, shear=0.0):
+        self.layout, self.interactions, self.cell = layout, interactions, cell
+        self.dt = float(dt)
+        self.free_time_limit = float(free_time_limit)   # the limit in time units without the wake
+        self.own_factor = float(own_factor)
+        self.g_start = self.g_last = float(g_min)
+        self.steps = max(1, int(round(WAKE_SCREEN_STRAIN / self.dt)))
+        self.windowed = _windowed(interactions, cell)
+        self.bodies = np.asarray(layout.particle_of)
+        self.radius = np.asarray(layout.radius, float)
+        self.reach = (float(interactions.wake_window) if self.windowed else
+                      2 * float(self.radius.max()) + WAKE_SCREEN_GAP)
+        self.screens = 0
+        self.checks = 0          # screens that had to bound or solve (did not pass on the Gershgorin bound)
+        self.solves = 0          # eigenproblems solved
+        self.screen_seconds = 0.0   # all of the screening, eigenproblems included
+        self.solve_seconds = 0.0
+        x = np.asarray(layout.positions if x is None else x, float)
+        self._reference(self._pairs(x, shear), 0.0, self.g_start)
+
+    def _pairs(self, x, shear):
+        """(keys, i, j, r, blocks) of the pairs of different particles within reach."""
+        n = len(x)
+        i, j, d = _pairs_between(x, self.bodies, self.reach, self.cell, shear)
+        r = np.linalg.norm(d, axis=1)
+        u = d / np.where(r > 0, r, 1.0)[:, None]
+        w = 0.75 * np.sqrt(self.radius[i] * self.radius[j]) / np.where(r > 0, r, np.inf)
+        blocks = w[:, None, None] * (np.eye(3) + u[:, :, None] * u[:, None, :])
+        return i * n + j, i, j, r, blocks
+
+    def _reference(self, pairs, strain, g):
+        self.ref_pairs, self.ref_strain, self.g_last = pairs, strain, g
+
+    def limit(self, g_min) -> float:
+        """The time-step limit (time units) at this coupling between particles."""
+        return self.free_time_limit * min(self.own_factor, wake_between_factor(g_min))
+
+    def _rows(self, i, j, w, n):
+        return np.bincount(np.r_[i, j], np.r_[w, w], minlength=n) if len(i) else np.zeros(1)
+
+    def _change(self, now, n):
+        """max_i sum_j |B_ij - B_ij,ref| (Frobenius norms, over the pairs of either)."""
+        k1, i1, j1, _, b1 = now
+        k0, i0, j0, _, b0 = self.ref_pairs
+        both, a1, a0 = np.intersect1d(k1, k0, assume_unique=True, return_indices=True)
+        diff = np.linalg.norm(b1[a1] - b0[a0], axis=(1, 2))
+        only1 = np.setdiff1d(np.arange(len(k1)), a1, assume_unique=True)
+        only0 = np.setdiff1d(np.arange(len(k0)), a0, assume_unique=True)
+        norms1 = np.linalg.norm(b1[only1], axis=(1, 2))
+        norms0 = np.linalg.norm(b0[only0], axis=(1, 2))
+        return float(self._rows(np.r_[i1[a1], i1[only1], i0[only0]], np.r_[j1[a1], j1[only1], j0[only0]],
+                                np.r_[diff, norms1, norms0], n).max())
+
+    def screen(self, x, strain, shear, rate):
+        """Look at the positions after a stretch of steps: vouch for the step or solve."""
+        t0 = time.perf_counter()
+        try:
+            x = np.asarray(x, float)
+            if not np.all(np.isfinite(x)):
+                return   # diverged already: the run's own checks report it
+            self.screens += 1
+            step = self.dt / abs(rate)
+            now = self._pairs(x, shear)
+            fresh = abs(strain - self.ref_strain) < WAKE_RECHECK_STRAIN
+            if self.windowed:
+                _, i, j, r, _ = now
+                if step <= self.limit(-float(self._rows(i, j, 1.5 * np.sqrt(self.radius[i] * self.radius[j]) / r,
+                                                        len(x)).max())):
+                    return
+                self.checks += 1
+                if fresh and step <= self.limit(self.g_last - self._change(now, len(x))):
+                    return
+            else:
+                k1, _, _, r1, _ = now
+                k0, _, _, r0, _ = self.ref_pairs
+                _, a1, a0 = np.intersect1d(k1, k0, assume_unique=True, return_indices=True)
+                if fresh and len(a1) == len(k1) and np.all(r1[a1] >= (1.0 - WAKE_APPROACH) * r0[a0]):
+                    return
+                self.checks += 1
+            g = self._solve(x, shear)
+            self._reference(now, strain, g)
+            limit = self.limit(g)
+            if step > limit:
+                raise StabilityStop(self._message(strain, g, limit * abs(rate), now))
+        finally:
+            self.screen_seconds += time.perf_counter() - t0
+
+    def _solve(self, x, shear):
+        import dataclasses
+
+        t0 = time.perf_counter()
+        self.solves += 1
+        try:
+            g = wake_coupling_between(dataclasses.replace(self.layout, positions=x), self.interactions, self.cell,
+                                      shear)[0]
+        except TimeStepError as e:   # what the check cannot vouch for stops the run, frames kept
+            raise StabilityStop(f"run stopped: {e}") from None
+        finally:
+            self.solve_seconds += time.perf_counter() - t0
+        _LOG.info("wake coupling between particles re-checked: g_min %.4f (%.2f s)", g, time.perf_counter() - t0)
+        return g
+
+    def _message(self, strain, g, limit, pairs):
+        _, i, j, r, _ = pairs
+        where = ""
+        if len(i):
+            k = int(np.argmin(r))
+            where = (f" (closest: subunits {int(i[k])} and {int(j[k])} of particles {int(self.bodies[i[k]])} and "
+                     f"{int(self.bodies[j[k]])}, {float(r[k]):.4g} apart)")
+        head = (f"run stopped at strain {strain:.6g} before it would blow up: the Oseen wake's coupling between "
+                f"particles that came close{where} has grown to a smallest eigenvalue of zeta Omega of {g:.3f} "
+                f"(it was {self.g_start:.3f} at the start)")
+        if not np.isfinite(limit) or limit <= 0:
+            return (f"{head}, below -1: a negative mobility, unstable at any time step. Use a smaller wake_window "
+                    f"(now {self.interactions.wake_window:g}), a more dilute suspension, or wake = false")
+        return (f"{head}, which lowers the stability limit to {limit:.4g} strain, below dt = {self.dt:.4g}. Use "
+                f"dt <= {limit:.4g} (the coupling may grow further as particles approach), a smaller wake_window "
+                f"(now {self.interactions.wake_window:g}), or wake = false")
 
 
 def blow_up_hint(particles, interactions) -> str:
