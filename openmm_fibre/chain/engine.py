@@ -106,9 +106,7 @@ class ChainMethod:
         if not (np.isfinite(self.lubrication_coefficient) and self.lubrication_coefficient > 0):
             raise ParameterError(f"method lubrication_coefficient must be > 0, got {self.lubrication_coefficient!r}")
         ChainFibre(aspect_ratio=self.aspect_ratio, E=self.E, G=self.G)   # refuses a bad material by name
-        if self.lubrication_solve == "implicit" and self.deviation == "total":
-            raise ParameterError('method deviation = "total" needs lubrication_solve = "lagged" (the implicit solve '
-                                 'balances the interaction forces only)')
+
 
 
 def _frames_from(P) -> np.ndarray:
@@ -199,6 +197,9 @@ class ChainEngine:
         self.rate = float(flow.rate)
         self.strain_step = float(dt)
         self.interactions = interactions if interactions is not None and interactions.active else None
+        if self._implicit and self.method.deviation == "total":
+            raise ParameterError('method deviation = "total" with lubrication needs lubrication_solve = "lagged" (the '
+                                 'implicit solve balances the interaction forces only)')
         self.cell = cell
         self.shear = 0.0
         self.aspect = np.array([f.aspect_ratio for f in self.fibres])
