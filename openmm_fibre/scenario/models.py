@@ -560,7 +560,10 @@ class MethodTable(Table):
     deviation_solve: Literal["scalar", "tensor"] = Field("scalar", description="Eq. 3.31's closed form or the full solve.")
     translate_deviation: Boolean = Field(True, description="Add the interaction forces' drift to the affine translation.")
     lubrication_coefficient: Positive = Field(3 * math.pi, description="c of eq. 3.10 (thesis 3 pi; exact 1.5 pi).")
-    contact_rule: Boolean = Field(True, description="Remove rotation towards a touching fibre (section 3.3.2).")
+    contact_rule: Boolean = Field(True, description="Remove rotation towards a touching fibre (section 3.3.2; lagged).")
+    lubrication_solve: Literal["implicit", "lagged"] = Field("implicit", description=(
+        "Lubrication solved with the step's deviational motion, or lagged a step (the thesis)."))
+    hard_core: Boolean = Field(True, description="Move overlapping fibres apart after each step (counted).")
     aspect_ratio: Annotated[float, Strict(), Field(gt=1, allow_inf_nan=False)] = Field(
         16.9, description="a_r of Jeffery's equation and TIF-PTG (> 1; thesis 16.9).")
     E: NonNegative = Field(None, description="Joint Young's modulus E_sim (absent: rigid fibres; 0: the Hinch thread).")
