@@ -24,6 +24,8 @@ the two fibres apart, whole, along the pair's normal (A18's safety net), and cou
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from openmm_fibre.chain.hydro import bead_pairs
 from openmm_fibre.chain.kinematics import GYRATION_FLOOR, cross, gyration_tensors
@@ -58,19 +60,22 @@ def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutof
     Rf = R.reshape(-1, 3)
     fibre = np.arange(nf * ne) // ne
     n = 6 * nf
-    A = np.zeros((n, n))
     b = np.zeros(n)
-    # Drag of the deviational motion, and the wake's force and moment on each fibre.
+    # Drag of the deviational motion (block diagonal), and the wake's force and moment on each fibre.
     Ig = gyration_tensors(R)
     floor = GYRATION_FLOOR * np.einsum("fni,fni->f", R, R)
     ev, vec = np.linalg.eigh(Ig)
     Ig = np.einsum("fij,fj,fkj->fik", vec, np.maximum(ev, floor[:, None]), vec)
-    for k in range(nf):
-        A[6 * k:6 * k + 3, 6 * k:6 * k + 3] = np.eye(3) * (ne * drag if translate else 1e30)
-        A[6 * k + 3:6 * k + 6, 6 * k + 3:6 * k + 6] = drag * Ig[k]
+    blocks = np.zeros((nf, 6, 6))
+    blocks[:, :3, :3] = np.eye(3) * (ne * drag if translate else 1e30)
+    blocks[:, 3:, 3:] = drag * Ig
     if translate:
         b[np.arange(nf)[:, None] * 6 + np.arange(3)] = wake_force.sum(axis=1)
     b[np.arange(nf)[:, None] * 6 + 3 + np.arange(3)] = cross(R, wake_force).sum(axis=1)
+    base = np.arange(nf)[:, None, None] * 6
+    rows = [np.broadcast_to(base + np.arange(6)[None, :, None], (nf, 6, 6)).ravel()]
+    cols_ = [np.broadcast_to(base + np.arange(6)[None, None, :], (nf, 6, 6)).ravel()]
+    data = [blocks.ravel()]
     i, j, d, gap = bead_pairs(xf, ne, radius, cutoff, cell, shear)
     f_lub = np.zeros_like(xf)
     if len(i):
@@ -81,24 +86,21 @@ def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutof
         rel0 = vf[i] - vf[j]
         rel0[:, 0] -= _image_velocity_shift(xf, i, j, d, cell, rate)
         s0 = np.einsum("pk,pk->p", nh, rel0)
-        # g: s = s0 + g.q, with the translation rows only when translation is solved.
+        # g: s = s0 + g.q over the two fibres' deviational velocities.
         fi, fj = fibre[i], fibre[j]
-        gi_w = cross(Rf[i], nh)
-        gj_w = -cross(Rf[j], nh)
-        cols = np.concatenate([6 * fi[:, None] + np.arange(3), 6 * fi[:, None] + 3 + np.arange(3),
-                               6 * fj[:, None] + np.arange(3), 6 * fj[:, None] + 3 + np.arange(3)], axis=1)
-        vals = np.concatenate([nh, gi_w, -nh, gj_w], axis=1)
-        np.add.at(A, (np.broadcast_to(cols[:, :, None], cols.shape + (12,)),
-                      np.broadcast_to(cols[:, None, :], cols.shape + (12,))),
-                  c[:, None, None] * vals[:, :, None] * vals[:, None, :])
+        cols = np.concatenate([6 * fi[:, None] + np.arange(6), 6 * fj[:, None] + np.arange(6)], axis=1)
+        vals = np.concatenate([nh, cross(Rf[i], nh), -nh, -cross(Rf[j], nh)], axis=1)
+        rows.append(np.broadcast_to(cols[:, :, None], cols.shape + (12,)).ravel())
+        cols_.append(np.broadcast_to(cols[:, None, :], cols.shape + (12,)).ravel())
+        data.append((c[:, None, None] * vals[:, :, None] * vals[:, None, :]).ravel())
         np.add.at(b, cols, -(c * s0)[:, None] * vals)
-        q = np.linalg.solve(A, b)
+    A = sp.csc_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols_))), shape=(n, n))
+    q = spla.spsolve(A, b)
+    if len(i):
         s = s0 + np.einsum("pk,pk->p", vals, q[cols])
         f = -(c * s)[:, None] * nh
         np.add.at(f_lub, i, f)
         np.add.at(f_lub, j, -f)
-    else:
-        q = np.linalg.solve(A, b)
     q = q.reshape(nf, 2, 3)
     U = q[:, 0] if translate else np.zeros((nf, 3))
     return U, q[:, 1], f_lub.reshape(x.shape)
