@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from _sections import write_section  # noqa: E402
 
 from openmm_fibre.analysis.orientation import orbit_constant  # noqa: E402
-from openmm_fibre.analysis.rheology import (batchelor_extensional_viscosity, steady_mean, tif_coefficient,  # noqa: E402
+from openmm_fibre.analysis.rheology import (thesis_viscosity_fit, batchelor_extensional_viscosity, steady_mean, tif_coefficient,  # noqa: E402
                                             volume_fraction)
 from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
 from openmm_fibre.chain.geometry import ChainFibre, fibres_from_species  # noqa: E402
@@ -55,7 +55,7 @@ CELL = PeriodicCell((SIDE,) * 3)
 
 def thesis_fit_rigid(phi):
     """gamma(phi) of eq. 4.13: the thesis's fit at theta_fibre = 0 (straight rigid fibres)."""
-    return 8904.6471 * phi**4 - 1716.2639 * phi**3 + 118.8461 * phi**2 + 5.2429 * phi + 0.9922
+    return thesis_viscosity_fit(phi, 0.0)
 
 
 def suspension(nf, seed, overlap_free=True):

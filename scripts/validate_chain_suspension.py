@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from openmm_fibre.analysis.orientation import orientation_tensors  # noqa: E402
-from openmm_fibre.analysis.rheology import (interaction_coefficient, particle_stress, steady_mean,  # noqa: E402
+from openmm_fibre.analysis.rheology import (thesis_viscosity_fit, interaction_coefficient, particle_stress, steady_mean,  # noqa: E402
                                             tif_coefficient, tif_stress, shear_functions, volume_fraction)
 from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
 from openmm_fibre.chain.geometry import fibres_from_species  # noqa: E402
@@ -42,8 +42,8 @@ CELL = PeriodicCell((SIDE,) * 3)
 
 
 def thesis_fit_rigid(phi):
-    """gamma(phi) of eq. 4.13 (the thesis's fit at theta_fibre = 0)."""
-    return 8904.6471 * phi**4 - 1716.2639 * phi**3 + 118.8461 * phi**2 + 5.2429 * phi + 0.9922
+    """gamma(phi) of eq. 4.13: the thesis's fit at theta_fibre = 0 (straight rigid fibres)."""
+    return thesis_viscosity_fit(phi, 0.0)
 
 
 def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent", label=""):
@@ -147,7 +147,7 @@ def write(res, out, cmd, args):
     L = ["## Chain-method suspensions with interactions (thesis 3.5.2-3.5.4)", "",
          f"Produced by `{cmd}`. Rigid straight fibres (16 touching beads, a_r 16.9) placed without overlap "
          "(margin 0.1a), seed 1, simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
-         "cutoff 0.2a, eps_gap 1e-3a) with the contact rule; the wake (single reflection, physical sign, window l) "
+         "cutoff 0.2a, eps_gap 1e-3a) solved implicitly with the deviational motion, and the hard core (its moves counted); the wake (single reflection, physical sign, window l) "
          "only at NF 16, for cost. Means over the second half of each run with 5 block errors. Cut from the "
          "thesis: strain (1000 there), one seed (3 asked by A33), NF <= 46 (placement stalls near NF 60), "
          "the wake at NF > 16.", "",

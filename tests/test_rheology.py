@@ -399,3 +399,13 @@ def test_interaction_coefficient_exact_limits():
         rh.interaction_coefficient(np.eye(3) / 3, a4, SHEAR, AR)
     with pytest.raises(ParameterError, match="no deformation"):
         rh.interaction_coefficient(a2, a4, SHEAR - SHEAR.T, AR)
+
+
+def test_thesis_viscosity_fit_reproduces_the_spec_table():
+    """Eqs. 4.12-4.13 evaluated independently in PART2_SPEC section 1.17 (theta in degrees)."""
+    from openmm_fibre.analysis.rheology import thesis_viscosity_fit
+
+    phi = lambda nf: 0.00173564 * nf  # noqa: E731
+    for nf, theta, value in ((16, 0, 1.198), (46, 0, 1.657), (90, 0, 3.471), (90, 4, 7.467), (46, 10, 2.784),
+                             (5, 40, 1.077)):
+        assert thesis_viscosity_fit(phi(nf), theta) == pytest.approx(value, abs=1.5e-3)

@@ -610,3 +610,22 @@ def batchelor_extensional_viscosity(phi, aspect_ratio):
         term = np.where(p > 0, (4.0 / 3.0) * p * ar**2 / np.log(np.pi / np.where(p > 0, p, 1.0)), 0.0)
     e = 3.0 + term
     return float(e) if e.ndim == 0 else e
+
+
+def thesis_viscosity_fit(phi, theta_deg=0.0):
+    """The thesis's fitted relative viscosity of curved rigid fibres in shear (eqs. 4.12-4.13):
+    eta = eps theta exp(-alpha theta - zeta_c) + delta tanh(beta theta) + gamma, theta in degrees,
+    for a_r = 16.9 and 0.0017 <= phi <= 0.16 (the 1/phi terms diverge below NF = 1). At theta = 0 it
+    is gamma(phi), the best numerical proxy the thesis gives for its straight rigid fibres (Figs.
+    3.13, 4.6): 1.198, 1.657, 3.471 at NF 16, 46, 90 (PART2_SPEC 1.17). A reference to compare
+    with, not a model."""
+    phi = np.asarray(phi, float)
+    t = np.asarray(theta_deg, float)
+    alpha = 0.0007 / phi + 1.2 * phi + 0.005
+    beta = 4.2828 * phi**2 - 0.1138 * phi + 0.0022
+    gamma = 8904.6471 * phi**4 - 1716.2639 * phi**3 + 118.8461 * phi**2 + 5.2429 * phi + 0.9922
+    delta = -747.8328 * phi**3 + 237.5086 * phi**2 - 8.4300 * phi + 0.3531
+    eps = 0.01 / phi - 1.5 * phi + 2
+    zeta_c = 153.3682 * phi**2 - 61.5718 * phi + 5.8786
+    out = eps * t * np.exp(-alpha * t - zeta_c) + delta * np.tanh(beta * t) + gamma
+    return float(out) if out.ndim == 0 else out
