@@ -9,7 +9,8 @@ measured and the command that reproduces them); this script only concatenates th
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
-ORDER = ["rods", "plate", "hinch", "couette", "y4", "diverging", "wake", "reversibility", "suspension", "chain"]
+ORDER = ["rods", "plate", "hinch", "couette", "y4", "diverging", "wake", "reversibility", "suspension", "chain",
+         "chain_hinch", "chain_suspension", "chain_curved"]
 
 HEADER = """# Validation against the thesis
 

@@ -46,8 +46,9 @@ def thesis_fit_rigid(phi):
     return thesis_viscosity_fit(phi, 0.0)
 
 
-def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent", label=""):
-    ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=nf, seed=seed, margin=0.1)
+def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent", label="", curvature=0.0):
+    chain = BUILDERS["chain"](n=16, shape="arc", curvature_deg=curvature) if curvature else BUILDERS["chain"](n=16)
+    ps = random_suspension(chain, CELL.size, count=nf, seed=seed, margin=0.1)
     fibres, com, frames = fibres_from_species(ps, AR, E, G)
     inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
     e = ChainEngine(fibres, com, frames, SimpleShear(), 1.0, dt, ChainMethod(mode=mode, E=E, G=G), inter, CELL)
@@ -85,12 +86,12 @@ def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent",
     m2 = steady_mean(t, a2, window, 5).mean
     m4 = steady_mean(t, a4, window, 5).mean
     ci = interaction_coefficient(m2, m4, K, AR)
-    return {"label": label, "nf": nf, "phi": phi, "strain": strain, "dt": dt, "wake": wake, "E": E, "mode": mode,
+    return {"label": label, "curvature": curvature, "nf": nf, "phi": phi, "strain": strain, "dt": dt, "wake": wake, "E": E, "mode": mode,
             "window": list(window), "eta_r": eta.mean, "eta_se": eta.stderr, "psi1": psi1.mean, "psi1_se": psi1.stderr,
             "psi2": psi2.mean, "psi2_se": psi2.stderr, "eta_particle": etap.mean, "eta_particle_se": etap.stderr,
             "ci": ci.ci, "ci_thesis_style": ci.thesis_ci, "ci_rank": int(ci.rank),
             "thesis_fit": float(thesis_fit_rigid(phi)), "contact_events": e.contact_events,
-            "contact_removals": e.contact_removals, "wall_s": wall, "series": [t.tolist(), sf.viscosity.tolist()]}
+            "contact_removals": e.contact_removals, "hard_core_moves": e.hard_core_moves, "wall_s": wall, "series": [t.tolist(), sf.viscosity.tolist()]}
 
 
 def main(argv=None):
@@ -99,9 +100,15 @@ def main(argv=None):
     ap.add_argument("--wake-strain", type=float, default=60.0, help="strain of the NF 16 run with the wake")
     ap.add_argument("--stiff-strain", type=float, default=30.0, help="strain of each stiffness run (NF 46)")
     ap.add_argument("--skip-stiffness", action="store_true")
+    ap.add_argument("--curved", action="store_true",
+                    help="only the curved fibres of Figs. 4.7-4.10 (NF 46, 0, 4 and 10 degrees; docs/validation/chain_curved.md)")
     ap.add_argument("--out", default=str(ROOT / "docs"))
     args = ap.parse_args(argv)
     out = Path(args.out)
+    if args.curved:
+        res = [run(46, args.strain, wake=False, curvature=t, label=f"{t:g} deg") for t in (0.0, 4.0, 10.0)]
+        write_curved(res, out, "python3 scripts/validate_chain_suspension.py " + " ".join(argv or sys.argv[1:]))
+        return
     res = {"rigid": [], "stiffness": []}
     res["rigid"].append(run(16, args.wake_strain, wake=True, label="rigid, lubrication + wake"))
     for nf in (5, 16, 31, 46):
@@ -114,6 +121,25 @@ def main(argv=None):
                                             label=f"E 1e8 {mode}"))
     cmd = "python3 scripts/validate_chain_suspension.py " + " ".join(argv if argv is not None else sys.argv[1:])
     write(res, out, cmd.strip(), args)
+
+
+def write_curved(res, out, cmd):
+    L = ["## Curved rigid fibres (thesis ch. 4, Figs. 4.7-4.10)", "",
+         f"Produced by `{cmd}`. NF 46 (phi 0.0798) rigid arcs of 16 touching beads, total curvature theta_fibre "
+         "spread equally over the 14 joints in one plane (A31), P the chord, TIF-PTG on P (4.9), lubrication "
+         "solved implicitly, hard core, no wake; second-half means with 5 block errors, one seed.", "",
+         "| theta_fibre (deg) | strain | eta_r (TIF) | +- | <Px^2 Py^2> implied | thesis fit (4.12) | run / fit | "
+         "C_i | hard-core moves |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in res:
+        fit = float(thesis_viscosity_fit(r["phi"], r["curvature"]))
+        implied = (r["eta_r"] - 1) / (2 * tif_coefficient(r["phi"], AR))
+        L.append(f"| {r['curvature']:g} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | {implied:.4f} | "
+                 f"{fit:.3f} | {r['eta_r'] / fit:.3f} | {r['ci']:.2e} | {r['hard_core_moves']} |")
+    L += ["", "The thesis's fit rises steeply from 0 to 4 degrees (1.657 to 2.466 at this phi: +49 %), which needs "
+          "<Px^2 Py^2> to grow from about 0.037 to 0.083. Alone, a curved fibre's chord follows Jeffery exactly "
+          "(A31: no spin, no curved-fibre drift in this model), so any rise must come from the interactions."]
+    (out / "validation" / "chain_curved.md").write_text("\n".join(L) + "\n")
+    print("\n".join(L))
 
 
 def write(res, out, cmd, args):
@@ -152,12 +178,13 @@ def write(res, out, cmd, args):
          "thesis: strain (1000 there), one seed (3 asked by A33), NF <= 46 (placement stalls near NF 60), "
          "the wake at NF > 16.", "",
          "| run | NF | phi | strain | eta_r (TIF) | +- | thesis fit (4.13) | Psi_1 | Psi_2 | eta_r (particle stress) | "
-         "C_i (isotropic LS) | C_i thesis-style (gauge-dependent) | contact events | wall s |",
-         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+         "C_i (isotropic LS) | C_i thesis-style (gauge-dependent) | contact events | hard-core moves | wall s |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in res["rigid"]:
         L.append(f"| {r['label']} | {r['nf']} | {r['phi']:.4f} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
                  f"{r['thesis_fit']:.4f} | {r['psi1']:.4f} | {r['psi2']:.4f} | {r['eta_particle']:.4f} | "
-                 f"{r['ci']:.2e} | {r['ci_thesis_style']:.2e} | {r['contact_events']} | {r['wall_s']:.0f} |")
+                 f"{r['ci']:.2e} | {r['ci_thesis_style']:.2e} | {r['contact_events']} | {r['hard_core_moves']} | "
+                 f"{r['wall_s']:.0f} |")
     if res["stiffness"]:
         L += ["", "### Stiffness (Figs. 3.18-3.22): NF 46, lubrication, E = 1e8 against rigid, both modes, dt halved", "",
               "The thesis reports +41 % for soft fibres at NF 46 (eq. 3.37's sigmoid: +39 % for E = 1e8).", "",
