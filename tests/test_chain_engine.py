@@ -335,3 +335,19 @@ def test_batched_elastic_steps_follow_the_per_fibre_loop_without_interactions(mo
         looped.step()
         _assert_same_state(batched, looped, step)
     assert np.abs(looped.rho).max() > 1e-3
+
+
+@pytest.mark.parametrize("n_beads, aspect_ratio", [(5, 4.0), (30, 40.0)])
+def test_any_chain_and_aspect_ratio_follows_jeffery_to_second_order(n_beads, aspect_ratio):
+    """Acceptance 2 beyond the thesis's fibre: NE = 5 with a_r = 4, NE = 30 with a_r = 40, over
+    strain 40 from a tilted start, against eq. 2.2 with lambda = (a_r^2 - 1)/(a_r^2 + 1)."""
+    f = ChainFibre(n_beads=n_beads, aspect_ratio=aspect_ratio)
+    P0 = np.array([0.2, 0.6, 0.775])
+    P0 /= np.linalg.norm(P0)
+    errs = []
+    for dt in (0.04, 0.02):
+        _, t, P = _run(P0, 40.0, dt, fibre=f)
+        _, ref = integrate_jeffery(P0, t[-1], SimpleShear().unit_gradient, aspect_ratio, t_eval=t)
+        errs.append(np.abs(P[:, 0] - ref).max())
+    assert errs[1] < 1e-3
+    assert 3.5 < errs[0] / errs[1] < 4.5
