@@ -197,6 +197,10 @@ class ChainEngine:
         self.rate = float(flow.rate)
         self.strain_step = float(dt)
         self.interactions = interactions if interactions is not None and interactions.active else None
+        if (self.interactions is not None and self.interactions.lubrication and self.interactions.form != "thesis"
+                and not self._implicit):
+            raise ParameterError('the chain method\'s lagged lubrication has the thesis form only; lubrication_form = '
+                                 '"shifted" needs [method] lubrication_solve = "implicit"')
         if self._implicit and self.method.deviation == "total":
             raise ParameterError('method deviation = "total" with lubrication needs lubrication_solve = "lagged" (the '
                                  'implicit solve balances the interaction forces only)')
@@ -411,7 +415,7 @@ class ChainEngine:
         U, W, self._f_lub_solved = implicit_deviation(
             x, self.com, v0, wake, self.drag, radius=self.radius, viscosity=self.viscosity, cutoff=inter.cutoff,
             eps_gap=inter.contact_gap, coefficient=self.method.lubrication_coefficient, cell=self.cell,
-            shear=self.shear, rate=self.rate, translate=self.method.translate_deviation)
+            shear=self.shear, rate=self.rate, translate=self.method.translate_deviation, form=inter.form)
         return (U if self.method.translate_deviation else 0.0), W
 
     def _deform(self, x_old, x_new, turn, K, dt):

@@ -41,7 +41,7 @@ def _image_velocity_shift(xf, i, j, d, cell, rate):
 
 
 def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutoff, eps_gap, coefficient,
-                       cell=None, shear=0.0, rate=0.0, translate=True):
+                       cell=None, shear=0.0, rate=0.0, translate=True, form="thesis"):
     """Deviational velocities (U (NF, 3), W (NF, 3)) and the lubrication force on each bead
     (NF, NE, 3) at bead velocities v0 + U + W x R, solved together (module docstring).
 
@@ -53,6 +53,9 @@ def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutof
     drag : float, zeta = 6 pi eta a
     translate : bool
         Solve the deviational translation too (A16); False holds it at zero.
+    form : {"thesis", "shifted"}
+        c / gap up to the cutoff and 0 beyond (eq. 3.10: a jump at the cutoff, which makes every
+        step across it first order), or c (1 / gap - 1 / cutoff), continuous there.
     """
     nf, ne, _ = x.shape
     xf = x.reshape(-1, 3)
@@ -81,7 +84,8 @@ def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutof
     if len(i):
         h = np.linalg.norm(d, axis=1)
         nh = d / h[:, None]
-        c = coefficient * viscosity * radius ** 2 / np.maximum(gap, eps_gap)
+        c = coefficient * viscosity * radius ** 2 * (1.0 / np.maximum(gap, eps_gap)
+                                                     - (1.0 / cutoff if form == "shifted" else 0.0))
         vf = v0.reshape(-1, 3)
         rel0 = vf[i] - vf[j]
         rel0[:, 0] -= _image_velocity_shift(xf, i, j, d, cell, rate)
