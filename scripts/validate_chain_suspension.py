@@ -100,6 +100,11 @@ def main(argv=None):
     ap.add_argument("--wake-strain", type=float, default=60.0, help="strain of the NF 16 run with the wake")
     ap.add_argument("--stiff-strain", type=float, default=30.0, help="strain of each stiffness run (NF 46)")
     ap.add_argument("--skip-stiffness", action="store_true")
+    ap.add_argument("--nf", type=int, nargs="*", default=[5, 16, 31, 46], help="fibre counts of the rigid runs")
+    ap.add_argument("--no-wake-run", action="store_true", help="skip the NF 16 run with the wake")
+    ap.add_argument("--stiff-dts", type=float, nargs="+", default=[0.01, 0.005], help="steps of the stiffness runs")
+    ap.add_argument("--stiff-modes", nargs="+", default=["thesis", "consistent"], help="joint modes of the stiffness runs")
+    ap.add_argument("--name", default="chain_suspension", help="doc section name (docs/validation/NAME.md)")
     ap.add_argument("--curved", action="store_true",
                     help="only the curved fibres of Figs. 4.7-4.10 (NF 46, 0, 4 and 10 degrees; docs/validation/chain_curved.md)")
     ap.add_argument("--out", default=str(ROOT / "docs"))
@@ -110,13 +115,14 @@ def main(argv=None):
         write_curved(res, out, "python3 scripts/validate_chain_suspension.py " + " ".join(argv or sys.argv[1:]))
         return
     res = {"rigid": [], "stiffness": []}
-    res["rigid"].append(run(16, args.wake_strain, wake=True, label="rigid, lubrication + wake"))
-    for nf in (5, 16, 31, 46):
+    if not args.no_wake_run:
+        res["rigid"].append(run(16, args.wake_strain, wake=True, label="rigid, lubrication + wake"))
+    for nf in args.nf:
         res["rigid"].append(run(nf, args.strain, wake=False, label="rigid, lubrication"))
     if not args.skip_stiffness:
-        for dt in (0.01, 0.005):
+        for dt in args.stiff_dts:
             res["stiffness"].append(run(46, args.stiff_strain, wake=False, dt=dt, label="rigid"))
-            for mode in ("thesis", "consistent"):
+            for mode in args.stiff_modes:
                 res["stiffness"].append(run(46, args.stiff_strain, wake=False, dt=dt, E=1e8, G=1e8 / 2.7, mode=mode,
                                             label=f"E 1e8 {mode}"))
     cmd = "python3 scripts/validate_chain_suspension.py " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -148,7 +154,7 @@ def write(res, out, cmd, args):
     from matplotlib.figure import Figure
 
     slim = {k: [{kk: vv for kk, vv in r.items() if kk != "series"} for r in v] for k, v in res.items()}
-    (out / "validation" / "chain_suspension.json").write_text(json.dumps(slim, indent=1, default=float))
+    (out / "validation" / f"{args.name}.json").write_text(json.dumps(slim, indent=1, default=float))
     fig = Figure(figsize=(11, 4))
     ax1, ax2 = fig.subplots(1, 2)
     for r in res["rigid"] + res["stiffness"]:
@@ -169,7 +175,7 @@ def write(res, out, cmd, args):
     ax2.set_ylabel("eta_r")
     ax2.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "figures" / "chain_suspension.png", dpi=110)
+    fig.savefig(out / "figures" / f"{args.name}.png", dpi=110)
     L = ["## Chain-method suspensions with interactions (thesis 3.5.2-3.5.4)", "",
          f"Produced by `{cmd}`. Rigid straight fibres (16 touching beads, a_r 16.9) placed without overlap "
          "(margin 0.1a), seed 1, simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
@@ -196,8 +202,8 @@ def write(res, out, cmd, args):
             for r in rows:
                 L.append(f"| {r['label']} | {dt:g} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
                          f"{r['eta_r'] / base:.3f} | {r['ci']:.2e} |")
-    L += ["", "![suspensions](../figures/chain_suspension.png)", ""]
-    (out / "validation" / "chain_suspension.md").write_text("\n".join(L) + "\n")
+    L += ["", f"![suspensions](../figures/{args.name}.png)", ""]
+    (out / "validation" / f"{args.name}.md").write_text("\n".join(L) + "\n")
     print("\n".join(L))
 
 
