@@ -202,7 +202,18 @@ def write(res, out, cmd, args):
             for r in rows:
                 L.append(f"| {r['label']} | {dt:g} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
                          f"{r['eta_r'] / base:.3f} | {r['ci']:.2e} |")
-    L += ["", f"![suspensions](../figures/{args.name}.png)", ""]
+    L += ["", f"![suspensions](../figures/{args.name}.png)", "",
+          "Reading. (1) A window shorter than the Jeffery half-period (53 strain) is not steady: fibres started "
+          "at random turn into the flow direction within a few strain and stay near it for most of an orbit, "
+          "so eta_r falls from its isotropic start towards 1 before the first flips; only windows of several "
+          "periods (the thesis's 1000 strain) compare with Figs. 3.13 and 3.18-3.23, and C_i from a transient "
+          "window is not the steady coefficient. (2) At d_gamma = 0.01 bead ends move up to ~0.3 a per step "
+          "relative to a neighbour, more than the lubrication range 0.2 a, so pairs step from outside the "
+          "range into overlap; the hard core separates them (moves counted) and its displacements enter the "
+          "finite-difference velocities (3.32), so the particle-stress viscosity is polluted wherever moves "
+          "are many (it is a diagnostic, A34). (3) With the wake the single reflection drives large deviational "
+          "motions (contact events and moves grow tenfold at NF 16): the wake's stresslets of fibres one "
+          "length apart (errata) are strong in this cell.", ""]
     (out / "validation" / f"{args.name}.md").write_text("\n".join(L) + "\n")
     print("\n".join(L))
 
