@@ -105,11 +105,17 @@ def main(argv=None):
     ap.add_argument("--stiff-dts", type=float, nargs="+", default=[0.01, 0.005], help="steps of the stiffness runs")
     ap.add_argument("--stiff-modes", nargs="+", default=["thesis", "consistent"], help="joint modes of the stiffness runs")
     ap.add_argument("--name", default="chain_suspension", help="doc section name (docs/validation/NAME.md)")
+    ap.add_argument("--from-json", action="store_true",
+                    help="re-render docs/validation/NAME.md from its JSON (no runs; the figure loses its time series)")
     ap.add_argument("--curved", action="store_true",
                     help="only the curved fibres of Figs. 4.7-4.10 (NF 46, 0, 4 and 10 degrees; docs/validation/chain_curved.md)")
     ap.add_argument("--out", default=str(ROOT / "docs"))
     args = ap.parse_args(argv)
     out = Path(args.out)
+    if args.from_json:
+        res = json.loads((out / "validation" / f"{args.name}.json").read_text())
+        write(res, out, res.get("command", "(see the JSON)"), args)
+        return
     if args.curved:
         res = [run(46, args.strain, wake=False, curvature=t, label=f"{t:g} deg") for t in (0.0, 4.0, 10.0)]
         write_curved(res, out, "python3 scripts/validate_chain_suspension.py " + " ".join(argv or sys.argv[1:]))
@@ -159,15 +165,20 @@ def write(res, out, cmd, args):
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    slim = {k: [{kk: vv for kk, vv in r.items() if kk != "series"} for r in v] for k, v in res.items()}
+    slim = {k: [{kk: vv for kk, vv in r.items() if kk != "series"} for r in v] for k, v in res.items()
+            if k != "command"}
+    slim["command"] = cmd
     (out / "validation" / f"{args.name}.json").write_text(json.dumps(slim, indent=1, default=float))
     fig = Figure(figsize=(11, 4))
     ax1, ax2 = fig.subplots(1, 2)
     for r in res["rigid"] + res["stiffness"]:
+        if "series" not in r:   # re-rendered from the JSON (--from-json): no time series
+            continue
         ax1.plot(*r["series"], lw=0.8, label=f"{r['label']} NF {r['nf']} dt {r['dt']:g}")
     ax1.set_xlabel("strain")
     ax1.set_ylabel("eta_r (TIF-PTG)")
-    ax1.legend(fontsize=6)
+    if any("series" in r for r in res["rigid"] + res["stiffness"]):
+        ax1.legend(fontsize=6)
     phis = np.linspace(0.001, 0.09, 50)
     ax2.plot(phis, thesis_fit_rigid(phis), "k-", label="thesis fit (4.13), rigid")
     ax2.plot(phis, 1 + 2 * tif_coefficient(phis, AR) * 0.015997, "k--", label="no interactions (isotropic)")
@@ -181,7 +192,9 @@ def write(res, out, cmd, args):
     ax2.set_ylabel("eta_r")
     ax2.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "figures" / f"{args.name}.png", dpi=110)
+    plotted = any("series" in r for r in res["rigid"] + res["stiffness"])
+    if plotted:
+        fig.savefig(out / "figures" / f"{args.name}.png", dpi=110)
     L = ["## Chain-method suspensions with interactions (thesis 3.5.2-3.5.4)", "",
          f"Produced by `{cmd}`. Rigid straight fibres (16 touching beads, a_r 16.9) placed without overlap "
          "(margin 0.1a), seed 1, simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
@@ -200,15 +213,16 @@ def write(res, out, cmd, args):
     if res["stiffness"]:
         L += ["", "### Stiffness (Figs. 3.18-3.22): NF 46, lubrication, E = 1e8 against rigid, both modes, dt halved", "",
               "The thesis reports +41 % for soft fibres at NF 46 (eq. 3.37's sigmoid: +39 % for E = 1e8).", "",
-              "| run | dt | strain | eta_r (TIF) | +- | ratio to rigid at the same dt | C_i |",
-              "|---|---:|---:|---:|---:|---:|---:|"]
-        for dt in (0.01, 0.005):
+              "| run | dt | strain | eta_r (TIF) | +- | ratio to rigid at the same dt | C_i | hard-core moves |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for dt in sorted({r["dt"] for r in res["stiffness"]}, reverse=True):
             rows = [r for r in res["stiffness"] if r["dt"] == dt]
             base = rows[0]["eta_r"]
             for r in rows:
                 L.append(f"| {r['label']} | {dt:g} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
-                         f"{r['eta_r'] / base:.3f} | {r['ci']:.2e} |")
-    L += ["", f"![suspensions](../figures/{args.name}.png)", "",
+                         f"{r['eta_r'] / base:.3f} | {r['ci']:.2e} | {r.get('hard_core_moves', '')} |")
+    L += ["", f"![suspensions](../figures/{args.name}.png)" if plotted else
+          "(Re-rendered from the JSON: no figure.)", "",
           "Reading. (1) A window shorter than the Jeffery half-period (53 strain) is not steady: fibres started "
           "at random turn into the flow direction within a few strain and stay near it for most of an orbit, "
           "so eta_r falls from its isotropic start towards 1 before the first flips; only windows of several "
