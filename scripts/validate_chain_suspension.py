@@ -195,7 +195,9 @@ def write(res, out, cmd, args):
     plotted = any("series" in r for r in res["rigid"] + res["stiffness"])
     if plotted:
         fig.savefig(out / "figures" / f"{args.name}.png", dpi=110)
-    L = ["## Chain-method suspensions with interactions (thesis 3.5.2-3.5.4)", "",
+    strains = sorted({r["strain"] for r in res["rigid"] + res["stiffness"]})
+    L = [f"## Chain-method suspensions with interactions (thesis 3.5.2-3.5.4), strain "
+         f"{', '.join(f'{x:g}' for x in strains)}", "",
          f"Produced by `{cmd}`. Rigid straight fibres (16 touching beads, a_r 16.9) placed without overlap "
          "(margin 0.1a), seed 1, simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
          "cutoff 0.2a, eps_gap 1e-3a) solved implicitly with the deviational motion, and the hard core (its moves counted); the wake (single reflection, physical sign, window l) "
