@@ -224,6 +224,6 @@ def test_the_wake_coupling_by_clusters_equals_the_dense_matrix():
                                           np.asarray(layout.radius, float), layout.offsets, inter, cell, 0.0)
         assert stability.wake_coupling_between(layout, inter, cell) == pytest.approx(dense, rel=1e-9, abs=1e-12)
         x, bodies = np.asarray(layout.positions), np.asarray(layout.particle_of)
-        i, j, d = stability._pairs_between(x, bodies, window, cell)
+        i, j, d = stability.pairs_between(x, bodies, window, cell)
         sparse = stability._coupling_sparse(x, np.asarray(layout.radius, float), layout.offsets, i, j, d)
         assert sparse == pytest.approx(dense, rel=1e-8, abs=1e-10)   # many subunits: ARPACK on the pairs

@@ -29,7 +29,7 @@ from openmm_fibre.errors import ParameterError, StabilityStop, TimeStepError
 from openmm_fibre.engines.reference.engine import _ForceField
 from openmm_fibre.particles.species import MAX_SUBUNITS, Species
 from openmm_fibre.particles.layout import bending_stiffness, extension_stiffness, stokes_drag
-from openmm_fibre.interactions.pairs import image_separations
+from openmm_fibre.interactions.pairs import image_separations, pairs_between
 
 __all__ = ["max_stiffness_eigenvalue", "stiffness_hessian", "scheme_limit", "stable_time_step", "TimeStepError",
            "wake_factor", "exact_wake_factor", "oseen_coupling_range", "wake_coupling_between", "wake_between_factor",
@@ -545,7 +545,7 @@ def _coupling_by_cluster(layout, interactions, cell, shear):
     bodies = np.asarray(layout.particle_of)
     radius = np.asarray(layout.radius, float)
     offsets = np.asarray(layout.offsets)
-    i, j, d = _pairs_between(x, bodies, float(interactions.wake_window), cell, shear)
+    i, j, d = pairs_between(x, bodies, float(interactions.wake_window), cell, shear)
     if not len(i):
         return 0.0, 0.0
     if 3 * len(x) > COUPLING_DENSE_MAX_DOF:
@@ -618,21 +618,6 @@ def _coupling_sparse(x, radius, offsets, i, j, d):
         lo = _extreme(Md - Md @ R @ R.T - R @ (R.T @ Md) + R @ (R.T @ Md @ R) @ R.T + 3.0 * top * (R @ R.T), "SA")
         hi = _extreme(Md, "LA")
     return lo, hi
-
-
-def _pairs_between(x, bodies, reach, cell=None, shear=0.0):
-    """(i, j, d) for the pairs of subunits of different particles whose nearest-image distance is at
-    most ``reach`` (d = x_i - x_j')."""
-    if cell is None:
-        from scipy.spatial import cKDTree
-
-        pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
-        i, j = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, int), np.zeros(0, int))
-        d = x[i] - x[j]
-    else:
-        i, j, d = cell.pairs_within(x, reach, shear)
-    keep = bodies[i] != bodies[j]
-    return i[keep], j[keep], d[keep]
 
 
 def _coupling_dense(x, bodies, radius, offsets, interactions, cell, shear):
@@ -827,7 +812,7 @@ class WakeWatch:
     def _pairs(self, x, shear):
         """(keys, i, j, r, blocks) of the pairs of different particles within reach."""
         n = len(x)
-        i, j, d = _pairs_between(x, self.bodies, self.reach, self.cell, shear)
+        i, j, d = pairs_between(x, self.bodies, self.reach, self.cell, shear)
         r = np.linalg.norm(d, axis=1)
         u = d / np.where(r > 0, r, 1.0)[:, None]
         w = 0.75 * np.sqrt(self.radius[i] * self.radius[j]) / np.where(r > 0, r, np.inf)

@@ -54,7 +54,7 @@ from openmm_fibre.errors import ParameterError, PluginMissingError
 from openmm_fibre.flows.cell import MAX_REACH_FRACTION
 
 __all__ = ["Interactions", "wake_force", "oseen_velocity", "image_separations", "WAKE_GROUP", "WAKE_PASS", "lubrication_force", "LUBRICATION_RATE", "LUBRICATION_PASS", "LUBRICATION_WEIGHT", "LUBRICATION_CROSSING", "LUBRICATION_ELAPSED",
-           "CROSSING_MARGIN", "cutoff_crossing_time", "cutoff_substep", "lubrication_pairs", "lubrication_matrix",
+           "CROSSING_MARGIN", "cutoff_crossing_time", "cutoff_substep", "lubrication_pairs", "pairs_between", "lubrication_matrix",
            "contact_statistics", "plugin", "PluginMissingError", "LUBRICATION_GROUP"]
 
 # Force group of the lubrication force: the integrators read conservative forces from group 0
@@ -295,13 +295,11 @@ def oseen_velocity(x, q, viscosity, bodies, interactions: Interactions, cell=Non
     return v
 
 
-def lubrication_pairs(x, bodies, radii, cutoff, cell=None, shear=0.0):
-    """Subunit pairs of different particles with gap <= cutoff: (i, j, d, gap), d = r_i - r_j'
-    (j' the nearest image of j in a :class:`openmm_fibre.flows.cell.PeriodicCell` after signed shear
-    ``shear``; j itself in free space)."""
+def pairs_between(x, bodies, reach, cell=None, shear=0.0):
+    """(i, j, d) for the pairs of subunits of different particles whose nearest-image centre
+    distance is at most ``reach`` (d = x_i - x_j'; j' the nearest image of j in a
+    :class:`openmm_fibre.flows.cell.PeriodicCell` after signed shear ``shear``, j itself in free space)."""
     x = np.asarray(x, float)
-    radii = np.asarray(radii, float)
-    reach = 2 * radii.max() + cutoff
     if cell is None:
         from scipy.spatial import cKDTree
 
@@ -311,7 +309,14 @@ def lubrication_pairs(x, bodies, radii, cutoff, cell=None, shear=0.0):
     else:
         i, j, d = cell.pairs_within(x, reach, shear)
     keep = np.asarray(bodies)[i] != np.asarray(bodies)[j]
-    i, j, d = i[keep], j[keep], d[keep]
+    return i[keep], j[keep], d[keep]
+
+
+def lubrication_pairs(x, bodies, radii, cutoff, cell=None, shear=0.0):
+    """Subunit pairs of different particles with gap <= cutoff: (i, j, d, gap), d = r_i - r_j'
+    (:func:`pairs_between`)."""
+    radii = np.asarray(radii, float)
+    i, j, d = pairs_between(x, bodies, 2 * radii.max() + cutoff, cell, shear)
     gap = np.linalg.norm(d, axis=1) - radii[i] - radii[j]
     keep = gap <= cutoff
     return i[keep], j[keep], d[keep], gap[keep]
