@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from openmm_fibre.chain.geometry import ChainFibre
+from openmm_fibre.chain.geometry import ChainFibre, frames_on_axes
 from openmm_fibre.chain.kinematics import (DEVIATION_SOLVES, cross, deviational_angular_velocity,
                                            jeffery_angular_velocity, rotation_matrices)
 from openmm_fibre.errors import ParameterError
@@ -107,17 +107,6 @@ class ChainMethod:
             raise ParameterError(f"method lubrication_coefficient must be > 0, got {self.lubrication_coefficient!r}")
         ChainFibre(aspect_ratio=self.aspect_ratio, E=self.E, G=self.G)   # refuses a bad material by name
 
-
-
-def _frames_from(P) -> np.ndarray:
-    """Right-handed frames (NF, 3, 3) whose first column is P, for straight fibres started on P."""
-    P = np.asarray(P, float)
-    P = P / np.linalg.norm(P, axis=1, keepdims=True)
-    helper = np.where(np.abs(P[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
-    e2 = np.cross(helper, P)
-    e2 /= np.linalg.norm(e2, axis=1, keepdims=True)
-    e3 = np.cross(P, e2)
-    return np.stack([P, e2, e3], axis=2)
 
 
 def _rotation_between(a, b) -> np.ndarray:
@@ -209,7 +198,7 @@ class ChainEngine:
         self.aspect = np.array([f.aspect_ratio for f in self.fibres])
         self.body = np.stack([f.body_offsets() for f in self.fibres])        # (NF, NE, 3)
         frames = np.array(frames, float)
-        self.frame = _frames_from(frames) if frames.shape == (nf, 3) else frames.reshape(nf, 3, 3).copy()
+        self.frame = frames_on_axes(frames) if frames.shape == (nf, 3) else frames.reshape(nf, 3, 3).copy()
         self.com = centres
         self.strain = 0.0
         self.contact_events = 0       # bead pairs found closer than eps_gap, summed over steps

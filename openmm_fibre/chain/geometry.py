@@ -21,7 +21,7 @@ import numpy as np
 
 from openmm_fibre.errors import ParameterError
 
-__all__ = ["ChainFibre", "connectivity", "fibres_from_species", "straight_offsets", "THESIS_ASPECT_RATIO", "THESIS_BEADS"]
+__all__ = ["ChainFibre", "connectivity", "fibres_from_species", "frames_on_axes", "straight_offsets", "THESIS_ASPECT_RATIO", "THESIS_BEADS"]
 
 THESIS_BEADS = 16           # NE of every Part II run (L994)
 THESIS_ASPECT_RATIO = 16.9  # a_r in (3.29) and TIF-PTG (L994, L1306, L1352)
@@ -144,6 +144,17 @@ class ChainFibre:
         return curved_offsets(self.n_beads, self.spacing, self.curvature)
 
 
+def frames_on_axes(P) -> np.ndarray:
+    """Right-handed frames (NF, 3, 3) whose first column is the unit P (NF, 3): the body frame of
+    a straight fibre along P (its other two axes are arbitrary, as the fibre has no spin)."""
+    P = np.asarray(P, float)
+    P = P / np.linalg.norm(P, axis=1, keepdims=True)
+    helper = np.where(np.abs(P[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+    e2 = np.cross(helper, P)
+    e2 /= np.linalg.norm(e2, axis=1, keepdims=True)
+    return np.stack([P, e2, np.cross(P, e2)], axis=2)
+
+
 def fibres_from_species(particles, aspect_ratio=THESIS_ASPECT_RATIO, E=None, G=None):
     """(fibres, centres, frames) of chain-method fibres laid where bead chains (Species of the
     ``chain`` builder, straight or arc) lie: each fibre's body frame is the rotation that best
@@ -178,11 +189,7 @@ def fibres_from_species(particles, aspect_ratio=THESIS_ASPECT_RATIO, E=None, G=N
         Rm = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
         misfit = np.abs(body @ Rm.T + c - x).max()
         if misfit > 1e-6 * f.radius and E is not None:
-            chord = (x[-1] - x[0]) / np.linalg.norm(x[-1] - x[0])
-            helper = np.array([0.0, 0.0, 1.0]) if abs(chord[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-            e2 = np.cross(helper, chord)
-            e2 /= np.linalg.norm(e2)
-            Rm = np.column_stack([chord, e2, np.cross(chord, e2)])
+            Rm = frames_on_axes((x[-1] - x[0])[None])[0]
         elif misfit > 1e-6 * f.radius:
             raise ParameterError(f"particle {k} ({sp.name}): not a straight chain or a circular arc of equal joint "
                                  f"angles (misfit {misfit:.3g}); the chain method lays fibres of those shapes only")
