@@ -377,10 +377,10 @@ class ChainEngine:
         # ~ zeta Omega summed over the lattice, > 1: it diverges within tens of steps at NF = 16).
         self.x, self.v = x_new, v
         R_new = x_new - self.com[:, None, :]
-        v_dev = (np.asarray(drift) + np.zeros((len(R_new), 3)))[:, None, :] + cross(
-            np.broadcast_to(np.asarray(w_dev, float) + np.zeros((len(R_new), 3)), (self.n_beads,) + (len(R_new), 3))
-            .transpose(1, 0, 2), R_new)
-        self._forces(v_flow + v_dev, dt, v_dev)
+        per_fibre = np.zeros((len(R_new), 1, 3))   # drift and w_dev are 0.0 or (NF, 3)
+        v_dev = per_fibre + np.reshape(drift, (-1, 1, 3) if np.ndim(drift) else ()) + cross(
+            per_fibre + np.reshape(w_dev, (-1, 1, 3) if np.ndim(w_dev) else ()), R_new)
+        self._forces(v_flow + v_dev, v_dev)
         self.strain += self.strain_step
         self.shear += self.rate * dt
         # 6. re-entry.
@@ -445,7 +445,7 @@ class ChainEngine:
         self.rho[e] = rho
         return out
 
-    def _forces(self, v_undisturbed, dt, v_dev):
+    def _forces(self, v_undisturbed, v_dev):
         """Bead forces at the new positions: the bare forces -zeta (V - V_dev - V_inf) + F_lub
         (the wake's sources), the interaction forces F_lub + zeta V' and the total force of the
         fluid -zeta (V - V_inf - V') + F_lub (eq. 3.9 with 3.10); ``v_undisturbed`` = V_inf + V_dev."""
