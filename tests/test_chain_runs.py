@@ -107,12 +107,17 @@ def test_lone_rigid_fibre_fluid_forces_and_stresslet_from_its_known_motion():
     ("mode = \"fast\"", "", "[method] mode"),
     ("aspect_ratio = 0.5", "", "[method] aspect_ratio"),
     ("rotations = \"euler\"", "", "[method] rotations: unknown key"),
-    ("", "n = 1", "n"),
-    ("", "shape = \"arc\"\ncurvature_deg = -3.0", "curvature"),
+    ("", "n = 1", "n=1 is invalid; n must be an integer in 2"),
+    ("", "shape = \"arc\"\ncurvature_deg = -3.0", "curvature_deg must be a finite number >= 0"),
     ("G = 1e9", "", "[method] G"),
 ])
 def test_bad_chain_keys_give_one_line_and_exit_2(tmp_path, extra, suspension, message):
-    text = SCENARIO.format(method=extra) + suspension + "\n"
+    # A [suspension] key replaces the scenario's own value (n = 16) rather than repeating it.
+    text = SCENARIO.format(method=extra)
+    if suspension.startswith("n = "):
+        text = text.replace("n = 16", suspension)
+    else:
+        text += suspension + "\n"
     path = tmp_path / "bad.toml"
     path.write_text(text)
     r = subprocess.run([sys.executable, "-m", "openmm_fibre.cli", "run", str(path), "--output", str(tmp_path / "o")],
