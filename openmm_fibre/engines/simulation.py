@@ -15,6 +15,7 @@ import numpy as np
 import openmm as mm
 
 from openmm_fibre.capabilities import check, combination_of
+from openmm_fibre.engines.openmm.compiled import choose_integrator
 from openmm_fibre.engines.openmm.engine import PLATFORMS, OpenMMEngine, lubrication_solver
 from openmm_fibre.engines.openmm.system import build_system
 from openmm_fibre.engines.reference.engine import ReferenceEngine
@@ -68,6 +69,11 @@ class FibreSimulation:
     cell : PeriodicCell, optional
         A periodic cell (:mod:`openmm_fibre.flows.cell`), sheared by Lees-Edwards boundaries; it needs
         simple shear (flow along x, gradient along y). Default: free space.
+    integrator : {"auto", "compiled", "custom"}
+        OpenMM engine only: "compiled", the plugin's FibreStokesIntegrator
+        (:mod:`openmm_fibre.engines.openmm.compiled`; Reference and CPU platforms); "custom", the
+        CustomIntegrators of :mod:`openmm_fibre.engines.openmm.integrators`; "auto" (default) the
+        compiled one wherever it runs the combination, else custom (logged).
     method : ChainMethod, optional
         None (default): the subunit method (thesis Part III). A
         :class:`~openmm_fibre.chain.engine.ChainMethod`: the chain-of-spheres method of Part II,
@@ -78,7 +84,7 @@ class FibreSimulation:
 
     def __init__(self, particles, flow, viscosity, dt, scheme="overdamped", *,
                  engine="openmm", platform="auto", precision=None, check_stability=True, rates=(),
-                 interactions=None, cell=None, method=None):
+                 interactions=None, cell=None, method=None, integrator="auto"):
         if engine not in ENGINES:
             raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
         if scheme not in SCHEMES:
@@ -141,9 +147,16 @@ class FibreSimulation:
             _check_reach(cell, self.particles, self.interactions)
         self.psys = build_system(self.particles, cell)
         solver, relax_tau = lubrication_solver(self.interactions, engine, platform, scheme, self.layout, viscosity)
+        kind = None
+        if engine == "openmm":
+            kind = choose_integrator(integrator, scheme, platform, self.interactions, self.layout, viscosity)
+            if kind == "compiled":
+                solver = "force"   # the compiled step uses the lubrication force's own solve
+        elif integrator not in ("auto", "custom", "compiled"):
+            raise ParameterError(f"integrator must be one of ('auto', 'compiled', 'custom'), got {integrator!r}")
         if self.interactions is not None and engine == "openmm":
             system = self.psys.system
-            if not any(system.getForce(k).getForceGroup() == 0 for k in range(system.getNumForces())):
+            if kind == "custom" and not any(system.getForce(k).getForceGroup() == 0 for k in range(system.getNumForces())):
                 # The integrator reads conservative forces as f0, which needs a force in group 0.
                 empty = mm.CustomExternalForce("0")
                 empty.setName("NoBonds")
@@ -155,7 +168,7 @@ class FibreSimulation:
                 system.addForce(wake_force(self.layout, self.interactions, viscosity, periodic=cell is not None))
         if engine == "openmm":
             self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision, self.interactions,
-                                       cell, lubrication_solver=solver, relax_tau=relax_tau)
+                                       cell, lubrication_solver=solver, relax_tau=relax_tau, integrator=kind)
         else:
             self.engine = ReferenceEngine(self.psys.layout, flow, viscosity, dt, scheme, self.interactions, cell)
 

@@ -3,6 +3,8 @@
 
 #include "FibreLubricationForce.h"
 #include "FibreWakeForce.h"
+#include "FibreStokesIntegrator.h"
+#include "openmm/internal/ContextImpl.h"
 #include "openmm/KernelImpl.h"
 #include "openmm/System.h"
 #include "openmm/Platform.h"
@@ -29,6 +31,19 @@ public:
     CalcFibreWakeForceKernel(std::string name, const OpenMM::Platform& platform) : OpenMM::KernelImpl(name, platform) {}
     virtual void initialize(const OpenMM::System& system, const FibreWakeForce& force) = 0;
     virtual double execute(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy) = 0;
+};
+
+// The step of FibreStokesIntegrator (Reference and CPU platforms).
+class IntegrateFibreStokesStepKernel : public OpenMM::KernelImpl {
+public:
+    static std::string Name() { return "IntegrateFibreStokesStep"; }
+    IntegrateFibreStokesStepKernel(std::string name, const OpenMM::Platform& platform) : OpenMM::KernelImpl(name, platform) {}
+    virtual void initialize(const OpenMM::System& system, const FibreStokesIntegrator& integrator, OpenMM::ContextImpl& context) = 0;
+    // One step: forces, velocities, positions, strain, shear and the Lees-Edwards box.
+    virtual void execute(OpenMM::ContextImpl& context, FibreStokesIntegrator& integrator) = 0;
+    virtual double computeKineticEnergy(OpenMM::ContextImpl& context, const FibreStokesIntegrator& integrator) = 0;
+    virtual int getNumFusedForces() const = 0;
+    virtual int getNumThreadsUsed() const = 0;
 };
 
 } // namespace FibrePlugin

@@ -23,6 +23,6 @@ for _name in ("libFibrePluginReference.so", "libFibrePluginOpenCL.so"):
     except Exception as _error:  # an OpenCL library without libOpenCL.so.1 on this machine
         FAILED[_name] = str(_error)
 
-from .fibre import FibreLubricationForce, FibreWakeForce  # noqa: E402
+from .fibre import FibreLubricationForce, FibreStokesIntegrator, FibreWakeForce  # noqa: E402
 
-__all__ = ["FibreLubricationForce", "FibreWakeForce", "LOADED", "FAILED"]
+__all__ = ["FibreLubricationForce", "FibreStokesIntegrator", "FibreWakeForce", "LOADED", "FAILED"]

@@ -13,6 +13,7 @@
 #include "openmm/RPMDMonteCarloBarostat.h"
 #include "FibreLubricationForce.h"
 #include "FibreWakeForce.h"
+#include "FibreStokesIntegrator.h"
 %}
 
 %apply int& OUTPUT { int& body };
@@ -86,6 +87,55 @@ public:
         }
         static bool isinstance(OpenMM::Force& force) {
             return (dynamic_cast<FibrePlugin::FibreWakeForce*>(&force) != NULL);
+        }
+    }
+};
+
+class FibreStokesIntegrator : public OpenMM::Integrator {
+public:
+    FibreStokesIntegrator(double strainStep, double rate, int scheme, double viscosity);
+    int addParticle(double radius);
+    int getNumParticles() const;
+    double getParticleRadius(int index) const;
+    int getScheme() const;
+    double getViscosity() const;
+    void setFlowGradientComponent(int k, double value);
+    void setField(int nx, int ny, double xmin, double xmax, double ymin, double ymax, double x0, double x1);
+    void setFieldValue(int k, double ux, double uy);
+    bool usesField() const;
+    void setLeesEdwardsCell(double lx, double ly, double lz);
+    bool usesLeesEdwardsCell() const;
+    void setLubricationGroup(int group);
+    int getLubricationGroup() const;
+    void setWakeGroup(int group, double wakeSign);
+    int getWakeGroup() const;
+    double getWakeSign() const;
+    void setFuseBondedForces(bool value);
+    bool getFuseBondedForces() const;
+    void setThreads(int value);
+    int getThreads() const;
+    void setThreadingThreshold(int value);
+    int getThreadingThreshold() const;
+    double getRate() const;
+    void setRate(double value);
+    double getStrainStep() const;
+    double getStrain() const;
+    void setStrain(double value);
+    double getShear() const;
+    void setShear(double value);
+    int getNumFusedForces() const;
+    int getNumThreadsUsed() const;
+    void step(int steps);
+
+    %extend {
+        double getFlowGradientComponent(int k) const {
+            return self->getFlowGradient().at(k);
+        }
+        static FibrePlugin::FibreStokesIntegrator& cast(OpenMM::Integrator& integrator) {
+            return dynamic_cast<FibrePlugin::FibreStokesIntegrator&>(integrator);
+        }
+        static bool isinstance(OpenMM::Integrator& integrator) {
+            return (dynamic_cast<FibrePlugin::FibreStokesIntegrator*>(&integrator) != NULL);
         }
     }
 };

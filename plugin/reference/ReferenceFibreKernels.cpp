@@ -14,6 +14,9 @@
 using namespace FibrePlugin;
 using namespace OpenMM;
 
+// ReferenceFibreStokesKernel.cpp
+KernelImpl* createReferenceFibreStokesKernel(std::string name, const Platform& platform);
+
 namespace {
 
 class ReferenceCalcFibreLubricationForceKernel : public CalcFibreLubricationForceKernel {
@@ -464,6 +467,8 @@ public:
             return new ReferenceCalcFibreLubricationForceKernel(name, platform);
         if (name == CalcFibreWakeForceKernel::Name())
             return new ReferenceCalcFibreWakeForceKernel(name, platform);
+        if (name == IntegrateFibreStokesStepKernel::Name())
+            return createReferenceFibreStokesKernel(name, platform);
         throw OpenMMException("openmm-fibre: unknown kernel " + name);
     }
 };
@@ -478,6 +483,7 @@ extern "C" OPENMM_EXPORT void registerKernelFactories() {
             Platform& platform = Platform::getPlatformByName(name);
             platform.registerKernelFactory(CalcFibreLubricationForceKernel::Name(), new ReferenceFibreKernelFactory());
             platform.registerKernelFactory(CalcFibreWakeForceKernel::Name(), new ReferenceFibreKernelFactory());
+            platform.registerKernelFactory(IntegrateFibreStokesStepKernel::Name(), new ReferenceFibreKernelFactory());
         }
         catch (std::exception&) {
             // That platform is not present.

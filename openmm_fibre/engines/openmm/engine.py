@@ -14,6 +14,7 @@ import openmm as mm
 
 from openmm_fibre.capabilities import check, combination_of
 from openmm_fibre.engines.fluid import fluid_forces
+from openmm_fibre.engines.openmm.compiled import choose_integrator, compiled_integrator
 from openmm_fibre.engines.openmm.integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
 from openmm_fibre.errors import ParameterError
 from openmm_fibre.flows.cell import bond_tree
@@ -28,15 +29,28 @@ PLATFORMS = ("auto", "Reference", "CPU", "OpenCL", "CUDA")
 SINGLE_TOLERANCE = 1e-5
 
 
-def choose_platform(system) -> str:
-    """The platform "auto" stands for: Reference while the System has only bonded forces and
-    this package's plugin forces.
+# Below this many subunits the compiled integrator keeps to one thread (its default threshold,
+# FibreStokesIntegrator::setThreadingThreshold; docs/PERFORMANCE.md measures where threads pay).
+COMPILED_THREADING_THRESHOLD = 4000
+PLATFORM_REASONS = {
+    "custom": "only bonded and plugin forces: Reference is the fastest for a CustomIntegrator, docs/PERFORMANCE.md",
+    "compiled": "the compiled integrator: CPU threads it from the threading threshold up, Reference below",
+}
 
-    On the CPU platform a CustomIntegrator and bonded forces run the same single-threaded
-    Reference code with more overhead (docs/PERFORMANCE.md measures it 1.5-2.5x slower below
-    ~3,000 subunits); its own speed is in OpenMM's nonbonded (pair) forces. The plugin's
-    lubrication and wake forces run the same kernels on both (docs/PERFORMANCE.md, suspension).
+
+def choose_platform(system, integrator="custom") -> str:
+    """The platform "auto" stands for.
+
+    With the compiled integrator: CPU (threaded) from :data:`COMPILED_THREADING_THRESHOLD`
+    subunits up, Reference below (the same single-threaded kernel, with less set-up).
+
+    With a CustomIntegrator: Reference while the System has only bonded forces and this package's
+    plugin forces. On the CPU platform a CustomIntegrator and bonded forces run the same
+    single-threaded Reference code with more overhead (docs/PERFORMANCE.md measures it 1.5-2.5x
+    slower below ~3,000 subunits); its own speed is in OpenMM's nonbonded (pair) forces.
     """
+    if integrator == "compiled":
+        return "CPU" if system.getNumParticles() >= COMPILED_THREADING_THRESHOLD else "Reference"
     bonded = (mm.HarmonicBondForce, mm.CustomCompoundBondForce, mm.HarmonicAngleForce, mm.CustomBondForce,
               mm.CustomExternalForce)
     forces = [system.getForce(i) for i in range(system.getNumForces())]
@@ -116,27 +130,36 @@ class OpenMMEngine:
     name = "openmm"
 
     def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None, interactions=None,
-                 cell=None, lubrication_solver="integrator", relax_tau=None):
+                 cell=None, lubrication_solver="integrator", relax_tau=None, integrator="auto"):
         radii = psys.layout.radius
-        if scheme in ("overdamped", "heun"):
-            self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii,
-                                                         scheme="euler" if scheme == "overdamped" else "heun",
-                                                         interactions=interactions,
-                                                         lubrication_solver=lubrication_solver)
+        self.kind = choose_integrator(integrator, scheme, platform, interactions, psys.layout, viscosity)
+        self.lubricated = interactions is not None and interactions.lubrication
+        if self.kind == "compiled":
+            self.integrator = compiled_integrator(dt, flow, viscosity, radii, scheme, interactions, cell)
+            # the plugin force's own solve (Reference and CPU)
+            self.lubrication_solver = "force" if self.lubricated else None
+            self.resolve_cutoff = False
         else:
-            self.integrator = InertialStokesIntegrator(dt, flow, viscosity, radii, scheme=scheme,
-                                                       interactions=interactions,
-                                                       lubrication_solver=lubrication_solver, relax_tau=relax_tau)
-        if cell is not None:
-            self.integrator.add_relative_velocity()
+            if scheme in ("overdamped", "heun"):
+                self.integrator = OverdampedStokesIntegrator(dt, flow, viscosity, radii,
+                                                             scheme="euler" if scheme == "overdamped" else "heun",
+                                                             interactions=interactions,
+                                                             lubrication_solver=lubrication_solver)
+            else:
+                self.integrator = InertialStokesIntegrator(dt, flow, viscosity, radii, scheme=scheme,
+                                                           interactions=interactions,
+                                                           lubrication_solver=lubrication_solver, relax_tau=relax_tau)
+            if cell is not None:
+                self.integrator.add_relative_velocity()
+            self.lubrication_solver = self.integrator.lubrication_solver
+            self.resolve_cutoff = self.integrator.resolve_cutoff
         if platform == "auto":
-            platform = choose_platform(psys.system)
-            log.info("platform auto: %s (only bonded and plugin forces: Reference is the fastest, "
-                     "docs/PERFORMANCE.md)", platform)
+            platform = choose_platform(psys.system, self.kind)
+            log.info("platform auto: %s (%s)", platform, PLATFORM_REASONS[self.kind])
         check(combination_of(engine="openmm", scheme=scheme, flow=flow, interactions=interactions, cell=cell,
                              platform=platform))
         plat, props = _platform(platform, precision)
-        if self.integrator.lubricated and props.get("Precision", "double") != "double":
+        if self.kind == "custom" and self.lubricated and props.get("Precision", "double") != "double":
             # Single and mixed precision compute the lubrication force in float: its residual
             # cannot fall below about 1e-7 relative, so the solve stops at SINGLE_TOLERANCE.
             tol = max(interactions.tolerance, SINGLE_TOLERANCE)
@@ -146,7 +169,7 @@ class OpenMMEngine:
         self.cell = cell
         self._tree = bond_tree(psys.layout) if cell is not None else None
         self._unit_gradient = getattr(flow, "unit_gradient", None)
-        margin = plugin().FibreLubricationForce.MovingImageMargin() if self.integrator.lubricated else np.inf
+        margin = plugin().FibreLubricationForce.MovingImageMargin() if self.lubricated else np.inf
         if cell is not None and self.platform in ("OpenCL", "CUDA") and dt > margin:
             raise ParameterError(f"lubrication in a periodic cell on {self.platform} needs a strain step of at most "
                              f"{margin} (its neighbour list allows the sheared images to move that much "
@@ -158,7 +181,8 @@ class OpenMMEngine:
         self.context.setVelocities(flow.velocity(x))
 
     def step(self, n=1):
-        if self.cell is None:
+        if self.cell is None or self.kind == "compiled":
+            # (the compiled integrator moves a Lees-Edwards box inside each step)
             self.integrator.step(int(n))
             return
         # Lees-Edwards: the box follows the flow every step (a Python loop of single steps
@@ -177,6 +201,8 @@ class OpenMMEngine:
 
     @property
     def shear(self):
+        if self.kind == "compiled":
+            return self.integrator.getShear()
         return self.integrator.getGlobalVariableByName("shear")
 
     def state(self):
@@ -185,8 +211,13 @@ class OpenMMEngine:
         v = s.getVelocities(asNumpy=True).value_in_unit(mm.unit.nanometer / mm.unit.picosecond)
         if self.cell is not None:
             # Whole particles, and velocities of those positions: relative velocity + local flow.
+            stored = x
             x = self.cell.whole(x, self._tree, self.shear)
-            w = np.array([[u.x, u.y, u.z] for u in self.integrator.getPerDofVariableByName("v_relative")])
+            if self.kind == "compiled":
+                # Reference and CPU keep positions unwrapped: only the images moved by whole() change velocity
+                w = v - self.rate * stored @ self._unit_gradient.T
+            else:
+                w = np.array([[u.x, u.y, u.z] for u in self.integrator.getPerDofVariableByName("v_relative")])
             if self.strain > 0:
                 v = w + self.rate * x @ self._unit_gradient.T
         return x, v
@@ -195,9 +226,9 @@ class OpenMMEngine:
         """Velocity-solve diagnostics: ``iterations_max`` (the most CG iterations one solve took),
         ``unconverged`` (solves stopped at the iteration limit) and, with the force's solver,
         ``solves`` and ``iterations_mean``; None without lubrication."""
-        if self.integrator.lubrication_solver is None:
+        if self.lubrication_solver is None:
             return None
-        if self.integrator.lubrication_solver == "integrator":
+        if self.lubrication_solver == "integrator":
             return self._with_substeps({"solver": "integrator",
                                         "iterations_max": self.integrator.getGlobalVariableByName("lub_iterations_max"),
                                         "unconverged": self.integrator.getGlobalVariableByName("lub_unconverged")})
@@ -212,7 +243,7 @@ class OpenMMEngine:
         return self._with_substeps(out)
 
     def _with_substeps(self, stats):
-        if self.integrator.resolve_cutoff:
+        if self.resolve_cutoff:
             stats["substeps"] = self.integrator.getGlobalVariableByName("lub_substeps")
         return stats
 
@@ -233,20 +264,31 @@ class OpenMMEngine:
 
     @property
     def strain(self):
+        if self.kind == "compiled":
+            return self.integrator.getStrain()
         return self.integrator.getGlobalVariableByName("strain")
 
     @property
     def rate(self):
+        if self.kind == "compiled":
+            return self.integrator.getRate()
         return self.integrator.getGlobalVariableByName("rate")
 
     def set_rate(self, rate):
-        self.integrator.set_rate(rate)
+        if self.kind == "compiled":
+            if not np.isfinite(rate) or rate == 0:
+                raise ParameterError(f"flow rate must be finite and non-zero, got {rate}")
+            self.integrator.setRate(float(rate))
+        else:
+            self.integrator.set_rate(rate)
 
     def checkpoint(self) -> bytes:
         return self.context.createCheckpoint()
 
     def restore(self, data: bytes):
         self.context.loadCheckpoint(data)
+        if self.kind == "compiled":
+            return   # the integrator's own checkpoint holds its rate (hence step size) and state
         self.integrator.sync_step_size()
         if self.cell is not None:
             self._set_box(self.shear)

@@ -1,0 +1,120 @@
+"""The compiled Stokes integrator: the plugin's ``FibreStokesIntegrator``, the same equations and
+schemes as :mod:`openmm_fibre.engines.openmm.integrators` as plain compiled loops.
+
+On the CPU platform a CustomIntegrator's per-DOF steps and the bonded forces run OpenMM's
+single-threaded Reference code (docs/PERFORMANCE.md); the compiled step runs the package's bonds
+and bending joints itself (fused into the step), threaded over bonds and subunits on the CPU
+platform, and moves a Lees-Edwards box inside the step. The CustomIntegrators stay as the readable
+reference and the cross-check (tests/test_compiled_integrator.py).
+
+What it covers: the overdamped Euler and Heun schemes and the inertial exponential scheme; linear
+flows and tabulated 2D fields; Lees-Edwards cells; lubrication through the plugin force's own solve
+(the exponential scheme with one relaxation time m / zeta for every subunit) and the Oseen wake;
+the Reference and CPU platforms. Elsewhere (the trapezoidal scheme, steps split at the lubrication
+cutoff, OpenCL and CUDA) the CustomIntegrator runs: :func:`unsupported` says why.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from openmm_fibre.errors import ParameterError
+from openmm_fibre.interactions.pairs import LUBRICATION_GROUP, WAKE_GROUP, plugin
+
+__all__ = ["INTEGRATORS", "SCHEME_CODES", "COMPILED_PLATFORMS", "unsupported", "choose_integrator", "compiled_integrator"]
+
+log = logging.getLogger(__name__)
+
+INTEGRATORS = ("auto", "compiled", "custom")
+SCHEME_CODES = {"overdamped": 0, "heun": 1, "exponential": 2}
+COMPILED_PLATFORMS = ("Reference", "CPU")
+
+
+def unsupported(scheme, platform, interactions, layout, viscosity) -> list[str]:
+    """Why the compiled integrator cannot run this combination (empty: it can)."""
+    reasons = []
+    try:
+        plugin()
+    except Exception as e:  # the plugin was not built
+        return [f"the plugin is not available ({e})"]
+    if scheme not in SCHEME_CODES:
+        reasons.append(f"the {scheme} scheme is CustomIntegrator-only")
+    if platform not in ("auto",) + COMPILED_PLATFORMS:
+        reasons.append(f"the compiled integrator has kernels for {', '.join(COMPILED_PLATFORMS)} only, not {platform}")
+    if interactions is not None and interactions.lubrication:
+        if interactions.resolve_cutoff:
+            reasons.append("steps split at the lubrication cutoff (resolve_cutoff) are CustomIntegrator-only")
+        if interactions.solver == "integrator":
+            reasons.append("[interactions] solver = 'integrator' asks for the CustomIntegrator's conjugate gradients")
+        if scheme == "exponential":
+            taus = layout.relaxation_time(viscosity)
+            if np.ptp(taus) > 1e-12 * taus.max():
+                reasons.append("lubrication with the exponential scheme needs one relaxation time m / zeta for every subunit")
+    return reasons
+
+
+def choose_integrator(choice, scheme, platform, interactions, layout, viscosity) -> str:
+    """"compiled" or "custom" for the engine's ``integrator`` argument ("auto": compiled wherever it
+    runs, logged); a "compiled" request it cannot meet is refused naming why."""
+    if choice not in INTEGRATORS:
+        raise ParameterError(f"integrator must be one of {INTEGRATORS}, got {choice!r}")
+    if choice == "custom":
+        return "custom"
+    reasons = unsupported(scheme, platform, interactions, layout, viscosity)
+    if choice == "compiled" and reasons:
+        raise ParameterError("integrator 'compiled' is not available here: " + "; ".join(reasons))
+    if reasons:
+        log.info("integrator auto: custom (CustomIntegrator): %s", "; ".join(reasons))
+        return "custom"
+    log.info("integrator auto: compiled (the plugin's FibreStokesIntegrator)")
+    return "compiled"
+
+
+def compiled_integrator(dt, flow, viscosity, radii, scheme, interactions=None, cell=None, threads=0):
+    """A configured ``FibreStokesIntegrator`` (before its Context).
+
+    Parameters
+    ----------
+    dt : float
+        Step in strain units; the step size in time is dt / |rate|.
+    flow : LinearFlow or FieldFlow
+    viscosity : float
+        Solvent viscosity eta (drag 6 pi eta a per subunit).
+    radii : (N,) array
+        Subunit radii.
+    scheme : {"overdamped", "heun", "exponential"}
+    interactions : Interactions, optional
+        Lubrication (force group LUBRICATION_GROUP) and the wake (WAKE_GROUP) forces in the System.
+    cell : PeriodicCell, optional
+        A Lees-Edwards cell: the box follows the shear inside each step.
+    threads : int
+        CPU platform threads (0: the platform's Threads property).
+    """
+    P = plugin()
+    integ = P.FibreStokesIntegrator(float(dt), float(flow.rate), SCHEME_CODES[scheme], float(viscosity))
+    for a in np.asarray(radii, float).reshape(-1):
+        integ.addParticle(float(a))
+    if hasattr(flow, "unit_gradient"):
+        for k, g in enumerate(np.asarray(flow.unit_gradient, float).ravel()):
+            integ.setFlowGradientComponent(k, float(g))
+    else:
+        spline = flow.spline
+        periodic = flow.field.periodic_x
+        x0, x1 = (0.0, 0.0) if periodic is None else (flow.scale * periodic[0], flow.scale * periodic[1])
+        integ.setField(len(spline.x), len(spline.y), float(spline.x[0]), float(spline.x[-1]), float(spline.y[0]),
+                       float(spline.y[-1]), float(x0), float(x1))
+        # node k = i + nx j, as Continuous2DFunction orders them
+        ux = spline.f[:, :, 0].ravel(order="F")
+        uy = spline.f[:, :, 1].ravel(order="F")
+        for k in range(ux.size):
+            integ.setFieldValue(k, float(ux[k]), float(uy[k]))
+    if cell is not None:
+        integ.setLeesEdwardsCell(*(float(v) for v in cell.size))
+    if interactions is not None and interactions.lubrication:
+        integ.setLubricationGroup(LUBRICATION_GROUP)
+    if interactions is not None and interactions.wake:
+        integ.setWakeGroup(WAKE_GROUP, 1.0 if interactions.wake_sign == "physical" else -1.0)
+    integ.setThreads(int(threads))
+    return integ
