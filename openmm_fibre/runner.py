@@ -111,6 +111,7 @@ def _attrs(scenario, sim, formats):
     """The run attributes written into observables.h5 when the run starts."""
     attrs = {
         "config": scenario.text, "version": __version__, "engine": sim.engine_name, "platform": sim.platform,
+        "integrator": sim.integrator_kind or "none",
         "scheme": scenario.scheme, "dt": scenario.dt, "viscosity": scenario.viscosity,
         "particle_names": json.dumps([p.name for p in scenario.particles]),
         "orbit_aspect_ratio": [p.effective_aspect_ratio for p in scenario.particles],
@@ -242,13 +243,17 @@ def _restore(out, sim, formats):
     if meta["engine"] != sim.engine_name or meta["platform"] != sim.platform:
         raise RunError(f"{out}: the run was started on {meta['engine']}/{meta['platform']}; "
                        f"resume it on the same engine and platform, not {sim.engine_name}/{sim.platform}")
+    kind = sim.integrator_kind
+    if kind is not None and meta.get("integrator", "custom") != kind:
+        raise RunError(f"{out}: the run was started with the {meta.get('integrator', 'custom')} integrator; resume it "
+                       f"with the same ([engine] integrator), not {kind}")
     started = tuple(meta.get("formats", ("dcd",)))   # checkpoints before the registry wrote DCD only
     if formats is not None and tuple(formats) != started:
         raise RunError(f"{out}: the run was started with formats {list(started)}; resume it with the same, "
                        f"not {list(formats)}")
     sim.restore(data)
     integrator = getattr(sim.engine, "integrator", None)
-    if integrator is not None:
+    if integrator is not None and sim.integrator_kind == "custom":
         # A checkpoint of an integrator with other variables loads without complaint but
         # misplaces them: the scheme global read back must be the one this integrator set.
         want = SCHEMES.index(integrator.scheme) + 1
@@ -304,10 +309,15 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     engine = engine or scenario.engine
     platform = platform or scenario.platform
     _prepare_folder(out, scenario, resume, overwrite)
+    integrator = scenario.integrator
+    if resume and integrator == "auto" and (out / "checkpoint.npz").exists():
+        # the run goes on with the integrator it started with (each writes its own checkpoints);
+        # checkpoints from before the compiled integrator are the CustomIntegrator's
+        integrator = load_checkpoint(out / "checkpoint.npz")[1].get("integrator", "custom")
     sim = FibreSimulation(scenario.particles, scenario.flow, scenario.viscosity, scenario.dt, scenario.scheme,
                           engine=engine, platform=platform, precision=scenario.precision,
                           rates=[r for _, r in scenario.schedule], interactions=scenario.interactions,
-                          cell=scenario.cell, method=scenario.method)
+                          cell=scenario.cell, method=scenario.method, integrator=integrator or "auto")
     resume_frame = None
     if resume:
         resume_frame, formats = _restore(out, sim, formats)

@@ -197,6 +197,11 @@ class FibreSimulation:
         return self.engine.strain
 
     @property
+    def integrator_kind(self):
+        """OpenMM engine: "compiled" or "custom" (the integrator it runs); None for the NumPy engines."""
+        return getattr(self.engine, "kind", None)
+
+    @property
     def engine_name(self) -> str:
         return self.engine.name
 

@@ -45,6 +45,8 @@ class CheckpointWriter(Writer):
 
         self.flush_outputs()
         meta = {**self.meta, "frame": frame.index, "engine": self.sim.engine_name, "platform": self.sim.platform}
+        if self.sim.integrator_kind is not None:
+            meta["integrator"] = self.sim.integrator_kind
         if frame.ended:
             meta["ended"] = frame.ended
         save_checkpoint(self.path, self.sim.checkpoint(), meta)

@@ -47,6 +47,7 @@ class Scenario:
     engine: str = "openmm"
     platform: str = "auto"
     precision: str | None = None
+    integrator: str = "auto"  # [engine] integrator: auto, compiled or custom (OpenMM engine)
     text: str = ""
     source: str = "<string>"
     interactions: object = None  # openmm_fibre.interactions.pairs.Interactions, or None
@@ -261,7 +262,8 @@ def build_scenario(model: ScenarioModel, text: str = "", source: str = "<string>
     return Scenario(viscosity=model.fluid.viscosity, flow=flow, scheme=scheme, dt=it.dt, strain=it.strain,
                     interval=model.output.interval, checkpoint_interval=model.output.checkpoint_interval,
                     particles=particles, schedule=list(getattr(ft, "schedule", [])), engine=model.engine.name,
-                    platform=model.engine.platform, precision=model.engine.precision, text=text, source=src,
+                    platform=model.engine.platform, precision=model.engine.precision,
+                    integrator=model.engine.integrator, text=text, source=src,
                     interactions=interactions, cell=cell,
                     formats=None if model.output.formats is None else tuple(model.output.formats), method=method)
 

@@ -412,6 +412,9 @@ class EngineTable(Table):
     name: Literal[ENGINES] = Field("openmm", description="openmm (the plugin) or reference (NumPy).")
     platform: Literal[PLATFORMS] = Field("auto", description="OpenMM platform; auto picks the fastest for the forces.")
     precision: Literal["single", "mixed", "double"] = Field(None, description="Platform precision.")
+    integrator: Literal["auto", "compiled", "custom"] = Field(
+        "auto", description="OpenMM engine: compiled (the plugin's FibreStokesIntegrator, Reference and CPU), custom "
+                            "(CustomIntegrators), or auto: compiled wherever it runs the combination.")
 
 
 class CellTable(Table):

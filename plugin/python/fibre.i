@@ -16,6 +16,16 @@
 #include "FibreStokesIntegrator.h"
 %}
 
+// C++ exceptions (OpenMMException) as Python exceptions, not an abort.
+%exception {
+    try {
+        $action
+    } catch (std::exception& e) {
+        PyErr_SetString(PyExc_Exception, e.what());
+        SWIG_fail;
+    }
+}
+
 %apply int& OUTPUT { int& body };
 %apply double& OUTPUT { double& radius };
 
