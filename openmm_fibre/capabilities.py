@@ -36,6 +36,7 @@ AXES = {
     "wake": (False, True),
     "resolve_cutoff": (False, True),
     "solver": ("auto", "integrator", "force"),
+    "integrator": ("custom", "compiled"),
 }
 
 
@@ -63,6 +64,9 @@ class Combination:
         Inter-particle lubrication, the Oseen wake, steps split at the lubrication cutoff.
     solver : {"auto", "integrator", "force"}
         Where the OpenMM engine solves the lubrication-coupled velocities.
+    integrator : {"custom", "compiled"}
+        OpenMM engine: the CustomIntegrators or the plugin's compiled FibreStokesIntegrator
+        (:mod:`openmm_fibre.engines.openmm.compiled`).
     """
 
     method: str = "subunit"
@@ -75,6 +79,7 @@ class Combination:
     wake: bool = False
     resolve_cutoff: bool = False
     solver: str = "auto"
+    integrator: str = "custom"
 
     def replace(self, **changes) -> "Combination":
         return dataclasses.replace(self, **changes)
@@ -148,6 +153,22 @@ RULES: tuple[Rule, ...] = (
          "the lubrication solver 'force' (the plugin force solves the coupled velocities itself) runs on the "
          "Reference and CPU platforms only; use solver auto or integrator",
          lambda c: c.lubrication and c.solver == "force" and c.on_gpu_platform, "solver force on OpenCL or CUDA"),
+    Rule("compiled-reference-cpu", "[engine] integrator",
+         "the compiled integrator has kernels for the Reference and CPU platforms only (OpenCL and CUDA run the "
+         "CustomIntegrators): use integrator auto or custom there",
+         lambda c: c.integrator == "compiled" and c.on_gpu_platform, "the compiled integrator on OpenCL or CUDA"),
+    Rule("compiled-schemes", "[engine] integrator",
+         "the compiled integrator steps the euler, heun and exponential schemes; the trapezoidal scheme (eq. 5.16) "
+         "runs in the CustomIntegrator (integrator auto or custom)",
+         lambda c: c.integrator == "compiled" and c.scheme == "trapezoidal", "the compiled integrator with trapezoidal"),
+    Rule("compiled-fixed-steps", "[engine] integrator",
+         "steps split at the lubrication cutoff (resolve_cutoff) run in the CustomIntegrator (integrator auto or "
+         "custom)", lambda c: c.integrator == "compiled" and c.resolve_cutoff, "the compiled integrator with resolve_cutoff"),
+    Rule("compiled-force-solve", "[engine] integrator",
+         "the compiled integrator solves lubrication through the plugin force's own solve; solver 'integrator' (the "
+         "CustomIntegrator's conjugate gradients) needs integrator auto or custom",
+         lambda c: c.integrator == "compiled" and c.lubrication and c.solver == "integrator",
+         "the compiled integrator with solver integrator"),
 )
 
 
@@ -161,7 +182,7 @@ def flow_kind(flow) -> str:
 
 
 def combination_of(*, engine, scheme, flow=None, interactions=None, cell=None, platform=None,
-                   method="subunit") -> Combination:
+                   method="subunit", integrator="custom") -> Combination:
     """The :class:`Combination` of a run's objects. ``scheme`` "overdamped" means euler; a
     ``platform`` of "auto" is not yet resolved (None); ``flow`` None counts as simple shear."""
     lub = interactions is not None and bool(interactions.lubrication)
@@ -170,7 +191,8 @@ def combination_of(*, engine, scheme, flow=None, interactions=None, cell=None, p
         scheme="euler" if scheme == "overdamped" else scheme, flow="shear" if flow is None else flow_kind(flow),
         cell=cell is not None, lubrication=lub, wake=interactions is not None and bool(interactions.wake),
         resolve_cutoff=lub and bool(interactions.resolve_cutoff),
-        solver=getattr(interactions, "solver", "auto") if lub else "auto")
+        solver=getattr(interactions, "solver", "auto") if lub else "auto",
+        integrator=integrator if engine == "openmm" else "custom")
 
 
 def refusals(combination: Combination) -> list[Rule]:

@@ -251,7 +251,12 @@ def _restore(out, sim, formats):
     if formats is not None and tuple(formats) != started:
         raise RunError(f"{out}: the run was started with formats {list(started)}; resume it with the same, "
                        f"not {list(formats)}")
-    sim.restore(data)
+    try:
+        sim.restore(data)
+    except Exception as e:  # OpenMM refuses a checkpoint of another integrator: one line, not a traceback
+        raise RunError(f"{out / 'checkpoint.npz'}: written by an integrator with other variables ({e}); it cannot be "
+                       "resumed by this integrator: resume with the version and [engine] integrator that started it, "
+                       "or start again with --overwrite") from None
     integrator = getattr(sim.engine, "integrator", None)
     if integrator is not None and sim.integrator_kind == "custom":
         # A checkpoint of an integrator with other variables loads without complaint but

@@ -60,6 +60,8 @@ def _walk():
             continue
         if c.engine == "reference" and c.platform != "Reference":
             continue  # the NumPy engine has no platforms: walk it once
+        if c.integrator == "compiled" and (c.engine != "openmm" or c.platform == "CPU"):
+            continue  # no integrator choice on the NumPy engines; CPU runs the Reference kernel (threaded)
         yield c
 
 
@@ -74,7 +76,8 @@ def _build(c: Combination):
     return FibreSimulation(_rods(), FLOWS[c.flow](), 1.0, 1e-4, {"euler": "overdamped"}.get(c.scheme, c.scheme),
                            engine=c.engine, platform=c.platform if c.engine == "openmm" else "auto",
                            interactions=interactions, cell=cell, check_stability=False,
-                           method=ChainMethod() if c.method == "chain" else None)
+                           method=ChainMethod() if c.method == "chain" else None,
+                           integrator=c.integrator if c.engine == "openmm" else "auto")
 
 
 COMBINATIONS = list(_walk())

@@ -10,7 +10,7 @@ import pytest
 from openmm_fibre.engines.openmm.compiled import compiled_integrator
 from openmm_fibre.engines.openmm.system import build_system
 from openmm_fibre.engines.simulation import FibreSimulation
-from openmm_fibre.errors import ParameterError
+from openmm_fibre.errors import CapabilityError, ParameterError
 from openmm_fibre.flows.cell import PeriodicCell
 from openmm_fibre.flows.fieldflow import FieldFlow
 from openmm_fibre.flows.linear import SimpleShear
@@ -190,18 +190,18 @@ def test_the_compiled_integrator_survives_xml():
 
 def test_what_the_compiled_integrator_does_not_run_is_refused_by_name():
     one = Species("one", [[0.0, 0.0, 0.0]], np.zeros((0, 2), int), [], [], mass=0.1)
-    with pytest.raises(ParameterError, match="trapezoidal scheme is CustomIntegrator-only"):
+    with pytest.raises(CapabilityError, match="trapezoidal scheme .eq. 5.16. runs in the CustomIntegrator"):
         FibreSimulation([one], SimpleShear(), 1.0, 1e-3, "trapezoidal", engine="openmm", integrator="compiled")
     with pytest.raises(ParameterError, match="integrator must be one of"):
         FibreSimulation([one], SimpleShear(), 1.0, 1e-3, "overdamped", engine="openmm", integrator="fast")
     inter = Interactions(lubrication=True, cutoff=1.0, resolve_cutoff=True)
-    with pytest.raises(ParameterError, match="resolve_cutoff"):
+    with pytest.raises(CapabilityError, match="resolve_cutoff"):
         FibreSimulation([one, one.centred_at([3.0, 0, 0])], SimpleShear(), 1.0, 1e-3, "overdamped", engine="openmm",
                         integrator="compiled", interactions=inter)
     # auto falls back to the CustomIntegrator for them
     sim = FibreSimulation([one], SimpleShear(), 1.0, 1e-3, "trapezoidal", engine="openmm", platform="Reference")
     assert sim.engine.kind == "custom"
     if "OpenCL" in AVAILABLE:
-        with pytest.raises(ParameterError, match="kernels for Reference, CPU only, not OpenCL"):
+        with pytest.raises(CapabilityError, match="kernels for the Reference and CPU platforms only"):
             FibreSimulation([one], SimpleShear(), 1.0, 1e-3, "overdamped", engine="openmm", platform="OpenCL",
                             integrator="compiled")

@@ -188,18 +188,26 @@ def test_topology_loads_in_mdanalysis_without_the_unknown_element_warning(tmp_pa
     assert t.n_atoms == len(u.atoms) and t.topology.n_bonds == len(u.bonds)
 
 
-def test_system_and_integrator_xml_reproduce_the_run(tmp_path):
+@pytest.mark.parametrize("integrator", ["custom", "compiled"])
+def test_system_and_integrator_xml_reproduce_the_run(tmp_path, integrator):
     """system.xml + integrator.xml, deserialized and the integrator restored as its class,
     stepped from the initial positions reproduce the run's DCD frames (float32 tolerance)."""
     import mdtraj as md
 
     from openmm_fibre.engines.openmm.integrators import OverdampedStokesIntegrator, restore_integrator
 
-    sc = parse_scenario(FREE.format(strain=0.3))
+    text = FREE.format(strain=0.3).replace('platform = "Reference"', f'platform = "Reference"\nintegrator = "{integrator}"')
+    sc = parse_scenario(text)
     run_scenario(sc, tmp_path, progress=False, plots=False)
     system = mm.XmlSerializer.deserialize((tmp_path / "system.xml").read_text())
     integ = restore_integrator((tmp_path / "integrator.xml").read_text())
-    assert isinstance(integ, OverdampedStokesIntegrator) and integ.strain == 0.0
+    if integrator == "custom":
+        assert isinstance(integ, OverdampedStokesIntegrator) and integ.strain == 0.0
+        strain = lambda: integ.strain
+    else:
+        # the XML is written at the start: the state it holds is the run's start
+        assert type(integ).__name__ == "FibreStokesIntegrator" and integ.getStrain() == 0.0
+        strain = integ.getStrain
     ctx = mm.Context(system, integ, mm.Platform.getPlatformByName("Reference"))
     ctx.setPositions(sc.particles[0].positions)
     t = md.load(str(tmp_path / "trajectory.dcd"), top=str(tmp_path / "topology.pdb"))
@@ -207,7 +215,7 @@ def test_system_and_integrator_xml_reproduce_the_run(tmp_path):
         integ.step(sc.steps_per_frame)
         x = ctx.getState(getPositions=True).getPositions(asNumpy=True).value_in_unit(mm.unit.nanometer)
         np.testing.assert_allclose(x, t.xyz[k], atol=2e-5)
-    assert integ.strain == pytest.approx(0.3)
+    assert strain() == pytest.approx(0.3)
 
 
 @pytest.mark.parametrize("scheme", ["overdamped", "heun", "exponential", "trapezoidal"])

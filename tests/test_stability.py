@@ -169,9 +169,12 @@ def test_the_wake_coupling_between_particles_refuses_a_dense_case_that_blows_up(
     # the same run without the check: its bonds stretch past 100 % (the blow-up the check prevents)
     sim = FibreSimulation(parts, SimpleShear(), 1.0, 1e-3, "overdamped", cell=cell, interactions=inter,
                           platform="CPU", check_stability=False)
-    sim.run_to(0.3)
-    x = sim.state()[0].reshape(12, 8, 3)
-    stretch = np.abs(np.linalg.norm(x[:, 1:] - x[:, :-1], axis=2) / 2.0 - 1.0).max()
+    stretch = 0.0
+    for strain in (0.2, 0.25, 0.3, 0.35):   # the blow-up is chaotic: its largest stretch, not one frame's
+        sim.run_to(strain)
+        x = sim.state()[0].reshape(12, 8, 3)
+        now = np.abs(np.linalg.norm(x[:, 1:] - x[:, :-1], axis=2) / 2.0 - 1.0).max()
+        stretch = now if not np.isfinite(now) else max(stretch, now)
     assert not np.isfinite(stretch) or stretch > 1.0
     assert "coupling between particles" in blow_up_hint(parts, inter)
     assert "time step" in blow_up_hint(parts, None)

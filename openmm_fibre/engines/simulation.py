@@ -95,7 +95,8 @@ class FibreSimulation:
         self.method = method
         self.combination = check(combination_of(engine=engine, scheme=scheme, flow=flow, interactions=interactions,
                                                 cell=cell, platform=platform,
-                                                method="subunit" if method is None else "chain"))
+                                                method="subunit" if method is None else "chain",
+                                                integrator="compiled" if integrator == "compiled" else "custom"))
         if not (np.isfinite(viscosity) and viscosity > 0):
             raise ParameterError(f"viscosity must be > 0, got {viscosity}")
         if not (np.isfinite(dt) and dt > 0):
@@ -149,7 +150,7 @@ class FibreSimulation:
         solver, relax_tau = lubrication_solver(self.interactions, engine, platform, scheme, self.layout, viscosity)
         kind = None
         if engine == "openmm":
-            kind = choose_integrator(integrator, scheme, platform, self.interactions, self.layout, viscosity)
+            kind = choose_integrator(integrator, scheme, platform, self.interactions, self.layout, viscosity, flow, cell)
             if kind == "compiled":
                 solver = "force"   # the compiled step uses the lubrication force's own solve
         elif integrator not in ("auto", "custom", "compiled"):
@@ -169,6 +170,7 @@ class FibreSimulation:
         if engine == "openmm":
             self.engine = OpenMMEngine(self.psys, flow, viscosity, dt, scheme, platform, precision, self.interactions,
                                        cell, lubrication_solver=solver, relax_tau=relax_tau, integrator=kind)
+            self.combination = self.combination.replace(integrator=kind)
         else:
             self.engine = ReferenceEngine(self.psys.layout, flow, viscosity, dt, scheme, self.interactions, cell)
 

@@ -20,49 +20,49 @@ import logging
 
 import numpy as np
 
+from openmm_fibre.capabilities import check, combination_of, refusals
 from openmm_fibre.errors import ParameterError
 from openmm_fibre.interactions.pairs import LUBRICATION_GROUP, WAKE_GROUP, plugin
 
-__all__ = ["INTEGRATORS", "SCHEME_CODES", "COMPILED_PLATFORMS", "unsupported", "choose_integrator", "compiled_integrator"]
+__all__ = ["INTEGRATORS", "SCHEME_CODES", "unsupported", "choose_integrator", "compiled_integrator"]
 
 log = logging.getLogger(__name__)
 
 INTEGRATORS = ("auto", "compiled", "custom")
 SCHEME_CODES = {"overdamped": 0, "heun": 1, "exponential": 2}
-COMPILED_PLATFORMS = ("Reference", "CPU")
 
 
-def unsupported(scheme, platform, interactions, layout, viscosity) -> list[str]:
-    """Why the compiled integrator cannot run this combination (empty: it can)."""
-    reasons = []
+def unsupported(scheme, platform, interactions, layout, viscosity, flow=None, cell=None) -> list[str]:
+    """Why the compiled integrator cannot run this combination (empty: it can): the capability
+    table's rules (:mod:`openmm_fibre.capabilities`), the plugin's presence, and the one limit that
+    depends on numbers (one relaxation time for lubrication with the exponential scheme)."""
     try:
         plugin()
     except Exception as e:  # the plugin was not built
         return [f"the plugin is not available ({e})"]
-    if scheme not in SCHEME_CODES:
-        reasons.append(f"the {scheme} scheme is CustomIntegrator-only")
-    if platform not in ("auto",) + COMPILED_PLATFORMS:
-        reasons.append(f"the compiled integrator has kernels for {', '.join(COMPILED_PLATFORMS)} only, not {platform}")
-    if interactions is not None and interactions.lubrication:
-        if interactions.resolve_cutoff:
-            reasons.append("steps split at the lubrication cutoff (resolve_cutoff) are CustomIntegrator-only")
-        if interactions.solver == "integrator":
-            reasons.append("[interactions] solver = 'integrator' asks for the CustomIntegrator's conjugate gradients")
-        if scheme == "exponential":
-            taus = layout.relaxation_time(viscosity)
-            if np.ptp(taus) > 1e-12 * taus.max():
-                reasons.append("lubrication with the exponential scheme needs one relaxation time m / zeta for every subunit")
+    combination = combination_of(engine="openmm", scheme=scheme, flow=flow, interactions=interactions, cell=cell,
+                                 platform=platform, integrator="compiled")
+    reasons = [r.message() for r in refusals(combination) if r.name.startswith("compiled-")]
+    if interactions is not None and interactions.lubrication and scheme == "exponential":
+        taus = layout.relaxation_time(viscosity)
+        if np.ptp(taus) > 1e-12 * taus.max():
+            reasons.append("lubrication with the exponential scheme needs one relaxation time m / zeta for every "
+                           "subunit in the compiled integrator")
     return reasons
 
 
-def choose_integrator(choice, scheme, platform, interactions, layout, viscosity) -> str:
+def choose_integrator(choice, scheme, platform, interactions, layout, viscosity, flow=None, cell=None) -> str:
     """"compiled" or "custom" for the engine's ``integrator`` argument ("auto": compiled wherever it
     runs, logged); a "compiled" request it cannot meet is refused naming why."""
     if choice not in INTEGRATORS:
         raise ParameterError(f"integrator must be one of {INTEGRATORS}, got {choice!r}")
     if choice == "custom":
         return "custom"
-    reasons = unsupported(scheme, platform, interactions, layout, viscosity)
+    if choice == "compiled":
+        # the capability table's own message for a refused combination
+        check(combination_of(engine="openmm", scheme=scheme, flow=flow, interactions=interactions, cell=cell,
+                             platform=platform, integrator="compiled"))
+    reasons = unsupported(scheme, platform, interactions, layout, viscosity, flow, cell)
     if choice == "compiled" and reasons:
         raise ParameterError("integrator 'compiled' is not available here: " + "; ".join(reasons))
     if reasons:

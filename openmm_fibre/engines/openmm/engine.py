@@ -132,7 +132,7 @@ class OpenMMEngine:
     def __init__(self, psys, flow, viscosity, dt, scheme, platform="auto", precision=None, interactions=None,
                  cell=None, lubrication_solver="integrator", relax_tau=None, integrator="auto"):
         radii = psys.layout.radius
-        self.kind = choose_integrator(integrator, scheme, platform, interactions, psys.layout, viscosity)
+        self.kind = choose_integrator(integrator, scheme, platform, interactions, psys.layout, viscosity, flow, cell)
         self.lubricated = interactions is not None and interactions.lubrication
         if self.kind == "compiled":
             self.integrator = compiled_integrator(dt, flow, viscosity, radii, scheme, interactions, cell)
@@ -157,7 +157,7 @@ class OpenMMEngine:
             platform = choose_platform(psys.system, self.kind)
             log.info("platform auto: %s (%s)", platform, PLATFORM_REASONS[self.kind])
         check(combination_of(engine="openmm", scheme=scheme, flow=flow, interactions=interactions, cell=cell,
-                             platform=platform))
+                             platform=platform, integrator=self.kind))
         plat, props = _platform(platform, precision)
         if self.kind == "custom" and self.lubricated and props.get("Precision", "double") != "double":
             # Single and mixed precision compute the lubrication force in float: its residual

@@ -443,6 +443,24 @@ class InertialStokesIntegrator(_StokesIntegrator):
         self.addComputePerDof("v", "v_next")
 
 
+def _as_compiled(integrator):
+    """The plugin's FibreStokesIntegrator behind a plain ``openmm.Integrator`` proxy (as XML gives it
+    back), owning the object; None for any other integrator."""
+    try:
+        from openmm_fibre.interactions.pairs import plugin
+
+        P = plugin()
+    except Exception:
+        return None
+    if not isinstance(integrator, mm.Integrator) or not P.FibreStokesIntegrator.isinstance(integrator):
+        return None
+    if type(integrator).__name__ == "FibreStokesIntegrator":
+        return integrator
+    out = P.FibreStokesIntegrator.cast(integrator)
+    integrator.thisown, out.thisown = False, True   # the cast proxy owns the object from here on
+    return out
+
+
 def restore_integrator(integrator):
     """A Stokes integrator as its own class again, after XML or ``Context.getIntegrator()``.
 
@@ -453,6 +471,8 @@ def restore_integrator(integrator):
     ``set_rate``, ``strain`` and ``sync_step_size`` work (in the manner of openmmtools'
     ``RestorableOpenMMObject``).
 
+    The compiled integrator (the plugin's ``FibreStokesIntegrator``) comes back as itself.
+
     Parameters
     ----------
     integrator : openmm.CustomIntegrator or str
@@ -460,6 +480,9 @@ def restore_integrator(integrator):
     """
     if isinstance(integrator, str):
         integrator = mm.XmlSerializer.deserialize(integrator)
+    compiled = _as_compiled(integrator)
+    if compiled is not None:
+        return compiled
     if not isinstance(integrator, mm.CustomIntegrator):
         raise ParameterError(f"restore_integrator needs a CustomIntegrator or its XML, got {type(integrator).__name__}")
     names = {integrator.getGlobalVariableName(i) for i in range(integrator.getNumGlobalVariables())}
