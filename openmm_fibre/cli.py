@@ -28,6 +28,7 @@ quantities are non-dimensional: subunit radius 1, time in strain.
 example:
   openmm-fibre run systems/quickstart.toml --output runs/quickstart
   openmm-fibre plot runs/quickstart
+  openmm-fibre sweep systems/sweeps/sweep_example.toml --output runs/sweep
 
 Bad input exits with code 2 and one line naming the problem, a run that blows up with code 3
 (frames written so far are kept); -v shows the choices made automatically."""
@@ -83,6 +84,26 @@ def _cmd_run(args):
         print(f"run ended early: {res.ended}")
     print(f"wrote {res.frames} frames to strain {res.strain:.6g} in {res.output} "
           f"({res.engine}/{res.platform}, {res.steps_per_second:.3g} steps/s)")
+    return 0
+
+
+def _cmd_sweep(args):
+    from openmm_fibre.sweep import load_grid, run_sweep
+
+    grid = load_grid(args.grid)
+    try:
+        res = run_sweep(grid, args.output, scheduler=args.scheduler, workers=args.workers, engine=args.engine,
+                        platform=args.platform, progress=not args.quiet, timeout=args.connect_timeout)
+    except OSError as e:
+        if e.filename is None:
+            raise
+        raise _os_error(f"sweep: --output {args.output}", e) from None
+    print(f"{res.finished} of {res.points} points finished ({res.ran} run now, {res.points - res.ran} "
+          f"found finished); wrote {res.table}" + (f" and {res.plot}" if res.plot else ""))
+    if res.blew_up:
+        print(f"openmm-fibre: error: {res.blew_up} point(s) blew up (status in {res.table}; their frames are kept)",
+              file=sys.stderr)
+        return EXIT_BLOWUP
     return 0
 
 
@@ -323,6 +344,36 @@ def build_parser():
     r.add_argument("--resume", action="store_true", help="continue from the folder's last checkpoint")
     r.add_argument("--overwrite", action="store_true", help="replace a run already in the folder")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    w = sub.add_parser("sweep", parents=[verbose], formatter_class=raw,
+                       help="run a scenario over a grid of its keys, the points as Dask tasks",
+                       description="Run a scenario over the Cartesian product of the values of some of its keys "
+                                   "(a grid file), each point an independent\ntask on Dask: a local cluster of one "
+                                   "process per core, or the scheduler given by --scheduler. Writes\n"
+                                   "DIR/points/NNNN_KEY=VALUE.../ (a run folder and result.json each), "
+                                   "DIR/results.csv and DIR/sweep.png.\nA rerun skips finished points and resumes "
+                                   "interrupted ones. Needs the sweep extra: pip install 'openmm-fibre[sweep]'.",
+                       epilog=textwrap.dedent("""\
+                           grid file:
+                             scenario = "../quickstart.toml"      # relative to the grid; or an inline [scenario] table
+                             plot = "orbit_constant"              # optional: the column sweep.png draws
+                             [axes]                               # dotted scenario keys; first axis slowest
+                             "particles.E" = [2000.0, 8000.0]     # [[particles]] table N: "particles.N.E"
+                             "integrator.strain" = [35.0, 70.0]
+
+                           example:
+                             openmm-fibre sweep systems/sweeps/sweep_example.toml --output runs/sweep
+                             openmm-fibre sweep grid.toml --output runs/grid --scheduler tcp://127.0.0.1:8786"""))
+    w.add_argument("grid", help="grid file (.toml)")
+    w.add_argument("--output", "-o", required=True, help="sweep folder (points/, results.csv, sweep.png)")
+    w.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler, tcp://HOST:PORT (e.g. a dask-jobqueue cluster's scheduler_address)")
+    w.add_argument("--workers", type=int, metavar="N", help="worker processes of the local cluster (default: one per core)")
+    w.add_argument("--connect-timeout", type=float, default=5.0, metavar="SECONDS",
+                   help="how long to wait for --scheduler to answer (default 5)")
+    w.add_argument("--engine", choices=("openmm", "reference"), help="override every point's engine")
+    w.add_argument("--platform", choices=("auto", "Reference", "CPU", "OpenCL", "CUDA"),
+                   help="override every point's OpenMM platform")
+    w.add_argument("--quiet", "-q", action="store_true", help="no progress line")
     p = sub.add_parser("plot", parents=[verbose], help="plot a run folder's observables",
                        description="Write orientation.png, orbit.png and orbit_constant.png into a run folder.")
     p.add_argument("folder", help="a run's output folder")
@@ -378,7 +429,7 @@ def main(argv=None):
     args, extra = ap.parse_known_args(argv)
     if extra and args.command not in ("species", "flow"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
-    commands = {"run": _cmd_run, "plot": _cmd_plot, "schema": _cmd_schema, "capabilities": _cmd_capabilities,
+    commands = {"run": _cmd_run, "sweep": _cmd_sweep, "plot": _cmd_plot, "schema": _cmd_schema, "capabilities": _cmd_capabilities,
                 "species": lambda a: _cmd_species(a, extra), "flow": lambda a: _cmd_flow(a, extra)}
     pkg = logging.getLogger("openmm_fibre")
     level = pkg.level

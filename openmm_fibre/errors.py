@@ -16,8 +16,8 @@ exit code 1, never dressed up as a user error.
 from __future__ import annotations
 
 __all__ = ["FibreError", "InputError", "ParameterError", "ScenarioError", "PrimitiveFileError", "FieldError",
-           "CellError", "SuspensionError", "TimeStepError", "CapabilityError", "RunError", "PluginMissingError",
-           "SimulationBlowUp", "StabilityStop", "FieldDomainError"]
+           "CellError", "SuspensionError", "TimeStepError", "CapabilityError", "RunError", "SweepError",
+           "PluginMissingError", "SimulationBlowUp", "StabilityStop", "FieldDomainError"]
 
 
 class FibreError(Exception):
@@ -79,6 +79,12 @@ class CapabilityError(InputError):
 
 class RunError(InputError):
     """A run that cannot start: its output folder, or a resume that does not match."""
+
+
+class SweepError(InputError):
+    """A parameter-sweep grid that cannot be run (:mod:`openmm_fibre.sweep`): a key the scenario has
+    no table for, an empty axis, a bad scheduler address or one that does not answer, a missing
+    Dask; the message names the grid file and the key."""
 
 
 class PluginMissingError(InputError, ImportError):
