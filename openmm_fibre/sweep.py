@@ -376,8 +376,12 @@ def _complete(folder: Path) -> bool:
 
 
 def _write_atomic(path: Path, text: str):
+    """Temporary file, fsync, rename: a kill leaves the old file or the new one, never half of one."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(tmp, path)
 
 
