@@ -58,6 +58,13 @@ from openmm_fibre.engines.openmm.forces import is_straight  # noqa: E402
 from openmm_fibre.particles.layout import stokes_drag  # noqa: E402
 
 SCHEMES = ("overdamped", "exponential", "verlet")
+
+# OpenMP threads that wait for each other by spinning ("active", libgomp's default) lose whole
+# time slices when the cores are shared: on this 2-core machine with two other busy processes, 2
+# threads ran a 160-subunit rod at 870 steps/s with spinning and 1.8e4 with passive waits (1
+# thread: 2.2e4 to 3.4e4). libgomp reads the policy when liblammps loads it, which is at the first
+# lammps.lammps(); a value set by the user is kept.
+OMP_WAIT_POLICY = os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 _REEXEC_FLAG = "OPENMM_FIBRE_LAMMPS_REEXEC"
 
 
