@@ -85,7 +85,7 @@ def compiled_support():
         x, _ = sim.state()
         if not np.all(np.isfinite(x)):
             return {"integrator": "custom"}, None, "the compiled integrator gave non-finite positions"
-    except (TypeError, ParameterError, RuntimeError, ImportError, Exception) as e:  # any refusal: no column
+    except Exception as e:  # TypeError, ParameterError, a failed plugin build...: no column, and why
         return {"integrator": "custom"}, None, f"integrator=\"compiled\" refused: {type(e).__name__}: {e}"
     return {"integrator": "custom"}, {"integrator": "compiled"}, None
 
@@ -340,7 +340,7 @@ def report(results, labels, notes, mach, period_rows, susp, total, args, argv_us
          "equal the package's to rounding). **Ratios to the NumPy engine** are the figures to read.", "",
          f"```\n{cmd}\n```", "",
          f"- Machine: {mach['nproc']} cores ({mach['cpu']}), load average {mach['load'][0]:.2f} before and "
-         f"{mach['load_after'][0]:.2f} after (shared: another build was running on it); OpenMM "
+         f"{mach['load_after'][0]:.2f} after (a shared machine); OpenMM "
          f"{mach['openmm']}, NumPy {mach['numpy']}, Python {mach['python']}, LAMMPS {mach['lammps']} "
          "(PyPI wheel `lammps[mpi]`, MPICH).",
          f"- Timing as in scripts/benchmark.py: per configuration a warm-up that calibrates the step count, "
