@@ -19,7 +19,7 @@ void refuse(const std::string& what) {
 
 FibreStokesIntegrator::FibreStokesIntegrator(double strainStep, double rate, int scheme, double viscosity)
     : strainStep(strainStep), rate(rate), viscosity(viscosity), strain(0), shear(0), wakeSign(1), fieldX0(0), fieldX1(0),
-      scheme(scheme), lubricationGroup(-1), wakeGroup(-1), threads(0), threadingThreshold(4000), fieldNx(0), fieldNy(0),
+      scheme(scheme), lubricationGroup(-1), wakeGroup(-1), threads(0), threadingThreshold(20000), fieldNx(0), fieldNy(0),
       fuse(true) {
     if (!(strainStep > 0) || !std::isfinite(strainStep))
         refuse("the strain step must be finite and > 0");

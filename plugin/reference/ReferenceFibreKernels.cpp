@@ -80,7 +80,18 @@ public:
         for (int k = 0; !moved && periodic && k < 3; k++)
             moved = (box[k] != cachedBox[k]);
         if (moved) {
-            findPairs(x, box, maxDistance, pairs);
+            // A Verlet list: the candidates within maxDistance + skin, kept while no pair can have
+            // come within maxDistance unseen (listStillValid).
+            double now = context.getTime() + elapsed;
+            if (!listStillValid(x, box, rate, now)) {
+                findPairs(x, box, maxDistance + skin, pairs);
+                listPositions = x;
+                listRate = rate;
+                listTime = now;
+                for (int k = 0; k < 3; k++)
+                    listBox[k] = box[k];
+                statistics[5] += 1;
+            }
             cachedPositions = x;
             if (periodic)
                 for (int k = 0; k < 3; k++)
@@ -102,6 +113,38 @@ public:
         return statistics[k];
     }
 private:
+    // Whether the pair list built at listPositions still holds every pair within maxDistance: each
+    // subunit's displacement from the affine motion of the imposed flow since then (the flow's
+    // strain there, rate (t - t0), from the Context time and the elapsed parameter) is delta_i,
+    // and a pair vector d (any image) changes by delta_j - delta_i + strain K d, so the list holds
+    // while 2 max |delta| + |strain| |K| (maxDistance + skin) <= skin. In a Lees-Edwards box the
+    // image lattice moves with the same affine map (its tilt may jump by a whole edge: the same
+    // lattice). A changed rate or other box edges rebuild it.
+    bool listStillValid(const std::vector<Vec3>& x, const Vec3* box, double rate, double now) const {
+        if (listPositions.size() != x.size() || rate != listRate)
+            return false;
+        for (int k = 0; periodic && k < 3; k++)
+            if (box[k][k] != listBox[k][k] || (k != 1 && box[k] != listBox[k]))
+                return false;
+        double strain = useGradient ? rate * (now - listTime) : 0.0;
+        double knorm = 0;
+        if (useGradient)
+            for (double g : gradient)
+                knorm += g * g;
+        double budget = skin - std::abs(strain) * std::sqrt(knorm) * (maxDistance + skin);
+        if (budget <= 0)
+            return false;
+        double limit2 = 0.25 * budget * budget, worst = 0;
+        for (size_t i = 0; i < x.size(); i++) {
+            Vec3 delta = x[i] - listPositions[i];
+            if (strain != 0)
+                delta -= flowOf(listPositions[i]) * strain;
+            worst = std::max(worst, delta.dot(delta));
+            if (worst > limit2)
+                return false;
+        }
+        return true;
+    }
     // K d, the unit flow gradient applied to a displacement.
     Vec3 flowOf(const Vec3& d) const {
         return Vec3(gradient[0] * d[0] + gradient[1] * d[1] + gradient[2] * d[2],
@@ -383,7 +426,7 @@ private:
     double cachedRate = 0.0;
     std::vector<double> zeta, diagonal;
     std::vector<Vec3> rhs, w, res, p, ap;
-    double statistics[5] = {0, 0, 0, 0, 0};
+    double statistics[6] = {0, 0, 0, 0, 0, 0};
     bool solve;
     double tolerance;
     int maxIterations;
@@ -391,8 +434,11 @@ private:
     std::vector<double> radii, gradient;
     bool useGradient;
     std::vector<std::pair<int, int> > pairs;
-    std::vector<Vec3> cachedPositions;
-    Vec3 cachedBox[3];
+    std::vector<Vec3> cachedPositions, listPositions;
+    Vec3 cachedBox[3], listBox[3];
+    double listRate = 0, listTime = 0;
+    // The Verlet list's skin, in radii: wider lists are rebuilt less often but filtered longer.
+    double skin = 0.3;
     double prefactor, cutoffGap, contactGap, maxDistance, shift;
     bool periodic;
 };

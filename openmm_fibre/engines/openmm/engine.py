@@ -31,7 +31,7 @@ SINGLE_TOLERANCE = 1e-5
 
 # Below this many subunits the compiled integrator keeps to one thread (its default threshold,
 # FibreStokesIntegrator::setThreadingThreshold; docs/PERFORMANCE.md measures where threads pay).
-COMPILED_THREADING_THRESHOLD = 4000
+COMPILED_THREADING_THRESHOLD = 20000
 PLATFORM_REASONS = {
     "custom": "only bonded and plugin forces: Reference is the fastest for a CustomIntegrator, docs/PERFORMANCE.md",
     "compiled": "the compiled integrator: CPU threads it from the threading threshold up, Reference below",
