@@ -150,8 +150,10 @@ def main(argv=None):
             for scheme in SCHEMES:
                 for label, engine, plat in engs:
                     t0 = time.perf_counter()
+                    # the CustomIntegrators: the compiled integrator's timings are scripts/benchmark_lammps.py's
+                    kw = {"integrator": "custom"} if engine == "openmm" else {}
                     sim = FibreSimulation(parts, SimpleShear(), VISCOSITY, DT, scheme, engine=engine,
-                                          platform=plat, check_stability=False)
+                                          platform=plat, check_stability=False, **kw)
                     setup = time.perf_counter() - t0
                     if plat in ("OpenCL", "CUDA") and label not in devices:
                         ctx = sim.engine.context

@@ -102,8 +102,9 @@ def main(argv=None):
             for label, engine, plat in engs:
                 for fname, f in (("shear", shear), ("field", flow)):
                     t0 = time.perf_counter()
+                    kw = {"integrator": "custom"} if engine == "openmm" else {}   # the CustomIntegrator's spline
                     sim = FibreSimulation(parts, f, 5.0, DT, "overdamped", engine=engine, platform=plat or "auto",
-                                          check_stability=False)
+                                          check_stability=False, **kw)
                     setup = time.perf_counter() - t0
                     sps = time_steps(sim, args.seconds)
                     key = (set_name, label, fname)

@@ -63,7 +63,8 @@ def suspension(n_subunits, spacing=2.0, per_chain=16):
 def time_engine(parts, cell, inter, engine, platform, precision, dt, solver):
     kw = {"engine": engine, "interactions": dataclasses.replace(inter, solver=solver), "cell": cell}
     if platform:
-        kw.update(platform=platform, precision=precision)
+        # the CustomIntegrator (scripts/benchmark_lammps.py times the compiled one)
+        kw.update(platform=platform, precision=precision, integrator="custom")
     t0 = time.perf_counter()
     sim = FibreSimulation(parts, SimpleShear(), 1.0, dt, "overdamped", **kw)
     sim.step(WARMUP)

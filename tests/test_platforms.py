@@ -10,7 +10,7 @@ from openmm_fibre.engines.simulation import FibreSimulation
 from test_engines import GENERAL_FLOW, flexible_particles
 
 AVAILABLE = {mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())}
-CASES = [("Reference", None, 1e-12), ("CPU", None, 1e-12),
+CASES = [("Reference", None, 1e-12), ("CPU", None, 1e-12), ("Reference-custom", None, 1e-12), ("CPU-custom", None, 1e-12),
          ("OpenCL", "double", 1e-7), ("OpenCL", "mixed", 1e-7), ("OpenCL", "single", 1e-5),
          ("CUDA", "double", 1e-7), ("CUDA", "mixed", 1e-7), ("CUDA", "single", 1e-5)]
 
@@ -18,12 +18,17 @@ CASES = [("Reference", None, 1e-12), ("CPU", None, 1e-12),
 @pytest.mark.parametrize("platform,precision,tol", CASES, ids=[f"{p}-{q}" for p, q, _ in CASES])
 @pytest.mark.parametrize("scheme", ["overdamped", "exponential", "trapezoidal"])
 def test_platform_matches_reference_engine(platform, precision, tol, scheme):
+    # Reference and CPU run the compiled integrator where it steps the scheme ("auto"), and the
+    # CustomIntegrators as "-custom"
+    platform, _, integrator = platform.partition("-")
     if platform not in AVAILABLE:
         pytest.skip(f"OpenMM platform {platform} is not available here")
     parts = flexible_particles()
     ref = FibreSimulation(parts, GENERAL_FLOW, 2.0, 1e-3, scheme, engine="reference")
     sim = FibreSimulation(parts, GENERAL_FLOW, 2.0, 1e-3, scheme, engine="openmm", platform=platform,
-                          precision=precision)
+                          precision=precision, integrator=integrator or "auto")
+    assert sim.engine.kind == (integrator or ("custom" if scheme == "trapezoidal" or platform in ("OpenCL", "CUDA")
+                                              else "compiled"))
     ref.step(1000)
     sim.step(1000)
     xr, vr = ref.state()

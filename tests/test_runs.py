@@ -47,9 +47,12 @@ position = [0.0, 0.0, 40.0]
 """
 
 
-def scenario(strain=2.0, kind="overdamped", engine="openmm", platform="Reference"):
+def scenario(strain=2.0, kind="overdamped", engine="openmm", platform="Reference", integrator="auto"):
     mass = "subunit_mass = 0.2" if kind == "inertial" else ""
-    return parse_scenario(SCENARIO.format(strain=strain, kind=kind, mass=mass, engine=engine, platform=platform))
+    text = SCENARIO.format(strain=strain, kind=kind, mass=mass, engine=engine, platform=platform)
+    if engine == "openmm":
+        text = text.replace(f'platform = "{platform}"', f'platform = "{platform}"\nintegrator = "{integrator}"')
+    return parse_scenario(text)
 
 
 def test_run_writes_files_that_mdtraj_and_mdanalysis_read(tmp_path):
@@ -94,12 +97,15 @@ def test_run_writes_files_that_mdtraj_and_mdanalysis_read(tmp_path):
     np.testing.assert_allclose(u.residues[1].atoms.positions.mean(axis=0) / 10, obs["center_of_mass"][-1, 1], atol=1e-3)
 
 
-@pytest.mark.parametrize("engine,platform,kind", [("openmm", "Reference", "inertial"),
-                                                  ("reference", "CPU", "overdamped")])
-def test_interrupted_run_resumes_to_the_same_state(tmp_path, engine, platform, kind):
+@pytest.mark.parametrize("engine,platform,kind,integrator", [("openmm", "Reference", "inertial", "compiled"),
+                                                             ("openmm", "Reference", "inertial", "custom"),
+                                                             ("openmm", "CPU", "overdamped", "compiled"),
+                                                             ("reference", "CPU", "overdamped", "auto")])
+def test_interrupted_run_resumes_to_the_same_state(tmp_path, engine, platform, kind, integrator):
     """Acceptance 9 (in process): a run stopped after 12 frames, past its checkpoint at frame 10,
-    then resumed, ends in the same state as an uninterrupted run, with the same frames."""
-    sc = scenario(3.0, kind=kind, engine=engine, platform=platform)
+    then resumed, ends in the same state as an uninterrupted run, with the same frames (both
+    OpenMM integrators: each writes its own checkpoints)."""
+    sc = scenario(3.0, kind=kind, engine=engine, platform=platform, integrator=integrator)
     run_scenario(sc, tmp_path / "whole", progress=False, plots=False)
     r = run_scenario(sc, tmp_path / "cut", progress=False, plots=False, max_frames=12)
     assert r.frames == 13

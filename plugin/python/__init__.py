@@ -1,5 +1,6 @@
 """Compiled OpenMM plugin of openmm-fibre (built by ``pip install``): forces OpenMM's custom
-forces cannot express because they depend on velocities.
+forces cannot express because they depend on velocities, and the compiled Stokes integrator
+(``FibreStokesIntegrator``, Reference and CPU).
 
 Importing it loads the kernel libraries into OpenMM: Reference and CPU always, OpenCL where
 the OpenCL platform exists. :data:`LOADED` and :data:`FAILED` say which.
