@@ -71,7 +71,8 @@ def _cmd_run(args):
                        "folder, --overwrite replaces it)")
     scenario = load_scenario(args.config)
     try:
-        res = run_scenario(scenario, args.output, engine=args.engine, platform=args.platform, resume=args.resume,
+        res = run_scenario(scenario, args.output, engine=args.engine, platform=args.platform,
+                           integrator=args.integrator, resume=args.resume,
                            overwrite=args.overwrite, progress=not args.quiet)
     except SimulationBlowUp as e:
         print(f"openmm-fibre: error: {e}; frames written so far are kept in {args.output}", file=sys.stderr)
@@ -341,6 +342,9 @@ def build_parser():
     r.add_argument("--engine", choices=("openmm", "reference"), help="override the scenario's engine")
     r.add_argument("--platform", choices=("auto", "Reference", "CPU", "OpenCL", "CUDA"),
                    help="OpenMM platform (auto: the fastest for the forces present)")
+    r.add_argument("--integrator", choices=("auto", "compiled", "custom"),
+                   help="OpenMM integrator: compiled (the plugin's, Reference and CPU), custom (CustomIntegrators), "
+                        "auto (compiled where it runs); overrides [engine] integrator")
     r.add_argument("--resume", action="store_true", help="continue from the folder's last checkpoint")
     r.add_argument("--overwrite", action="store_true", help="replace a run already in the folder")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")

@@ -288,13 +288,14 @@ def _writers(scenario, sim, formats, stepper, progress, plots):
 
 
 def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resume=False, overwrite=False,
-                 progress=True, plots=True, max_frames=None, formats=None) -> RunResult:
+                 progress=True, plots=True, max_frames=None, formats=None, integrator=None) -> RunResult:
     """Run a scenario, writing its files into ``output``.
 
     Parameters
     ----------
-    engine, platform : str, optional
-        Override the scenario's [engine] table.
+    engine, platform, integrator : str, optional
+        Override the scenario's [engine] table (integrator: auto, compiled or custom; on resume,
+        auto continues with the integrator the run started with).
     resume : bool
         Continue from the folder's last checkpoint; the scenario text and engine must match.
     overwrite : bool
@@ -314,7 +315,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     engine = engine or scenario.engine
     platform = platform or scenario.platform
     _prepare_folder(out, scenario, resume, overwrite)
-    integrator = scenario.integrator
+    integrator = integrator or scenario.integrator
     if resume and integrator == "auto" and (out / "checkpoint.npz").exists():
         # the run goes on with the integrator it started with (each writes its own checkpoints);
         # checkpoints from before the compiled integrator are the CustomIntegrator's

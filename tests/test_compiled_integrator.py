@@ -205,3 +205,43 @@ def test_what_the_compiled_integrator_does_not_run_is_refused_by_name():
         with pytest.raises(CapabilityError, match="kernels for the Reference and CPU platforms only"):
             FibreSimulation([one], SimpleShear(), 1.0, 1e-3, "overdamped", engine="openmm", platform="OpenCL",
                             integrator="compiled")
+
+
+def test_the_command_line_chooses_the_integrator_and_resume_keeps_it(tmp_path, capsys):
+    """--integrator custom runs the CustomIntegrator (recorded in observables.h5); a resume asking
+    for the other integrator is one line and exit 2, and the run's frames are kept."""
+    from openmm_fibre.cli import main
+    from openmm_fibre.io.output import read_observables
+
+    cfg = tmp_path / "rod.toml"
+    cfg.write_text(SHORT_RUN)
+    out = tmp_path / "run"
+    assert main(["run", str(cfg), "--output", str(out), "--quiet", "--integrator", "custom"]) == 0
+    obs = read_observables(out / "observables.h5")
+    assert obs["attrs"]["integrator"] == "custom" and len(obs["strain"]) == 6
+    capsys.readouterr()
+    assert main(["run", str(cfg), "--output", str(out), "--quiet", "--resume", "--integrator", "compiled"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "started with the custom integrator" in err[0] and "[engine] integrator" in err[0]
+    assert len(read_observables(out / "observables.h5")["strain"]) == 6
+
+
+SHORT_RUN = """
+[fluid]
+viscosity = 5.0
+[flow]
+kind = "shear"
+rate = 1.0
+[integrator]
+kind = "overdamped"
+dt = 1e-3
+strain = 0.5
+[output]
+interval = 0.1
+[engine]
+platform = "Reference"
+[[particles]]
+species = "square_rod"
+levels = 3
+orientation = [0.8660254, 0.0, 0.5]
+"""
