@@ -82,8 +82,8 @@ def test_plate_orbit_drift_comes_from_flexibility():
     for E in (5000.0, 50000.0):
         plate = BUILDERS["plate"](E=E, G=E).oriented(START)
         dt = 1e-3 * 5000.0 / E
-        S, P, _ = simulate(plate, "overdamped", viscosity=10.0, dt=dt, strain=15.0, every=int(round(1.5 / dt)),
-                           engine="reference")
+        # the compiled integrator (165,000 steps at E = 50000; the engines agree to rounding)
+        S, P, _ = simulate(plate, "overdamped", viscosity=10.0, dt=dt, strain=15.0, every=int(round(1.5 / dt)))
         C = orbit_constant(P, plate.effective_aspect_ratio)
         drifts.append(abs(C[-1] / C[0] - 1))
     assert drifts[0] > 3e-3
