@@ -84,7 +84,8 @@ def _cmd_run(args):
     if res.ended:
         print(f"run ended early: {res.ended}")
     print(f"wrote {res.frames} frames to strain {res.strain:.6g} in {res.output} "
-          f"({res.engine}/{res.platform}, {res.steps_per_second:.3g} steps/s)")
+          f"({res.engine}/{res.platform}{', ' + res.integrator + ' integrator' if res.integrator else ''}, "
+          f"{res.steps_per_second:.3g} steps/s)")
     return 0
 
 

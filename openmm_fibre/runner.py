@@ -51,6 +51,7 @@ class RunResult:
     engine: str
     platform: str
     ended: str | None = None  # why a field run stopped before its strain (a particle left the mesh)
+    integrator: str | None = None  # OpenMM engine: "compiled" or "custom"
 
 
 def _check_finite(x, offsets, strain, particles, hint="time step too large?"):
@@ -373,7 +374,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         while frame < scenario.n_frames:
             if max_frames is not None and written >= max_frames:
                 return RunResult(out, frame + 1, sim.strain, time.perf_counter() - stepper.t0, 0.0,
-                                 sim.engine_name, sim.platform)
+                                 sim.engine_name, sim.platform, integrator=sim.integrator_kind)
             x, v, ended = stepper.frame(frame + 1)
             frame += 1
             written += 1
@@ -407,4 +408,5 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
         run.final_attrs["ended"] = ended
     for w in writers:
         w.finish(run)
-    return RunResult(out, frame + 1, sim.strain, wall, speed, sim.engine_name, sim.platform, ended)
+    return RunResult(out, frame + 1, sim.strain, wall, speed, sim.engine_name, sim.platform, ended,
+                     integrator=sim.integrator_kind)
