@@ -324,7 +324,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     sim = FibreSimulation(scenario.particles, scenario.flow, scenario.viscosity, scenario.dt, scenario.scheme,
                           engine=engine, platform=platform, precision=scenario.precision,
                           rates=[r for _, r in scenario.schedule], interactions=scenario.interactions,
-                          cell=scenario.cell, method=scenario.method, integrator=integrator or "auto")
+                          cell=scenario.cell, method=scenario.method, integrator=integrator)
     resume_frame = None
     if resume:
         resume_frame, formats = _restore(out, sim, formats)

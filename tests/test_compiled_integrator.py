@@ -18,6 +18,7 @@ from openmm_fibre.flows.stokes import channel_field
 from openmm_fibre.interactions.pairs import Interactions, plugin
 from openmm_fibre.particles import builders
 from openmm_fibre.particles.species import Species
+from test_cli import GOOD
 from test_engines import GENERAL_FLOW, flexible_particles
 
 AVAILABLE = {mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())}
@@ -214,34 +215,14 @@ def test_the_command_line_chooses_the_integrator_and_resume_keeps_it(tmp_path, c
     from openmm_fibre.io.output import read_observables
 
     cfg = tmp_path / "rod.toml"
-    cfg.write_text(SHORT_RUN)
+    cfg.write_text(GOOD.replace('interval = 0.1', 'interval = 0.1\n[engine]\nplatform = "Reference"'))
     out = tmp_path / "run"
     assert main(["run", str(cfg), "--output", str(out), "--quiet", "--integrator", "custom"]) == 0
     obs = read_observables(out / "observables.h5")
-    assert obs["attrs"]["integrator"] == "custom" and len(obs["strain"]) == 6
+    assert obs["attrs"]["integrator"] == "custom" and len(obs["strain"]) == 3
     capsys.readouterr()
     assert main(["run", str(cfg), "--output", str(out), "--quiet", "--resume", "--integrator", "compiled"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "started with the custom integrator" in err[0] and "[engine] integrator" in err[0]
-    assert len(read_observables(out / "observables.h5")["strain"]) == 6
+    assert len(read_observables(out / "observables.h5")["strain"]) == 3
 
-
-SHORT_RUN = """
-[fluid]
-viscosity = 5.0
-[flow]
-kind = "shear"
-rate = 1.0
-[integrator]
-kind = "overdamped"
-dt = 1e-3
-strain = 0.5
-[output]
-interval = 0.1
-[engine]
-platform = "Reference"
-[[particles]]
-species = "square_rod"
-levels = 3
-orientation = [0.8660254, 0.0, 0.5]
-"""

@@ -184,9 +184,6 @@ double FibreStokesIntegrator::computeKineticEnergy() {
     return kernel.getAs<IntegrateFibreStokesStepKernel>().computeKineticEnergy(*context, *this);
 }
 
-void FibreStokesIntegrator::stateChanged(State::DataType changed) {
-}
-
 int FibreStokesIntegrator::getNumFusedForces() const {
     if (context == nullptr)
         refuse("no Context uses this integrator yet");

@@ -82,9 +82,6 @@ public:
     void setStrain(double value) { strain = value; }
     double getShear() const { return shear; }
     void setShear(double value) { shear = value; }
-    // The wake's point-force strengths of the last step (one Vec3 per subunit; empty without a wake).
-    const std::vector<OpenMM::Vec3>& getWakeStrengths() const { return wakeStrengths; }
-    void setWakeStrengths(const std::vector<OpenMM::Vec3>& q) { wakeStrengths = q; }
     // After a Context exists: how many bond/bending forces the step computes itself, and the threads it uses.
     int getNumFusedForces() const;
     int getNumThreadsUsed() const;
@@ -94,13 +91,14 @@ public:
     // The bending expressions this integrator recognises (openmm_fibre/engines/openmm/forces.py).
     static std::string StraightJointExpression();
     static std::string BentJointExpression();
-    std::vector<OpenMM::Vec3> wakeStrengths;   // public for the kernels
+    // The wake's point-force strengths of the last step (one per subunit; empty without a wake),
+    // written by the kernel's step and kept in checkpoints.
+    std::vector<OpenMM::Vec3> wakeStrengths;
 protected:
     void initialize(OpenMM::ContextImpl& context) override;
     void cleanup() override;
     std::vector<std::string> getKernelNames() override;
     double computeKineticEnergy() override;
-    void stateChanged(OpenMM::State::DataType changed) override;
     void createCheckpoint(std::ostream& stream) const override;
     void loadCheckpoint(std::istream& stream) override;
     void serializeParameters(OpenMM::SerializationNode& node) const override;

@@ -353,9 +353,15 @@ private:
         });
     }
 
+    // rate K_hat r, a linear flow's velocity (as the CustomIntegrator's expression forms it)
+    inline Vec3 linearFlow(const Vec3& r, double rate) const {
+        const std::vector<double>& K = gradient;
+        return Vec3(rate * (K[0] * r[0] + K[1] * r[1] + K[2] * r[2]), rate * (K[3] * r[0] + K[4] * r[1] + K[5] * r[2]),
+                    rate * (K[6] * r[0] + K[7] * r[1] + K[8] * r[2]));
+    }
+
     // flowAt := the imposed flow at x plus the wake, rate u_hat(x) + wake.
     void flow(const std::vector<Vec3>& x, double rate) {
-        const std::vector<double>& K = gradient;
         bool wake = wakeGroup >= 0;
         parallel([&](int b, int e, int) {
             for (int i = b; i < e; i++) {
@@ -370,8 +376,7 @@ private:
                     u = Vec3(rate * splineX(px, r[1]), rate * splineY(px, r[1]), 0);
                 }
                 else
-                    u = Vec3(rate * (K[0] * r[0] + K[1] * r[1] + K[2] * r[2]), rate * (K[3] * r[0] + K[4] * r[1] + K[5] * r[2]),
-                             rate * (K[6] * r[0] + K[7] * r[1] + K[8] * r[2]));
+                    u = linearFlow(r, rate);
                 flowAt[i] = wake ? u + wakeVelocity[i] : u;
             }
         });
@@ -396,14 +401,8 @@ private:
     void solve(ContextImpl& context, const std::vector<Vec3>& x, std::vector<Vec3>& v, double alpha) {
         ReferencePlatform::PlatformData* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
         double rate = context.getParameter(FibreLubricationForce::FlowRate());
-        const std::vector<double>& K = gradient;
-        for (int i = 0; i < n; i++) {
-            const Vec3& r = x[i];
-            v[i] = rhs[i];
-            if (!field)
-                v[i] -= Vec3(rate * (K[0] * r[0] + K[1] * r[1] + K[2] * r[2]), rate * (K[3] * r[0] + K[4] * r[1] + K[5] * r[2]),
-                             rate * (K[6] * r[0] + K[7] * r[1] + K[8] * r[2]));
-        }
+        for (int i = 0; i < n; i++)
+            v[i] = field ? rhs[i] : rhs[i] - linearFlow(x[i], rate);
         context.setParameter(FibreLubricationForce::Weight(), alpha);
         context.calcForcesAndEnergy(true, false, 1 << lubricationGroup);
         const std::vector<Vec3>& f = *data->forces;

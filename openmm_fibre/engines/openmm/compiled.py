@@ -24,12 +24,19 @@ from openmm_fibre.capabilities import check, combination_of, refusals
 from openmm_fibre.errors import ParameterError
 from openmm_fibre.interactions.pairs import LUBRICATION_GROUP, WAKE_GROUP, plugin
 
-__all__ = ["INTEGRATORS", "SCHEME_CODES", "unsupported", "choose_integrator", "compiled_integrator"]
+__all__ = ["INTEGRATORS", "SCHEME_CODES", "single_relaxation_time", "unsupported", "choose_integrator", "compiled_integrator"]
 
 log = logging.getLogger(__name__)
 
 INTEGRATORS = ("auto", "compiled", "custom")
 SCHEME_CODES = {"overdamped": 0, "heun": 1, "exponential": 2}
+
+
+def single_relaxation_time(layout, viscosity):
+    """The relaxation time m / zeta all subunits share (to 1e-12 relative), or None if they differ:
+    a lubrication solve of the exponential scheme by the plugin force takes one weight."""
+    taus = layout.relaxation_time(viscosity)
+    return None if np.ptp(taus) > 1e-12 * taus.max() else float(taus[0])
 
 
 def unsupported(scheme, platform, interactions, layout, viscosity, flow=None, cell=None) -> list[str]:
@@ -44,8 +51,7 @@ def unsupported(scheme, platform, interactions, layout, viscosity, flow=None, ce
                                  platform=platform, integrator="compiled")
     reasons = [r.message() for r in refusals(combination) if r.name.startswith("compiled-")]
     if interactions is not None and interactions.lubrication and scheme == "exponential":
-        taus = layout.relaxation_time(viscosity)
-        if np.ptp(taus) > 1e-12 * taus.max():
+        if single_relaxation_time(layout, viscosity) is None:
             reasons.append("lubrication with the exponential scheme needs one relaxation time m / zeta for every "
                            "subunit in the compiled integrator")
     return reasons

@@ -14,7 +14,7 @@ import openmm as mm
 
 from openmm_fibre.capabilities import check, combination_of
 from openmm_fibre.engines.fluid import fluid_forces
-from openmm_fibre.engines.openmm.compiled import choose_integrator, compiled_integrator
+from openmm_fibre.engines.openmm.compiled import choose_integrator, compiled_integrator, single_relaxation_time
 from openmm_fibre.engines.openmm.integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
 from openmm_fibre.errors import ParameterError
 from openmm_fibre.flows.cell import bond_tree
@@ -92,10 +92,9 @@ def lubrication_solver(interactions, engine, platform, scheme, layout, viscosity
     if platform in ("OpenCL", "CUDA"):
         reasons.append(f"the {platform} platform has no solve mode")
     if scheme == "exponential":
-        taus = layout.relaxation_time(viscosity)
-        if np.ptp(taus) > 1e-12 * taus.max():
+        tau = single_relaxation_time(layout, viscosity)
+        if tau is None:
             reasons.append("the exponential scheme's relaxation time m / zeta differs between subunits")
-        tau = float(taus[0])
     if choice == "integrator" or (choice == "auto" and reasons):
         if choice == "auto":
             log.info("lubrication solver: integrator (conjugate gradients in the CustomIntegrator): %s",
