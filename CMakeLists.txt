@@ -19,6 +19,9 @@ message(STATUS "OpenMM from ${OPENMM_DIR}")
 set(OPENMM_INCLUDE "${OPENMM_DIR}/include")
 find_library(OPENMM_LIB OpenMM PATHS "${OPENMM_DIR}/lib" NO_DEFAULT_PATH REQUIRED)
 find_library(OPENMM_OPENCL_LIB OpenMMOpenCL PATHS "${OPENMM_DIR}/lib/plugins" NO_DEFAULT_PATH)
+# OpenMM's CUDA platform comes from the wheel openmm-cuda-12 (pip install "openmm[cuda12]"); a
+# copy elsewhere can be named with -DOPENMM_CUDA_LIB=/path/libOpenMMCUDA.so.
+find_library(OPENMM_CUDA_LIB OpenMMCUDA PATHS "${OPENMM_DIR}/lib/plugins" NO_DEFAULT_PATH)
 
 set(DEST openmm_fibre_plugin)
 # Installed in site-packages/openmm_fibre_plugin, beside site-packages/OpenMM.libs.
@@ -35,13 +38,31 @@ set(KERNEL_LIBS FibrePluginReference)
 
 find_path(CL_HEADERS CL/cl.h)
 if(OPENMM_OPENCL_LIB AND CL_HEADERS)
-    add_library(FibrePluginOpenCL SHARED plugin/common/CommonFibreKernels.cpp)
+    add_library(FibrePluginOpenCL SHARED plugin/common/CommonFibreKernels.cpp plugin/common/CommonFibreStokesKernel.cpp)
     target_include_directories(FibrePluginOpenCL PRIVATE "${CL_HEADERS}")
     target_link_libraries(FibrePluginOpenCL PRIVATE FibrePlugin "${OPENMM_OPENCL_LIB}")
     list(APPEND KERNEL_LIBS FibrePluginOpenCL)
 else()
     message(WARNING "openmm-fibre: OpenCL headers (Debian: opencl-headers) or OpenMM's OpenCL plugin not found; "
                     "the plugin is built for Reference and CPU only")
+endif()
+
+# The same common-compute kernels for CUDA: they need OpenMM's CUDA platform and the CUDA driver
+# API header (cuda.h, from a CUDA toolkit); nothing calls the driver directly.
+# (the wheel's own dependency nvidia-cuda-runtime-cu12 ships cuda.h in site-packages/nvidia/cuda_runtime)
+execute_process(
+    COMMAND "${Python_EXECUTABLE}" -c "import importlib.util as u; s = u.find_spec('nvidia.cuda_runtime'); print(list(s.submodule_search_locations)[0] + '/include' if s else '')"
+    OUTPUT_VARIABLE CUDA_WHEEL_INCLUDE OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+find_path(CUDA_HEADERS cuda.h PATHS "${CUDA_WHEEL_INCLUDE}" /usr/local/cuda/include ENV CUDA_HOME PATH_SUFFIXES include)
+if(OPENMM_CUDA_LIB AND CUDA_HEADERS)
+    add_library(FibrePluginCUDA SHARED plugin/common/CommonFibreKernels.cpp plugin/common/CommonFibreStokesKernel.cpp)
+    target_compile_definitions(FibrePluginCUDA PRIVATE FIBRE_CUDA)
+    target_include_directories(FibrePluginCUDA PRIVATE "${CUDA_HEADERS}")
+    target_link_libraries(FibrePluginCUDA PRIVATE FibrePlugin "${OPENMM_CUDA_LIB}")
+    list(APPEND KERNEL_LIBS FibrePluginCUDA)
+    message(STATUS "openmm-fibre: CUDA kernels with ${OPENMM_CUDA_LIB}")
+else()
+    message(STATUS "openmm-fibre: no CUDA kernels (OpenMM's CUDA platform or cuda.h not found)")
 endif()
 
 # Python bindings through SWIG, importing OpenMM's own interface so the force is an openmm.Force.

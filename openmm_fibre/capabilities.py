@@ -18,7 +18,7 @@ from typing import Callable
 
 from openmm_fibre.errors import CapabilityError
 
-__all__ = ["Combination", "Rule", "RULES", "refusals", "check", "combination_of", "flow_kind", "markdown_table", "AXES"]
+__all__ = ["Combination", "Rule", "RULES", "refusals", "check", "check_openmm_choice", "combination_of", "flow_kind", "markdown_table", "AXES"]
 
 INERTIAL = ("exponential", "trapezoidal")
 OVERDAMPED = ("euler", "heun")
@@ -140,23 +140,28 @@ RULES: tuple[Rule, ...] = (
     Rule("cell-needs-shear", "[cell]",
          "a periodic cell needs simple shear (flow along x, gradient along y: Lees-Edwards boundaries)",
          lambda c: c.cell and c.flow != "shear", "a periodic cell with a flow other than simple shear"),
-    Rule("inertial-cell-reference-cpu", "[integrator] scheme",
-         "inertial schemes in a periodic cell run on Reference or CPU only: OpenCL and CUDA wrap positions without "
-         "the Lees-Edwards velocity jump; use scheme euler or heun there",
-         lambda c: c.cell and c.scheme in INERTIAL and c.on_gpu_platform, "an inertial scheme in a cell on OpenCL or CUDA"),
+    Rule("inertial-cell-custom-gpu", "[engine] integrator",
+         "inertial schemes in a periodic cell on OpenCL and CUDA need the compiled integrator (integrator auto or "
+         "compiled): the CustomIntegrator there sees positions OpenMM wraps into the cell without the Lees-Edwards "
+         "velocity jump (the compiled step keeps them unwrapped); or use scheme euler or heun",
+         lambda c: c.cell and c.scheme in INERTIAL and c.on_gpu_platform and c.integrator == "custom",
+         "an inertial scheme in a cell on OpenCL or CUDA with the CustomIntegrator"),
     Rule("plugin-forces-not-cuda", "[engine] platform",
-         "the plugin's lubrication and wake forces have no CUDA kernels in this build (they run on Reference, CPU "
-         "and OpenCL)",
+         "the plugin's lubrication and wake kernels for CUDA (the common-compute source OpenCL runs, built where "
+         "OpenMM's CUDA platform is installed) have not yet been run on a GPU: they are offered on Reference, CPU "
+         "and OpenCL",
          lambda c: (c.lubrication or c.wake) and c.engine == "openmm" and c.platform == "CUDA",
          "lubrication or wake on CUDA"),
     Rule("force-solver-reference-cpu", "[interactions] solver_method",
          "the lubrication solver 'force' (the plugin force solves the coupled velocities itself) runs on the "
          "Reference and CPU platforms only; use solver auto or integrator",
          lambda c: c.lubrication and c.solver == "force" and c.on_gpu_platform, "solver force on OpenCL or CUDA"),
-    Rule("compiled-reference-cpu", "[engine] integrator",
-         "the compiled integrator has kernels for the Reference and CPU platforms only (OpenCL and CUDA run the "
-         "CustomIntegrators): use integrator auto or custom there",
-         lambda c: c.integrator == "compiled" and c.on_gpu_platform, "the compiled integrator on OpenCL or CUDA"),
+    Rule("compiled-gpu-lubrication", "[engine] integrator",
+         "the compiled integrator solves lubrication through the plugin force's own solve, which runs on the "
+         "Reference and CPU platforms; on OpenCL and CUDA the CustomIntegrator's conjugate gradients solve it "
+         "(integrator auto or custom)",
+         lambda c: c.integrator == "compiled" and c.on_gpu_platform and c.lubrication,
+         "the compiled integrator with lubrication on OpenCL or CUDA"),
     Rule("compiled-schemes", "[engine] integrator",
          "the compiled integrator steps the euler, heun and exponential schemes; the trapezoidal scheme (eq. 5.16) "
          "runs in the CustomIntegrator (integrator auto or custom)",
@@ -207,6 +212,20 @@ def check(combination: Combination) -> Combination:
     if refused:
         raise CapabilityError(refused[0].message())
     return combination
+
+
+def check_openmm_choice(combination: Combination, integrator: str = "auto") -> Combination:
+    """:func:`check` for a run whose OpenMM integrator is chosen later (``integrator`` "auto",
+    "compiled" or "custom"): "auto" passes where either integrator offers the combination, and
+    the returned combination names the one that does (the engine checks again once it has chosen)."""
+    if combination.engine != "openmm":
+        return check(combination)
+    chosen = combination.replace(integrator="compiled" if integrator == "compiled" else "custom")
+    if integrator == "auto" and refusals(chosen):
+        compiled = combination.replace(integrator="compiled")
+        if not refusals(compiled):
+            return compiled
+    return check(chosen)
 
 
 def markdown_table() -> str:

@@ -344,7 +344,7 @@ def build_parser():
     r.add_argument("--platform", choices=("auto", "Reference", "CPU", "OpenCL", "CUDA"),
                    help="OpenMM platform (auto: the fastest for the forces present)")
     r.add_argument("--integrator", choices=("auto", "compiled", "custom"),
-                   help="OpenMM integrator: compiled (the plugin's, Reference and CPU), custom (CustomIntegrators), "
+                   help="OpenMM integrator: compiled (the plugin's), custom (CustomIntegrators), "
                         "auto (compiled where it runs); overrides [engine] integrator")
     r.add_argument("--resume", action="store_true", help="continue from the folder's last checkpoint")
     r.add_argument("--overwrite", action="store_true", help="replace a run already in the folder")

@@ -12,9 +12,11 @@
 # device_check_results/device_check.txt where OUT is unset). Wheels for an offline machine: put
 # them in $WHEELS (pip then installs with --no-index --find-links "$WHEELS"). A dry run on a
 # machine without a GPU: SKIP="install" leaves out the two installing steps (keys: smi, install,
-# platforms, tests, bench).
-# The plugin (CMakeLists.txt) has Reference and OpenCL kernels only: on CUDA the core engine
-# runs (CustomIntegrator + bonded forces), lubrication and the wake do not.
+# platforms, plugin, tests, bench).
+# The reinstall builds the plugin's CUDA kernels (libFibrePluginCUDA.so: the compiled integrator,
+# and the lubrication and wake forces from the OpenCL source) against the CUDA platform just
+# installed; the capability table still refuses lubrication and the wake on CUDA until this check
+# has passed on a GPU.
 set -u
 
 DEST="${OUT:-device_check_results}"
@@ -69,8 +71,11 @@ if "CUDA" in [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.ge
     print("CUDA device:", ctx.getPlatform().getPropertyValue(ctx, "DeviceName"))
 EOF
 
-step tests "platform-agreement tests on CUDA" 180 \
-    "$PY" -m pytest tests/test_platforms.py -k CUDA -p no:xdist -o addopts="" -v -rs
+step plugin "plugin libraries loaded" 60 "$PY" -c \
+    "import openmm_fibre_plugin as P; print('loaded', P.LOADED); print('failed', P.FAILED)"
+
+step tests "platform-agreement tests on CUDA (CustomIntegrator and compiled)" 240 \
+    "$PY" -m pytest tests/test_platforms.py tests/test_compiled_gpu.py -k CUDA -p no:xdist -o addopts="" -v -rs
 
 step bench "steps/s on CUDA at 3e4, 3e5, 3e6 subunits" 300 "$PY" - <<'EOF'
 """CUDA (mixed precision, and the compiled integrator where offered) against the NumPy engine at
@@ -89,11 +94,12 @@ names = [mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumP
 rod = BUILDERS["square_rod"](levels=40, E=8000.0, G=8000.0, mass=MASS).oriented(START)
 engines = [("NumPy", dict(engine="reference"), 40000)]
 if "CUDA" in names:
-    engines.append(("OpenMM CUDA", dict(engine="openmm", platform="CUDA"), 10**7))
     if "integrator" in inspect.signature(FibreSimulation.__init__).parameters:
+        engines.append(("OpenMM CUDA custom", dict(engine="openmm", platform="CUDA", integrator="custom"), 10**7))
         engines.append(("OpenMM CUDA compiled", dict(engine="openmm", platform="CUDA", integrator="compiled"), 10**7))
         engines.append(("OpenMM CPU compiled", dict(engine="openmm", platform="CPU", integrator="compiled"), 40000))
     else:
+        engines.append(("OpenMM CUDA", dict(engine="openmm", platform="CUDA"), 10**7))
         print("no integrator= argument: the compiled integrator is not in this checkout")
 else:
     print("no CUDA platform: only the NumPy baseline is timed")

@@ -109,6 +109,9 @@ def main(argv=None):
                     help="re-render docs/validation/NAME.md from its JSON (no runs; the figure loses its time series)")
     ap.add_argument("--curved", action="store_true",
                     help="only the curved fibres of Figs. 4.7-4.10 (NF 46, 0, 4 and 10 degrees; docs/validation/chain_curved.md)")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the runs already in docs/validation/NAME.json that match a planned run (same label, NF, "
+                         "strain, dt, mode, wake), and save the JSON after each new run, so an interrupted sweep goes on")
     ap.add_argument("--out", default=str(ROOT / "docs"))
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -120,19 +123,43 @@ def main(argv=None):
         res = [run(46, args.strain, wake=False, curvature=t, label=f"{t:g} deg") for t in (0.0, 4.0, 10.0)]
         write_curved(res, out, "python3 scripts/validate_chain_suspension.py " + " ".join(argv or sys.argv[1:]))
         return
+    cmd = ("python3 scripts/validate_chain_suspension.py " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
+    path = out / "validation" / f"{args.name}.json"
+    done = json.loads(path.read_text()) if args.resume and path.exists() else {}
     res = {"rigid": [], "stiffness": []}
+
+    def planned(group, nf, strain, **kw):
+        kw.setdefault("dt", 0.01)
+        kw.setdefault("mode", "consistent")
+        for r in done.get(group, []):
+            if (r["label"], r["nf"], r["strain"], r["dt"], r["mode"], r["wake"]) == (
+                    kw["label"], nf, strain, kw["dt"], kw["mode"], kw["wake"]):
+                print(f"  {kw['label']} NF {nf} dt {kw['dt']:g}: kept from {path.name}", file=sys.stderr)
+                res[group].append(r)
+                return
+        res[group].append(run(nf, strain, **kw))
+        if args.resume:
+            save_json(res, path, cmd + " (partial)")
+
     if not args.no_wake_run:
-        res["rigid"].append(run(16, args.wake_strain, wake=True, label="rigid, lubrication + wake"))
+        planned("rigid", 16, args.wake_strain, wake=True, label="rigid, lubrication + wake")
     for nf in args.nf:
-        res["rigid"].append(run(nf, args.strain, wake=False, label="rigid, lubrication"))
+        planned("rigid", nf, args.strain, wake=False, label="rigid, lubrication")
     if not args.skip_stiffness:
         for dt in args.stiff_dts:
-            res["stiffness"].append(run(46, args.stiff_strain, wake=False, dt=dt, label="rigid"))
+            planned("stiffness", 46, args.stiff_strain, wake=False, dt=dt, label="rigid")
             for mode in args.stiff_modes:
-                res["stiffness"].append(run(46, args.stiff_strain, wake=False, dt=dt, E=1e8, G=1e8 / 2.7, mode=mode,
-                                            label=f"E 1e8 {mode}"))
-    cmd = "python3 scripts/validate_chain_suspension.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    write(res, out, cmd.strip(), args)
+                planned("stiffness", 46, args.stiff_strain, wake=False, dt=dt, E=1e8, G=1e8 / 2.7, mode=mode,
+                        label=f"E 1e8 {mode}")
+    write(res, out, cmd, args)
+
+
+def save_json(res, path, cmd):
+    """The results without their time series, and the command that made them."""
+    slim = {k: [{kk: vv for kk, vv in r.items() if kk != "series"} for r in v] for k, v in res.items()
+            if k != "command"}
+    slim["command"] = cmd
+    path.write_text(json.dumps(slim, indent=1, default=float))
 
 
 def r0_transient(res):
@@ -165,10 +192,7 @@ def write(res, out, cmd, args):
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    slim = {k: [{kk: vv for kk, vv in r.items() if kk != "series"} for r in v] for k, v in res.items()
-            if k != "command"}
-    slim["command"] = cmd
-    (out / "validation" / f"{args.name}.json").write_text(json.dumps(slim, indent=1, default=float))
+    save_json(res, out / "validation" / f"{args.name}.json", cmd)
     fig = Figure(figsize=(11, 4))
     ax1, ax2 = fig.subplots(1, 2)
     for r in res["rigid"] + res["stiffness"]:

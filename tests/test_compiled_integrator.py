@@ -202,10 +202,6 @@ def test_what_the_compiled_integrator_does_not_run_is_refused_by_name():
     # auto falls back to the CustomIntegrator for them
     sim = FibreSimulation([one], SimpleShear(), 1.0, 1e-3, "trapezoidal", engine="openmm", platform="Reference")
     assert sim.engine.kind == "custom"
-    if "OpenCL" in AVAILABLE:
-        with pytest.raises(CapabilityError, match="kernels for the Reference and CPU platforms only"):
-            FibreSimulation([one], SimpleShear(), 1.0, 1e-3, "overdamped", engine="openmm", platform="OpenCL",
-                            integrator="compiled")
 
 
 def test_the_command_line_chooses_the_integrator_and_resume_keeps_it(tmp_path, capsys):

@@ -18,8 +18,8 @@ CASES = [("Reference", None, 1e-12), ("CPU", None, 1e-12), ("Reference-custom", 
 @pytest.mark.parametrize("platform,precision,tol", CASES, ids=[f"{p}-{q}" for p, q, _ in CASES])
 @pytest.mark.parametrize("scheme", ["overdamped", "exponential", "trapezoidal"])
 def test_platform_matches_reference_engine(platform, precision, tol, scheme):
-    # Reference and CPU run the compiled integrator where it steps the scheme ("auto"), and the
-    # CustomIntegrators as "-custom"
+    # Every platform runs the compiled integrator where it steps the scheme ("auto"; on OpenCL and
+    # CUDA the common-compute kernels, tests/test_compiled_gpu.py), and the CustomIntegrators as "-custom"
     platform, _, integrator = platform.partition("-")
     if platform not in AVAILABLE:
         pytest.skip(f"OpenMM platform {platform} is not available here")
@@ -27,8 +27,7 @@ def test_platform_matches_reference_engine(platform, precision, tol, scheme):
     ref = FibreSimulation(parts, GENERAL_FLOW, 2.0, 1e-3, scheme, engine="reference")
     sim = FibreSimulation(parts, GENERAL_FLOW, 2.0, 1e-3, scheme, engine="openmm", platform=platform,
                           precision=precision, integrator=integrator or "auto")
-    assert sim.engine.kind == (integrator or ("custom" if scheme == "trapezoidal" or platform in ("OpenCL", "CUDA")
-                                              else "compiled"))
+    assert sim.engine.kind == (integrator or ("custom" if scheme == "trapezoidal" else "compiled"))
     ref.step(1000)
     sim.step(1000)
     xr, vr = ref.state()

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from openmm_fibre.capabilities import check, combination_of
+from openmm_fibre.capabilities import check_openmm_choice, combination_of
 from openmm_fibre.engines.openmm.compiled import choose_integrator
 from openmm_fibre.engines.openmm.engine import PLATFORMS, OpenMMEngine, lubrication_solver
 from openmm_fibre.engines.openmm.system import build_system
@@ -71,7 +71,7 @@ class FibreSimulation:
         simple shear (flow along x, gradient along y). Default: free space.
     integrator : {"auto", "compiled", "custom"}
         OpenMM engine only: "compiled", the plugin's FibreStokesIntegrator
-        (:mod:`openmm_fibre.engines.openmm.compiled`; Reference and CPU platforms); "custom", the
+        (:mod:`openmm_fibre.engines.openmm.compiled`; every platform, lubrication on Reference and CPU); "custom", the
         CustomIntegrators of :mod:`openmm_fibre.engines.openmm.integrators`; "auto" (default) the
         compiled one wherever it runs the combination, else custom (logged).
     method : ChainMethod, optional
@@ -93,10 +93,9 @@ class FibreSimulation:
             raise ParameterError(f"platform must be one of {PLATFORMS}, got {platform!r}")
         # Every refusal of a combination comes from the one capability table, before any work.
         self.method = method
-        self.combination = check(combination_of(engine=engine, scheme=scheme, flow=flow, interactions=interactions,
-                                                cell=cell, platform=platform,
-                                                method="subunit" if method is None else "chain",
-                                                integrator="compiled" if integrator == "compiled" else "custom"))
+        self.combination = check_openmm_choice(
+            combination_of(engine=engine, scheme=scheme, flow=flow, interactions=interactions, cell=cell,
+                           platform=platform, method="subunit" if method is None else "chain"), integrator)
         if not (np.isfinite(viscosity) and viscosity > 0):
             raise ParameterError(f"viscosity must be > 0, got {viscosity}")
         if not (np.isfinite(dt) and dt > 0):

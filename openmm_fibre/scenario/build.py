@@ -245,9 +245,10 @@ def build_scenario(model: ScenarioModel, text: str = "", source: str = "<string>
     # What may run with what: the one capability table (the run checks again with the engine and
     # platform the command line chooses).
     try:
-        capabilities.check(capabilities.combination_of(engine=model.engine.name, scheme=scheme, flow=flow,
-                                                       interactions=interactions, cell=cell,
-                                                       platform=model.engine.platform, method=model.method.kind))
+        capabilities.check_openmm_choice(
+            capabilities.combination_of(engine=model.engine.name, scheme=scheme, flow=flow, interactions=interactions,
+                                        cell=cell, platform=model.engine.platform, method=model.method.kind),
+            model.engine.integrator)
     except CapabilityError as e:
         raise ScenarioError(f"{src}: {e}") from None
     if interactions is not None and cell is not None:

@@ -413,7 +413,7 @@ class EngineTable(Table):
     platform: Literal[PLATFORMS] = Field("auto", description="OpenMM platform; auto picks the fastest for the forces.")
     precision: Literal["single", "mixed", "double"] = Field(None, description="Platform precision.")
     integrator: Literal["auto", "compiled", "custom"] = Field(
-        "auto", description="OpenMM engine: compiled (the plugin's FibreStokesIntegrator, Reference and CPU), custom "
+        "auto", description="OpenMM engine: compiled (the plugin's FibreStokesIntegrator, every platform), custom "
                             "(CustomIntegrators), or auto: compiled wherever it runs the combination.")
 
 

@@ -33,7 +33,7 @@ public:
     virtual double execute(OpenMM::ContextImpl& context, bool includeForces, bool includeEnergy) = 0;
 };
 
-// The step of FibreStokesIntegrator (Reference and CPU platforms).
+// The step of FibreStokesIntegrator (Reference and CPU; OpenCL and CUDA through the common layer).
 class IntegrateFibreStokesStepKernel : public OpenMM::KernelImpl {
 public:
     static std::string Name() { return "IntegrateFibreStokesStep"; }
@@ -44,6 +44,9 @@ public:
     virtual double computeKineticEnergy(OpenMM::ContextImpl& context, const FibreStokesIntegrator& integrator) = 0;
     virtual int getNumFusedForces() const = 0;
     virtual int getNumThreadsUsed() const = 0;
+    // Kernels that keep the wake's sources on the device copy them into the integrator's
+    // wakeStrengths (toHost, for a checkpoint) or take them from there at the next step.
+    virtual void syncWakeStrengths(OpenMM::ContextImpl& context, FibreStokesIntegrator& integrator, bool toHost) {}
 };
 
 } // namespace FibrePlugin

@@ -207,6 +207,9 @@ void FibreStokesIntegrator::step(int steps) {
 
 // Checkpoints: the state that is not in the Context (rate, strain, shear, the wake's sources).
 void FibreStokesIntegrator::createCheckpoint(std::ostream& stream) const {
+    if (context != nullptr)
+        const_cast<Kernel&>(kernel).getAs<IntegrateFibreStokesStepKernel>().syncWakeStrengths(
+            *context, const_cast<FibreStokesIntegrator&>(*this), true);
     int version = 1;
     stream.write((char*) &version, sizeof(int));
     stream.write((char*) &rate, sizeof(double));
@@ -232,6 +235,8 @@ void FibreStokesIntegrator::loadCheckpoint(std::istream& stream) {
     wakeStrengths.resize(n);
     if (n > 0)
         stream.read((char*) wakeStrengths.data(), sizeof(Vec3) * n);
+    if (context != nullptr)
+        kernel.getAs<IntegrateFibreStokesStepKernel>().syncWakeStrengths(*context, *this, false);
 }
 
 void FibreStokesIntegrator::serializeParameters(SerializationNode& node) const {

@@ -19,7 +19,9 @@
 //   coupled solve, the velocities handed to the force relative to a linear flow;
 // - the Oseen wake (FibreWakeForce): the flow at each subunit gains the wake of the previous
 //   step's point forces q = sign zeta (v - u - wake), kept by the integrator (and its checkpoints).
-// Every other force is conservative. The bond and bending forces this package builds
+// Every other force is conservative. Kernels: Reference and CPU (plugin/reference), OpenCL and
+// CUDA (plugin/common, without lubrication: the force's solve mode is Reference/CPU code). On
+// Reference and CPU the bond and bending forces this package builds
 // (a HarmonicBondForce and CustomCompoundBondForces with the package's two bending expressions)
 // are computed inside the step, threaded over bonds, when they are all the forces of their group
 // (setFuseBondedForces); otherwise OpenMM computes them.

@@ -1,4 +1,4 @@
-// Common-compute kernel (OpenCL; the same source serves CUDA) for FibreLubricationForce. The pair
+// Common-compute kernels (OpenCL; the same source serves CUDA) for FibreLubricationForce. The pair
 // force is central, F_i = -(r_j - r_i) dEdR with dEdR = c (r_j - r_i).(v_i - v_j) / r^2, so it is
 // evaluated inside OpenMM's own tiled neighbour-list kernel (NonbondedUtilities), which brings
 // cutoffs, periodic (also triclinic) boxes and atom reordering with it. Velocities enter as a
@@ -16,8 +16,13 @@
 #include "openmm/common/ComputeProgram.h"
 #include "openmm/common/ComputeVectorTypes.h"
 #include <map>
+#ifdef FIBRE_CUDA
+#include "openmm/cuda/CudaContext.h"
+#include "openmm/cuda/CudaPlatform.h"
+#else
 #include "openmm/opencl/OpenCLContext.h"
 #include "openmm/opencl/OpenCLPlatform.h"
+#endif
 #include "openmm/KernelFactory.h"
 #include "openmm/internal/windowsExport.h"
 #include <cmath>
@@ -26,6 +31,9 @@
 
 using namespace FibrePlugin;
 using namespace OpenMM;
+
+// CommonFibreStokesKernel.cpp
+KernelImpl* createCommonFibreStokesKernel(std::string name, const Platform& platform, ComputeContext& cc);
 
 namespace {
 
@@ -275,15 +283,26 @@ private:
     bool periodic;
 };
 
-class OpenCLFibreKernelFactory : public KernelFactory {
+// One factory per build of this file: OpenCL, or CUDA with FIBRE_CUDA defined (same kernels).
+#ifdef FIBRE_CUDA
+typedef CudaPlatform FibreComputePlatform;
+const char* FIBRE_PLATFORM = "CUDA";
+#else
+typedef OpenCLPlatform FibreComputePlatform;
+const char* FIBRE_PLATFORM = "OpenCL";
+#endif
+
+class FibreComputeKernelFactory : public KernelFactory {
 public:
     KernelImpl* createKernelImpl(std::string name, const Platform& platform, ContextImpl& context) const override {
-        OpenCLPlatform::PlatformData& data = *static_cast<OpenCLPlatform::PlatformData*>(context.getPlatformData());
+        FibreComputePlatform::PlatformData& data = *static_cast<FibreComputePlatform::PlatformData*>(context.getPlatformData());
         ComputeContext& cc = *data.contexts[0];
         if (name == CalcFibreLubricationForceKernel::Name())
             return new CommonCalcFibreLubricationForceKernel(name, platform, cc);
         if (name == CalcFibreWakeForceKernel::Name())
             return new CommonCalcFibreWakeForceKernel(name, platform, cc);
+        if (name == IntegrateFibreStokesStepKernel::Name())
+            return createCommonFibreStokesKernel(name, platform, cc);
         throw OpenMMException("openmm-fibre: unknown kernel " + name);
     }
 };
@@ -294,11 +313,12 @@ extern "C" OPENMM_EXPORT void registerPlatforms() {}
 
 extern "C" OPENMM_EXPORT void registerKernelFactories() {
     try {
-        Platform& platform = Platform::getPlatformByName("OpenCL");
-        platform.registerKernelFactory(CalcFibreLubricationForceKernel::Name(), new OpenCLFibreKernelFactory());
-        platform.registerKernelFactory(CalcFibreWakeForceKernel::Name(), new OpenCLFibreKernelFactory());
+        Platform& platform = Platform::getPlatformByName(FIBRE_PLATFORM);
+        for (const std::string& name : {CalcFibreLubricationForceKernel::Name(), CalcFibreWakeForceKernel::Name(),
+                                        IntegrateFibreStokesStepKernel::Name()})
+            platform.registerKernelFactory(name, new FibreComputeKernelFactory());
     }
     catch (std::exception&) {
-        // No OpenCL platform here.
+        // No such platform here.
     }
 }

@@ -1,9 +1,9 @@
 """Compiled OpenMM plugin of openmm-fibre (built by ``pip install``): forces OpenMM's custom
 forces cannot express because they depend on velocities, and the compiled Stokes integrator
-(``FibreStokesIntegrator``, Reference and CPU).
+(``FibreStokesIntegrator``).
 
 Importing it loads the kernel libraries into OpenMM: Reference and CPU always, OpenCL where
-the OpenCL platform exists. :data:`LOADED` and :data:`FAILED` say which.
+the OpenCL platform exists, CUDA where the plugin was built against OpenMM's CUDA platform. :data:`LOADED` and :data:`FAILED` say which.
 """
 
 import os
@@ -13,7 +13,7 @@ import openmm  # noqa: F401  (OpenMM's libraries must be loaded first)
 _here = os.path.dirname(os.path.abspath(__file__))
 LOADED = []
 FAILED = {}
-for _name in ("libFibrePluginReference.so", "libFibrePluginOpenCL.so"):
+for _name in ("libFibrePluginReference.so", "libFibrePluginOpenCL.so", "libFibrePluginCUDA.so"):
     _path = os.path.join(_here, _name)
     if not os.path.exists(_path):
         FAILED[_name] = "not built"
@@ -21,7 +21,7 @@ for _name in ("libFibrePluginReference.so", "libFibrePluginOpenCL.so"):
     try:
         openmm.Platform.loadPluginLibrary(_path)
         LOADED.append(_name)
-    except Exception as _error:  # an OpenCL library without libOpenCL.so.1 on this machine
+    except Exception as _error:  # an OpenCL or CUDA library without its driver on this machine
         FAILED[_name] = str(_error)
 
 from .fibre import FibreLubricationForce, FibreStokesIntegrator, FibreWakeForce  # noqa: E402

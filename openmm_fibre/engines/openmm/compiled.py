@@ -7,11 +7,17 @@ and bending joints itself (fused into the step), threaded over bonds and subunit
 platform, and moves a Lees-Edwards box inside the step. The CustomIntegrators stay as the readable
 reference and the cross-check (tests/test_compiled_integrator.py).
 
+On OpenCL and CUDA (plugin/common/CommonFibreStokesKernel.cpp, one source for both through
+OpenMM's common compute layer) OpenMM computes the bonded forces in its own device kernels and
+the step runs as device kernels over subunits; positions stay unwrapped there (the step never lets
+OpenMM reorder atoms), so inertial schemes run in Lees-Edwards cells, which the CustomIntegrator
+cannot do on those platforms.
+
 What it covers: the overdamped Euler and Heun schemes and the inertial exponential scheme; linear
-flows and tabulated 2D fields; Lees-Edwards cells; lubrication through the plugin force's own solve
-(the exponential scheme with one relaxation time m / zeta for every subunit) and the Oseen wake;
-the Reference and CPU platforms. Elsewhere (the trapezoidal scheme, steps split at the lubrication
-cutoff, OpenCL and CUDA) the CustomIntegrator runs: :func:`unsupported` says why.
+flows and tabulated 2D fields; Lees-Edwards cells; the Oseen wake; lubrication through the plugin
+force's own solve (Reference and CPU only; the exponential scheme with one relaxation time m / zeta
+for every subunit). Elsewhere (the trapezoidal scheme, steps split at the lubrication cutoff,
+lubrication on OpenCL and CUDA) the CustomIntegrator runs: :func:`unsupported` says why.
 """
 
 from __future__ import annotations
@@ -50,11 +56,22 @@ def unsupported(scheme, platform, interactions, layout, viscosity, flow=None, ce
     combination = combination_of(engine="openmm", scheme=scheme, flow=flow, interactions=interactions, cell=cell,
                                  platform=platform, integrator="compiled")
     reasons = [r.message() for r in refusals(combination) if r.name.startswith("compiled-")]
+    if platform in ("OpenCL", "CUDA") and not _has_kernels(platform):
+        reasons.append(f"the plugin was built without {platform} kernels for the compiled integrator")
     if interactions is not None and interactions.lubrication and scheme == "exponential":
         if single_relaxation_time(layout, viscosity) is None:
             reasons.append("lubrication with the exponential scheme needs one relaxation time m / zeta for every "
                            "subunit in the compiled integrator")
     return reasons
+
+
+def _has_kernels(platform) -> bool:
+    import openmm as mm
+
+    try:
+        return bool(mm.Platform.getPlatformByName(platform).supportsKernels(["IntegrateFibreStokesStep"]))
+    except Exception:  # no such platform here: the engine names the missing platform itself
+        return True
 
 
 def choose_integrator(choice, scheme, platform, interactions, layout, viscosity, flow=None, cell=None) -> str:

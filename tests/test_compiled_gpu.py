@@ -1,0 +1,150 @@
+"""The compiled Stokes integrator on the GPU platforms (plugin/common/CommonFibreStokesKernel.cpp,
+one source for OpenCL and CUDA through OpenMM's common compute layer) against the NumPy engine and
+the CustomIntegrator on the same platform: independent implementations of the same equations.
+OpenCL runs on the CPU through PoCL here and in CI, compiling the kernels a GPU would run; CUDA is
+checked where a GPU is present (scripts/device_check.sh). Tolerances are the platform-agreement
+ones (tests/test_platforms.py): double and mixed precision accumulate forces in 2^-32 fixed point."""
+
+import numpy as np
+import openmm as mm
+import pytest
+
+from openmm_fibre.engines.simulation import FibreSimulation
+from openmm_fibre.errors import CapabilityError
+from openmm_fibre.flows.cell import PeriodicCell
+from openmm_fibre.flows.fieldflow import FieldFlow
+from openmm_fibre.flows.linear import SimpleShear
+from openmm_fibre.flows.stokes import channel_field
+from openmm_fibre.interactions.pairs import Interactions
+from openmm_fibre.particles import builders
+from test_engines import GENERAL_FLOW, flexible_particles
+
+AVAILABLE = {mm.Platform.getPlatform(i).getName() for i in range(mm.Platform.getNumPlatforms())}
+GPU = [pytest.param(p, marks=pytest.mark.skipif(p not in AVAILABLE, reason=f"OpenMM platform {p} is not available here"))
+       for p in ("OpenCL", "CUDA")]
+TOL = {"double": 1e-7, "mixed": 1e-7, "single": 1e-5}
+
+
+def _relative(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+@pytest.mark.parametrize("platform", GPU)
+@pytest.mark.parametrize("precision", ["double", "mixed", "single"])
+@pytest.mark.parametrize("scheme", ["overdamped", "heun", "exponential"])
+def test_compiled_gpu_steps_equal_the_numpy_engine_and_the_custom_integrator(scheme, precision, platform):
+    """Bent and straight joints, cross braces, a general linear flow, 1,000 steps; the bonded
+    forces in OpenMM's device kernels, the step in the plugin's."""
+    parts = flexible_particles()
+    ref = FibreSimulation(parts, GENERAL_FLOW, 2.0, 1e-3, scheme, engine="reference")
+    ref.step(1000)
+    xr, vr = ref.state()
+    assert np.abs(xr - np.concatenate([p.positions for p in parts])).max() > 0.1
+    runs = {}
+    for kind in ("compiled", "custom"):
+        sim = FibreSimulation(parts, GENERAL_FLOW, 2.0, 1e-3, scheme, engine="openmm", platform=platform,
+                              precision=precision, integrator=kind)
+        assert sim.engine.kind == kind and sim.engine.platform == platform
+        sim.step(1000)
+        runs[kind] = sim.state()
+        assert sim.strain == pytest.approx(ref.strain, rel=1e-12)
+    x, v = runs["compiled"]
+    assert _relative(x, xr) <= TOL[precision]
+    assert _relative(v, vr) <= 10 * TOL[precision]
+    # (the CustomIntegrator's own agreement on this platform, for scale)
+    assert _relative(runs["custom"][0], xr) <= TOL[precision]
+
+
+@pytest.mark.parametrize("platform", GPU)
+def test_compiled_gpu_follows_a_tabulated_field(platform):
+    """A flexible chain in a periodic channel field across the x wrap: the device spline is
+    SplineFitter's bicubic spline, so Reference (OpenMM's own evaluation) agrees to rounding."""
+    flow = FieldFlow(channel_field(length=4.0, half_width=1.0, periodic=True), scale=40.0)
+    chain = builders.chain(n=6, E=200, bending_E=200).oriented([1, 0.3, 0]).centred_at([157.0, 12.0, 0.0])
+    runs = {}
+    for name in ("Reference", platform):
+        sim = FibreSimulation([chain], flow, 1.0, 2e-3, "heun", engine="openmm", platform=name,
+                              precision="double" if name != "Reference" else None, integrator="compiled")
+        sim.step(400)
+        runs[name] = sim.state()[0]
+    assert np.abs(runs["Reference"] - chain.positions).max() > 1.0
+    assert _relative(runs[platform], runs["Reference"]) < 1e-9
+
+
+def _cell_pair():
+    cell = PeriodicCell((16.0, 16.0, 16.0))
+    rod = builders.chain(n=3, E=500, bending_E=500, mass=0.05)
+    # tilted against the shear, so the bonds carry force and the wake has sources
+    parts = [rod.oriented([1, 0.6, 0]).centred_at([4.0, 14.9, 8.0]), rod.oriented([0, 0.6, 1]).centred_at([6.0, 0.9, 12.0])]
+    return cell, parts
+
+
+@pytest.mark.parametrize("platform", GPU)
+@pytest.mark.parametrize("scheme", ["heun", "exponential"])
+def test_compiled_gpu_in_a_sheared_cell_equals_the_numpy_engine(scheme, platform):
+    """Two rods across the Lees-Edwards boundary, the box moved inside the step; with the wake
+    (one image layer) for the overdamped scheme. The inertial scheme runs in a cell on the GPU
+    platforms only with the compiled step (positions kept unwrapped): the CustomIntegrator is refused."""
+    cell, parts = _cell_pair()
+    # (the plugin's wake kernel is not offered on CUDA yet: capability plugin-forces-not-cuda)
+    inter = Interactions(wake=True, wake_layers=1) if scheme == "heun" and platform == "OpenCL" else None
+    runs = {}
+    for key, kw in (("numpy", {"engine": "reference"}),
+                    ("gpu", {"engine": "openmm", "platform": platform, "precision": "double"})):
+        sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, scheme, interactions=inter, cell=cell, **kw)
+        sim.run_to(1.0)
+        runs[key] = sim.state()
+        if key == "gpu":
+            assert sim.engine.kind == "compiled"      # auto: the only integrator offered for the inertial case
+            assert sim.engine.shear == pytest.approx(1.0, rel=1e-12)
+    x0 = np.concatenate([p.positions for p in parts])
+    assert np.abs(runs["numpy"][0] - x0).max() > 1.0                        # they crossed the cell's boundary
+    assert np.abs(runs["gpu"][0] - runs["numpy"][0]).max() < 1e-6
+    assert np.abs(runs["gpu"][1] - runs["numpy"][1]).max() < 1e-6
+    if scheme == "exponential":
+        with pytest.raises(CapabilityError, match="inertial-cell-custom-gpu"):
+            FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, scheme, engine="openmm", platform=platform, cell=cell,
+                            integrator="custom")
+
+
+@pytest.mark.parametrize("platform", GPU)
+def test_compiled_gpu_resume_from_a_checkpoint_is_exact(platform):
+    """The wake's sources live on the device between steps: a checkpoint copies them out, a
+    restore puts them back, and the rerun is bit for bit the first."""
+    if platform == "CUDA":
+        pytest.skip("the wake is not offered on CUDA yet (capability plugin-forces-not-cuda)")
+    cell, parts = _cell_pair()
+
+    def sim(interactions):
+        return FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", engine="openmm", platform=platform,
+                               precision="double", interactions=interactions, cell=cell, integrator="compiled")
+
+    waked = sim(Interactions(wake=True, wake_layers=1))
+    waked.step(50)
+    saved = waked.engine.checkpoint()
+    waked.step(50)
+    first = waked.state()
+    waked.engine.restore(saved)
+    waked.step(50)
+    again = waked.state()
+    assert np.array_equal(first[0], again[0]) and np.array_equal(first[1], again[1])
+    # the sources were real: without the wake the same steps end elsewhere
+    bare = sim(None)
+    bare.step(100)
+    assert np.abs(bare.state()[0] - first[0]).max() > 1e-6
+
+
+@pytest.mark.parametrize("platform", GPU)
+def test_lubrication_on_the_gpu_stays_with_the_custom_integrator(platform):
+    """The force's own solve runs on Reference and CPU only: compiled + lubrication on OpenCL/CUDA
+    is refused by name, and auto takes the CustomIntegrator's conjugate gradients."""
+    if platform == "CUDA":
+        pytest.skip("lubrication is not offered on CUDA yet (capability plugin-forces-not-cuda)")
+    cell, parts = _cell_pair()
+    inter = Interactions(lubrication=True, cutoff=1.0)
+    with pytest.raises(CapabilityError, match="compiled-gpu-lubrication"):
+        FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", engine="openmm", platform=platform, cell=cell,
+                        interactions=inter, integrator="compiled")
+    sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", engine="openmm", platform=platform, cell=cell,
+                          interactions=inter)
+    assert sim.engine.kind == "custom"
