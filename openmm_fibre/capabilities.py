@@ -156,12 +156,6 @@ RULES: tuple[Rule, ...] = (
          "the lubrication solver 'force' (the plugin force solves the coupled velocities itself) runs on the "
          "Reference and CPU platforms only; use solver auto or integrator",
          lambda c: c.lubrication and c.solver == "force" and c.on_gpu_platform, "solver force on OpenCL or CUDA"),
-    Rule("compiled-gpu-lubrication", "[engine] integrator",
-         "the compiled integrator solves lubrication through the plugin force's own solve, which runs on the "
-         "Reference and CPU platforms; on OpenCL and CUDA the CustomIntegrator's conjugate gradients solve it "
-         "(integrator auto or custom)",
-         lambda c: c.integrator == "compiled" and c.on_gpu_platform and c.lubrication,
-         "the compiled integrator with lubrication on OpenCL or CUDA"),
     Rule("compiled-schemes", "[engine] integrator",
          "the compiled integrator steps the euler, heun and exponential schemes; the trapezoidal scheme (eq. 5.16) "
          "runs in the CustomIntegrator (integrator auto or custom)",
@@ -170,10 +164,11 @@ RULES: tuple[Rule, ...] = (
          "steps split at the lubrication cutoff (resolve_cutoff) run in the CustomIntegrator (integrator auto or "
          "custom)", lambda c: c.integrator == "compiled" and c.resolve_cutoff, "the compiled integrator with resolve_cutoff"),
     Rule("compiled-force-solve", "[engine] integrator",
-         "the compiled integrator solves lubrication through the plugin force's own solve; solver 'integrator' (the "
-         "CustomIntegrator's conjugate gradients) needs integrator auto or custom",
-         lambda c: c.integrator == "compiled" and c.lubrication and c.solver == "integrator",
-         "the compiled integrator with solver integrator"),
+         "on the Reference and CPU platforms the compiled integrator solves lubrication through the plugin force's "
+         "own solve; solver 'integrator' (the CustomIntegrator's conjugate gradients) needs integrator auto or custom "
+         "there (on OpenCL and CUDA the compiled step runs its own conjugate gradients)",
+         lambda c: c.integrator == "compiled" and c.lubrication and c.solver == "integrator" and not c.on_gpu_platform,
+         "the compiled integrator with solver integrator on Reference or CPU"),
 )
 
 

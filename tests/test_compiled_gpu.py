@@ -135,16 +135,49 @@ def test_compiled_gpu_resume_from_a_checkpoint_is_exact(platform):
 
 
 @pytest.mark.parametrize("platform", GPU)
-def test_lubrication_on_the_gpu_stays_with_the_custom_integrator(platform):
-    """The force's own solve runs on Reference and CPU only: compiled + lubrication on OpenCL/CUDA
-    is refused by name, and auto takes the CustomIntegrator's conjugate gradients."""
+@pytest.mark.parametrize("scheme", ["overdamped", "heun", "exponential"])
+def test_compiled_gpu_lubrication_equals_the_numpy_engine(scheme, platform):
+    """20 four-subunit rods packed in a sheared cell with L_lub = 2a (every rod in range of others;
+    the exponential scheme with two masses, so two relaxation times): the step's own conjugate
+    gradients over the force's product, against the NumPy engine's direct solve and the
+    CustomIntegrator's CG on the same platform."""
+    from test_interactions import _dense_rods
+
     if platform == "CUDA":
         pytest.skip("lubrication is not offered on CUDA yet (capability plugin-forces-not-cuda)")
+    masses = [0.05, 0.08] * 10 if scheme == "exponential" else None
+    ref = _dense_rods(scheme, "auto", "reference", masses=masses)
+    x0 = ref.state()[0]
+    ref.step(40)
+    runs = {}
+    # (the inertial scheme in a cell runs on the GPU platforms with the compiled step only)
+    for kind in ("compiled",) + (("custom",) if scheme != "exponential" else ()):
+        sim = _dense_rods(scheme, "auto", "openmm", platform, masses=masses, integrator=kind, precision="double")
+        assert sim.engine.kind == kind
+        sim.step(40)
+        runs[kind] = sim
+    assert np.abs(ref.state()[0] - x0).max() > 1e-3
+    stats = runs["compiled"].engine.lubrication_statistics()
+    assert stats["solver"] == "compiled" and stats["solves"] == 40 * (2 if scheme == "heun" else 1)
+    assert stats["unconverged"] == 0 and stats["iterations_max"] > 3
+    for kind, sim in runs.items():
+        assert np.abs(sim.state()[0] - ref.state()[0]).max() < 1e-8, kind
+
+
+@pytest.mark.parametrize("platform", GPU)
+def test_compiled_gpu_lubrication_and_wake_in_a_sheared_cell(platform):
+    """The two rods across the Lees-Edwards boundary with lubrication and the wake: the images
+    moved by the flow within Heun's step (the force's elapsed time), the wake's sources."""
+    if platform == "CUDA":
+        pytest.skip("lubrication and the wake are not offered on CUDA yet (capability plugin-forces-not-cuda)")
     cell, parts = _cell_pair()
-    inter = Interactions(lubrication=True, cutoff=1.0)
-    with pytest.raises(CapabilityError, match="compiled-gpu-lubrication"):
-        FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", engine="openmm", platform=platform, cell=cell,
-                        interactions=inter, integrator="compiled")
-    sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", engine="openmm", platform=platform, cell=cell,
-                          interactions=inter)
-    assert sim.engine.kind == "custom"
+    inter = Interactions(lubrication=True, cutoff=1.0, wake=True, wake_layers=1)
+    runs = {}
+    for key, kw in (("numpy", {"engine": "reference"}),
+                    ("gpu", {"engine": "openmm", "platform": platform, "precision": "double"})):
+        sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", interactions=inter, cell=cell, **kw)
+        sim.run_to(1.0)
+        runs[key] = sim.state()
+        if key == "gpu":
+            assert sim.engine.kind == "compiled" and sim.engine.lubrication_statistics()["solves"] == 1000
+    assert np.abs(runs["gpu"][0] - runs["numpy"][0]).max() < 1e-6

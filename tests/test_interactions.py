@@ -625,7 +625,7 @@ def test_the_pair_search_finds_every_pair_in_boxes_of_one_and_two_cells(edges):
         assert np.abs(_forces(ctx) - expected).max() < 1e-10 * np.abs(expected).max()
 
 
-def _dense_rods(scheme, solver, engine="openmm", platform="Reference", masses=None, max_iterations=1000):
+def _dense_rods(scheme, solver, engine="openmm", platform="Reference", masses=None, max_iterations=1000, **kw):
     rod = builders.chain(n=4, E=2000, bending_E=2000)
     cell = PeriodicCell((13.0, 13.0, 13.0))
     parts = random_suspension(rod, cell.size, count=20, seed=3, margin=0.05)
@@ -634,7 +634,8 @@ def _dense_rods(scheme, solver, engine="openmm", platform="Reference", masses=No
     elif scheme == "exponential":
         parts = [p.with_mass(0.05) for p in parts]
     inter = Interactions(lubrication=True, cutoff=2.0, solver=solver, max_iterations=max_iterations)
-    kw = {"platform": platform} if engine == "openmm" else {}
+    if engine == "openmm":
+        kw["platform"] = platform
     sim = FibreSimulation(parts, SimpleShear(), 1.0, 1e-3, scheme, engine=engine, interactions=inter, cell=cell, **kw)
     return sim
 

@@ -71,7 +71,7 @@ class FibreSimulation:
         simple shear (flow along x, gradient along y). Default: free space.
     integrator : {"auto", "compiled", "custom"}
         OpenMM engine only: "compiled", the plugin's FibreStokesIntegrator
-        (:mod:`openmm_fibre.engines.openmm.compiled`; every platform, lubrication on Reference and CPU); "custom", the
+        (:mod:`openmm_fibre.engines.openmm.compiled`; every platform); "custom", the
         CustomIntegrators of :mod:`openmm_fibre.engines.openmm.integrators`; "auto" (default) the
         compiled one wherever it runs the combination, else custom (logged).
     method : ChainMethod, optional
@@ -151,7 +151,9 @@ class FibreSimulation:
         if engine == "openmm":
             kind = choose_integrator(integrator, scheme, platform, self.interactions, self.layout, viscosity, flow, cell)
             if kind == "compiled":
-                solver = "force"   # the compiled step uses the lubrication force's own solve
+                # the compiled step uses the force's own solve on Reference and CPU, and runs conjugate
+                # gradients over the force (its matrix-vector product) on OpenCL and CUDA
+                solver = "integrator" if platform in ("OpenCL", "CUDA") else "force"
         elif integrator not in ("auto", "custom", "compiled"):
             raise ParameterError(f"integrator must be one of ('auto', 'compiled', 'custom'), got {integrator!r}")
         if self.interactions is not None and engine == "openmm":

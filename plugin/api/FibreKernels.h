@@ -47,6 +47,9 @@ public:
     // Kernels that keep the wake's sources on the device copy them into the integrator's
     // wakeStrengths (toHost, for a checkpoint) or take them from there at the next step.
     virtual void syncWakeStrengths(OpenMM::ContextImpl& context, FibreStokesIntegrator& integrator, bool toHost) {}
+    // Kernels that solve lubrication themselves (OpenCL, CUDA): the counters of
+    // FibreLubricationForce::getSolverStatistic for those solves (others: 0).
+    virtual double getSolverStatistic(int k) const { return 0.0; }
 };
 
 } // namespace FibrePlugin

@@ -190,6 +190,12 @@ int FibreStokesIntegrator::getNumFusedForces() const {
     return kernel.getAs<const IntegrateFibreStokesStepKernel>().getNumFusedForces();
 }
 
+double FibreStokesIntegrator::getSolverStatistic(int k) const {
+    if (context == nullptr)
+        refuse("no Context uses this integrator yet");
+    return kernel.getAs<const IntegrateFibreStokesStepKernel>().getSolverStatistic(k);
+}
+
 int FibreStokesIntegrator::getNumThreadsUsed() const {
     if (context == nullptr)
         refuse("no Context uses this integrator yet");

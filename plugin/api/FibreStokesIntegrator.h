@@ -15,12 +15,13 @@
 // cell follows (setLeesEdwardsCell), the box moved inside each step.
 //
 // Interactions through this plugin's forces, found in the System by their force groups:
-// - lubrication (FibreLubricationForce in its solve mode): each velocity evaluation becomes the
-//   coupled solve, the velocities handed to the force relative to a linear flow;
+// - lubrication (FibreLubricationForce, in its solve mode on Reference and CPU): each velocity
+//   evaluation becomes the coupled solve, the velocities handed to the force relative to a linear flow;
 // - the Oseen wake (FibreWakeForce): the flow at each subunit gains the wake of the previous
 //   step's point forces q = sign zeta (v - u - wake), kept by the integrator (and its checkpoints).
 // Every other force is conservative. Kernels: Reference and CPU (plugin/reference), OpenCL and
-// CUDA (plugin/common, without lubrication: the force's solve mode is Reference/CPU code). On
+// CUDA (plugin/common: there the step solves lubrication by conjugate gradients over the force in
+// its ordinary mode, as the CustomIntegrator does, since solve mode is Reference/CPU code). On
 // Reference and CPU the bond and bending forces this package builds
 // (a HarmonicBondForce and CustomCompoundBondForces with the package's two bending expressions)
 // are computed inside the step, threaded over bonds, when they are all the forces of their group
@@ -87,6 +88,10 @@ public:
     // After a Context exists: how many bond/bending forces the step computes itself, and the threads it uses.
     int getNumFusedForces() const;
     int getNumThreadsUsed() const;
+    // Where the step solves lubrication itself (OpenCL, CUDA): k = 0 solves, 1 iterations in all,
+    // 2 most iterations of one solve, 3 solves stopped at the force's maxIterations, 4 largest
+    // relative residual at the end of a solve; 0 where the force solves (Reference, CPU: ask it).
+    double getSolverStatistic(int k) const;
     // The box a Lees-Edwards cell has after signed shear s (row vectors a, b, c in reduced form).
     void cellBox(double s, OpenMM::Vec3& a, OpenMM::Vec3& b, OpenMM::Vec3& c) const;
     void step(int steps) override;

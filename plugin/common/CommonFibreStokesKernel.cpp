@@ -1,7 +1,8 @@
 // Common-compute kernel (OpenCL; the same source serves CUDA) for FibreStokesIntegrator: the step
 // of ReferenceFibreStokesKernel.cpp as device kernels over subunits. OpenMM computes the bonded
-// forces in its own device kernels (no fusion is needed there), the wake through this plugin's
-// FibreWakeForce kernel.
+// forces in its own device kernels (no fusion is needed there), the wake and lubrication through
+// this plugin's force kernels; the lubrication-coupled velocities come from conjugate gradients
+// here (the force's own solve mode is Reference/CPU code).
 //
 // Positions stay as the step moved them: the kernel never asks OpenMM to reorder atoms, which
 // would also translate particles by box vectors (ComputeContext::reorderAtoms). A linear flow
@@ -18,6 +19,7 @@
 #include "openmm/common/ComputeProgram.h"
 #include "openmm/common/ComputeVectorTypes.h"
 #include "openmm/common/ContextSelector.h"
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <sstream>
@@ -162,6 +164,108 @@ KERNEL void fibreAdvance(int mode, mixed dt, GLOBAL real4* RESTRICT posq, GLOBAL
     }
 }
 
+// Lubrication: conjugate gradients on (W^-1 + L) w = W^-1 b + F0 as the CustomIntegrator writes
+// them (integrators.py, _add_velocity_solve): w the velocity relative to a linear flow (the force
+// reads velocities that way), b the free velocity relative to it, W the weight per subunit
+// (its mobility, or (1 - E) times it for the exponential scheme), F(w) the force at velocities
+// w and F0 = F(0) the squeeze force of the affine flow alone. The force reads the CG direction
+// from the velocities (their w component, the inverse mass, is kept).
+inline mixed4 fibreAffine(mixed4 r, mixed rate) {
+#if FIELD
+    return make_mixed4(0, 0, 0, 0);
+#else
+    return make_mixed4(rate*(K0*r.x + K1*r.y + K2*r.z), rate*(K3*r.x + K4*r.y + K5*r.z), rate*(K6*r.x + K7*r.y + K8*r.z), 0);
+#endif
+}
+
+inline mixed fibreWeight(int exponential, mixed dt, mixed mob, mixed invMass) {
+    return exponential ? (1 - exp(-dt*invMass/mob))*mob : mob;
+}
+
+// mode 0: b = rhs - affine, velocities 0 (for F0); 1: F0 = force, t = b/W + F0, velocities b
+// (for F(b)); 2: r = p = F(b), x = b, velocities p; 3: ap = p/W - (F(p) - F0); 4: x += alpha p,
+// r -= alpha ap; 5: p = r + beta p, velocities p; 6: rhs = x + affine (the solution).
+KERNEL void fibreSolve(int mode, int exponential, mixed dt, mixed rate, mixed alpha, GLOBAL const real4* RESTRICT posq,
+        GLOBAL const real4* RESTRICT posqCorrection, GLOBAL mixed4* RESTRICT velm, GLOBAL const int* RESTRICT atomIndex,
+        GLOBAL const mixed* RESTRICT mobility, GLOBAL const mm_long* RESTRICT force, GLOBAL mixed4* RESTRICT rhs,
+        GLOBAL mixed4* RESTRICT cgB, GLOBAL mixed4* RESTRICT cgF0, GLOBAL mixed4* RESTRICT cgX, GLOBAL mixed4* RESTRICT cgR,
+        GLOBAL mixed4* RESTRICT cgP, GLOBAL mixed4* RESTRICT cgAp, GLOBAL mixed4* RESTRICT cgT) {
+    const mixed scale = 1/(mixed) 0x100000000;
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
+        mixed4 vm = velm[i];
+        mixed W = fibreWeight(exponential, dt, mobility[atomIndex[i]], vm.w);
+        mixed4 f = make_mixed4(scale*force[i], scale*force[i + PADDED_NUM_ATOMS], scale*force[i + 2*PADDED_NUM_ATOMS], 0);
+        if (mode == 0) {
+            mixed4 u = fibreAffine(fibrePosition(posq, posqCorrection, i), rate);
+            mixed4 b = rhs[i];
+            cgB[i] = make_mixed4(b.x - u.x, b.y - u.y, b.z - u.z, 0);
+            velm[i] = make_mixed4(0, 0, 0, vm.w);
+        }
+        else if (mode == 1) {
+            mixed4 b = cgB[i];
+            cgF0[i] = f;
+            cgT[i] = make_mixed4(b.x/W + f.x, b.y/W + f.y, b.z/W + f.z, 0);
+            velm[i] = make_mixed4(b.x, b.y, b.z, vm.w);
+        }
+        else if (mode == 2) {
+            cgR[i] = f;
+            cgP[i] = f;
+            cgX[i] = cgB[i];
+            velm[i] = make_mixed4(f.x, f.y, f.z, vm.w);
+        }
+        else if (mode == 3) {
+            mixed4 p = cgP[i], f0 = cgF0[i];
+            cgAp[i] = make_mixed4(p.x/W - (f.x - f0.x), p.y/W - (f.y - f0.y), p.z/W - (f.z - f0.z), 0);
+        }
+        else if (mode == 4) {
+            mixed4 p = cgP[i], ap = cgAp[i], x = cgX[i], r = cgR[i];
+            cgX[i] = make_mixed4(x.x + alpha*p.x, x.y + alpha*p.y, x.z + alpha*p.z, 0);
+            cgR[i] = make_mixed4(r.x - alpha*ap.x, r.y - alpha*ap.y, r.z - alpha*ap.z, 0);
+        }
+        else if (mode == 5) {
+            mixed4 p = cgP[i], r = cgR[i];
+            p = make_mixed4(r.x + alpha*p.x, r.y + alpha*p.y, r.z + alpha*p.z, 0);
+            cgP[i] = p;
+            velm[i] = make_mixed4(p.x, p.y, p.z, vm.w);
+        }
+        else {
+            mixed4 u = fibreAffine(fibrePosition(posq, posqCorrection, i), rate);
+            mixed4 x = cgX[i];
+            rhs[i] = make_mixed4(x.x + u.x, x.y + u.y, x.z + u.z, 0);
+        }
+    }
+}
+
+// out[slot] = sum over subunits of a . b, by one work group.
+KERNEL void fibreDot(GLOBAL const mixed4* RESTRICT a, GLOBAL const mixed4* RESTRICT b, GLOBAL mixed* RESTRICT out, int slot) {
+    LOCAL mixed partial[DOT_SIZE];
+    mixed sum = 0;
+    for (int i = LOCAL_ID; i < NUM_ATOMS; i += LOCAL_SIZE) {
+        mixed4 x = a[i], y = b[i];
+        sum += x.x*y.x + x.y*y.y + x.z*y.z;
+    }
+    partial[LOCAL_ID] = sum;
+    SYNC_THREADS;
+    for (int s = DOT_SIZE/2; s > 0; s /= 2) {
+        if (LOCAL_ID < s)
+            partial[LOCAL_ID] += partial[LOCAL_ID + s];
+        SYNC_THREADS;
+    }
+    if (LOCAL_ID == 0)
+        out[slot] = partial[0];
+}
+
+// The exponential scheme's drag relaxation without moving: rhs = w + (v - w) E (the free
+// velocity the lubrication solve starts from).
+KERNEL void fibreRelax(mixed dt, GLOBAL const mixed4* RESTRICT velm, GLOBAL const int* RESTRICT atomIndex,
+        GLOBAL const mixed* RESTRICT mobility, GLOBAL mixed4* RESTRICT rhs) {
+    for (int i = GLOBAL_ID; i < NUM_ATOMS; i += GLOBAL_SIZE) {
+        mixed4 vm = velm[i], f = rhs[i];
+        mixed E = exp(-dt*vm.w/mobility[atomIndex[i]]);
+        rhs[i] = make_mixed4(f.x + (vm.x - f.x)*E, f.y + (vm.y - f.y)*E, f.z + (vm.z - f.z)*E, 0);
+    }
+}
+
 // The wake force reads its sources from the velocities: swap them in, and back.
 KERNEL void fibreWakeIn(GLOBAL mixed4* RESTRICT velm, GLOBAL mixed4* RESTRICT saved, GLOBAL const int* RESTRICT atomIndex,
         GLOBAL const mixed4* RESTRICT wakeQ) {
@@ -197,14 +301,23 @@ public:
         : IntegrateFibreStokesStepKernel(name, platform), cc(cc) {}
 
     void initialize(const System& system, const FibreStokesIntegrator& integrator, ContextImpl& context) override {
-        if (integrator.getLubricationGroup() >= 0)
-            throw OpenMMException("FibreStokesIntegrator: lubrication runs on the Reference and CPU platforms only (the "
-                                  "force's solve mode); on OpenCL/CUDA the CustomIntegrator solves it");
         cc.initializeContexts();   // as OpenMM's own integrators: the device arrays exist from here
         ContextSelector selector(cc);
         int n = system.getNumParticles();
         scheme = integrator.getScheme();
         wakeGroup = integrator.getWakeGroup();
+        lubricationGroup = integrator.getLubricationGroup();
+        field = integrator.usesField();
+        if (lubricationGroup >= 0) {
+            const FibreLubricationForce* lub = nullptr;
+            for (int k = 0; k < system.getNumForces() && lub == nullptr; k++)
+                if (system.getForce(k).getForceGroup() == lubricationGroup)
+                    lub = dynamic_cast<const FibreLubricationForce*>(&system.getForce(k));
+            if (lub == nullptr)
+                throw OpenMMException("FibreStokesIntegrator: no FibreLubricationForce in the lubrication force group");
+            tolerance = lub->getSolverTolerance();
+            maxIterations = lub->getSolverMaxIterations();
+        }
         bool mixedDouble = cc.getUseDoublePrecision() || cc.getUseMixedPrecision();
         int elem = mixedDouble ? sizeof(double) : sizeof(float);
         std::vector<double> mob(n);
@@ -219,6 +332,11 @@ public:
         for (ComputeArray* a : {&flowAt, &rhs, &start, &k1, &wakeVel, &saved})
             a->initialize(cc, padded, 4 * elem, "fibreStokesWork");
         wakeQ.initialize(cc, n, 4 * elem, "fibreWakeSources");
+        if (lubricationGroup >= 0) {
+            for (ComputeArray* a : {&cgB, &cgF0, &cgX, &cgR, &cgP, &cgAp, &cgT})
+                a->initialize(cc, padded, 4 * elem, "fibreSolveWork");
+            dots.initialize(cc, 4, elem, "fibreSolveDots");
+        }
         cc.clearBuffer(wakeVel);
         cc.clearBuffer(wakeQ);
         std::map<std::string, std::string> defines;
@@ -227,8 +345,8 @@ public:
         const std::vector<double>& K = integrator.getFlowGradient();
         for (int k = 0; k < 9; k++)
             defines["K" + cc.intToString(k)] = literal(K[k]);
-        bool field = integrator.usesField();
         defines["FIELD"] = field ? "1" : "0";
+        defines["DOT_SIZE"] = cc.intToString(DOT_SIZE);
         defines["WAKE"] = wakeGroup >= 0 ? "1" : "0";
         defines["WAKE_SIGN"] = literal(integrator.getWakeSign());
         if (field) {
@@ -258,6 +376,29 @@ public:
         advanceKernel = program->createKernel("fibreAdvance");
         wakeInKernel = program->createKernel("fibreWakeIn");
         wakeOutKernel = program->createKernel("fibreWakeOut");
+        if (lubricationGroup >= 0) {
+            solveKernel = program->createKernel("fibreSolve");
+            for (int k = 0; k < 5; k++)
+                solveKernel->addArg();   // mode, exponential, dt, rate, alpha
+            solveKernel->addArg(cc.getPosq());
+            solveKernel->addArg(cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq());
+            solveKernel->addArg(cc.getVelm());
+            solveKernel->addArg(cc.getAtomIndexArray());
+            solveKernel->addArg(mobility);
+            solveKernel->addArg(cc.getLongForceBuffer());
+            solveKernel->addArg(rhs);
+            for (ComputeArray* a : {&cgB, &cgF0, &cgX, &cgR, &cgP, &cgAp, &cgT})
+                solveKernel->addArg(*a);
+            dotKernel = program->createKernel("fibreDot");
+            for (int k = 0; k < 4; k++)
+                dotKernel->addArg();
+            relaxKernel = program->createKernel("fibreRelax");
+            relaxKernel->addArg();
+            relaxKernel->addArg(cc.getVelm());
+            relaxKernel->addArg(cc.getAtomIndexArray());
+            relaxKernel->addArg(mobility);
+            relaxKernel->addArg(rhs);
+        }
         ArrayInterface& correction = cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq();
         ComputeArray& fx = field ? gridX : mobility;   // unread without a field
         ComputeArray& fy = field ? gridY : mobility;
@@ -301,7 +442,7 @@ public:
         conservativeGroups = 0;
         for (int k = 0; k < system.getNumForces(); k++) {
             int g = system.getForce(k).getForceGroup();
-            if (g != wakeGroup)
+            if (g != wakeGroup && g != lubricationGroup)
                 conservativeGroups |= 1 << g;
         }
         this->mixedDouble = mixedDouble;
@@ -323,11 +464,32 @@ public:
         }
         setReal(flowKernel, 12, rate);
         setReal(advanceKernel, 1, dt);
+        if (lubricationGroup >= 0) {
+            if (!field)
+                context.setParameter(FibreLubricationForce::FlowRate(), rate);
+            context.setParameter(FibreLubricationForce::Elapsed(), 0.0);
+            setReal(solveKernel, 2, dt);
+            setReal(solveKernel, 3, rate);
+            solveKernel->setArg(1, scheme == FibreStokesIntegrator::Exponential ? 1 : 0);
+        }
         if (scheme == FibreStokesIntegrator::Heun) {
             velocity(context);
             advance(1);
+            if (lubricationGroup >= 0)
+                context.setParameter(FibreLubricationForce::Elapsed(), dt);
             velocity(context);
             advance(2);
+            if (lubricationGroup >= 0)
+                context.setParameter(FibreLubricationForce::Elapsed(), 0.0);
+        }
+        else if (scheme == FibreStokesIntegrator::Exponential && lubricationGroup >= 0) {
+            // the relaxed free velocity, then the solve with weights (1 - E) mobility
+            context.calcForcesAndEnergy(true, false, conservativeGroups);
+            flowKernel->execute(numAtoms);
+            setReal(relaxKernel, 0, dt);
+            relaxKernel->execute(numAtoms);
+            solve(context);
+            advance(0);
         }
         else {
             velocity(context);
@@ -354,6 +516,7 @@ public:
             e += 0.5 * system.getParticleMass(i) * v[i].dot(v[i]);
         return e;
     }
+    double getSolverStatistic(int k) const override { return k >= 0 && k < 5 ? statistics[k] : 0.0; }
     int getNumFusedForces() const override { return 0; }
     int getNumThreadsUsed() const override { return 1; }
 
@@ -431,6 +594,73 @@ private:
     void velocity(ContextImpl& context) {
         context.calcForcesAndEnergy(true, false, conservativeGroups);
         flowKernel->execute(numAtoms);
+        if (lubricationGroup >= 0)
+            solve(context);
+    }
+
+    void solveStage(int mode, double alpha = 0) {
+        solveKernel->setArg(0, mode);
+        setReal(solveKernel, 4, alpha);
+        solveKernel->execute(numAtoms);
+    }
+
+    void lubricationForce(ContextImpl& context) {
+        context.calcForcesAndEnergy(true, false, 1 << lubricationGroup);
+    }
+
+    // dots[slot] = a . b over the subunits
+    void dot(ComputeArray& a, ComputeArray& b, int slot) {
+        dotKernel->setArg(0, a);
+        dotKernel->setArg(1, b);
+        dotKernel->setArg(2, dots);
+        dotKernel->setArg(3, slot);
+        dotKernel->execute(DOT_SIZE, DOT_SIZE);
+    }
+
+    std::vector<double> downloadDots() {
+        std::vector<double> out(4);
+        if (mixedDouble)
+            dots.download(out);
+        else {
+            std::vector<float> f(4);
+            dots.download(f);
+            out.assign(f.begin(), f.end());
+        }
+        return out;
+    }
+
+    // rhs := the lubrication-coupled velocity for the free velocity rhs (conjugate gradients; one
+    // lubrication force evaluation per iteration, two to start).
+    void solve(ContextImpl& context) {
+        solveStage(0);
+        lubricationForce(context);
+        solveStage(1);
+        lubricationForce(context);
+        solveStage(2);
+        dot(cgR, cgR, 0);
+        dot(cgT, cgT, 1);
+        std::vector<double> d = downloadDots();
+        double rr = d[0], goal = tolerance * tolerance * d[1];
+        int iterations = 0;
+        while (rr > goal + 1e-300 && iterations < maxIterations) {
+            lubricationForce(context);
+            solveStage(3);
+            dot(cgP, cgAp, 2);
+            double pap = downloadDots()[2];
+            solveStage(4, rr / pap);
+            dot(cgR, cgR, 0);
+            double next = downloadDots()[0];
+            solveStage(5, next / rr);
+            rr = next;
+            iterations++;
+        }
+        solveStage(6);
+        statistics[0] += 1;
+        statistics[1] += iterations;
+        statistics[2] = std::max(statistics[2], (double) iterations);
+        if (rr > goal + 1e-300)
+            statistics[3] += 1;
+        statistics[4] = std::max(statistics[4], d[1] > 0 ? std::sqrt(rr / d[1]) : 0.0);
     }
 
     void advance(int mode) {
@@ -438,11 +668,14 @@ private:
         advanceKernel->execute(numAtoms);
     }
 
+    static const int DOT_SIZE = 128;
     ComputeContext& cc;
     ComputeArray mobility, flowAt, rhs, start, k1, wakeVel, saved, wakeQ, gridX, gridY, coeffX, coeffY;
-    ComputeKernel flowKernel, advanceKernel, wakeInKernel, wakeOutKernel;
-    int scheme = 0, wakeGroup = -1, conservativeGroups = 0, numAtoms = 0;
-    bool mixedDouble = false, wakeStale = false;
+    ComputeArray cgB, cgF0, cgX, cgR, cgP, cgAp, cgT, dots;
+    ComputeKernel flowKernel, advanceKernel, wakeInKernel, wakeOutKernel, solveKernel, dotKernel, relaxKernel;
+    int scheme = 0, wakeGroup = -1, lubricationGroup = -1, conservativeGroups = 0, numAtoms = 0, maxIterations = 0;
+    double tolerance = 0, statistics[5] = {0, 0, 0, 0, 0};
+    bool mixedDouble = false, wakeStale = false, field = false;
 };
 
 } // namespace

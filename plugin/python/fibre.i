@@ -135,6 +135,7 @@ public:
     void setShear(double value);
     int getNumFusedForces() const;
     int getNumThreadsUsed() const;
+    double getSolverStatistic(int k) const;
     void step(int steps);
 
     %extend {

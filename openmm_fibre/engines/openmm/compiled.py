@@ -14,10 +14,11 @@ OpenMM reorder atoms), so inertial schemes run in Lees-Edwards cells, which the 
 cannot do on those platforms.
 
 What it covers: the overdamped Euler and Heun schemes and the inertial exponential scheme; linear
-flows and tabulated 2D fields; Lees-Edwards cells; the Oseen wake; lubrication through the plugin
-force's own solve (Reference and CPU only; the exponential scheme with one relaxation time m / zeta
-for every subunit). Elsewhere (the trapezoidal scheme, steps split at the lubrication cutoff,
-lubrication on OpenCL and CUDA) the CustomIntegrator runs: :func:`unsupported` says why.
+flows and tabulated 2D fields; Lees-Edwards cells; the Oseen wake; lubrication, through the plugin
+force's own solve on Reference and CPU (the exponential scheme with one relaxation time m / zeta for
+every subunit there) and by the step's own conjugate gradients over the force on OpenCL and CUDA
+(the CustomIntegrator's equations, any relaxation times). Elsewhere (the trapezoidal scheme, steps
+split at the lubrication cutoff) the CustomIntegrator runs: :func:`unsupported` says why.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from openmm_fibre.interactions.pairs import LUBRICATION_GROUP, WAKE_GROUP, plugi
 __all__ = ["INTEGRATORS", "SCHEME_CODES", "single_relaxation_time", "unsupported", "choose_integrator", "compiled_integrator"]
 
 log = logging.getLogger(__name__)
+
+GPU = ("OpenCL", "CUDA")
 
 INTEGRATORS = ("auto", "compiled", "custom")
 SCHEME_CODES = {"overdamped": 0, "heun": 1, "exponential": 2}
@@ -58,7 +61,7 @@ def unsupported(scheme, platform, interactions, layout, viscosity, flow=None, ce
     reasons = [r.message() for r in refusals(combination) if r.name.startswith("compiled-")]
     if platform in ("OpenCL", "CUDA") and not _has_kernels(platform):
         reasons.append(f"the plugin was built without {platform} kernels for the compiled integrator")
-    if interactions is not None and interactions.lubrication and scheme == "exponential":
+    if interactions is not None and interactions.lubrication and scheme == "exponential" and platform not in GPU:
         if single_relaxation_time(layout, viscosity) is None:
             reasons.append("lubrication with the exponential scheme needs one relaxation time m / zeta for every "
                            "subunit in the compiled integrator")

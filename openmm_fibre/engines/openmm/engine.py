@@ -135,8 +135,9 @@ class OpenMMEngine:
         self.lubricated = interactions is not None and interactions.lubrication
         if self.kind == "compiled":
             self.integrator = compiled_integrator(dt, flow, viscosity, radii, scheme, interactions, cell)
-            # the plugin force's own solve (Reference and CPU)
-            self.lubrication_solver = "force" if self.lubricated else None
+            # the plugin force's own solve (Reference and CPU), or the step's conjugate gradients (OpenCL, CUDA)
+            self.lubrication_solver = (("compiled" if platform in ("OpenCL", "CUDA") else "force") if self.lubricated
+                                       else None)
             self.resolve_cutoff = False
         else:
             if scheme in ("overdamped", "heun"):
@@ -158,11 +159,14 @@ class OpenMMEngine:
         check(combination_of(engine="openmm", scheme=scheme, flow=flow, interactions=interactions, cell=cell,
                              platform=platform, integrator=self.kind))
         plat, props = _platform(platform, precision)
-        if self.kind == "custom" and self.lubricated and props.get("Precision", "double") != "double":
+        if self.lubricated and props.get("Precision", "double") != "double":
             # Single and mixed precision compute the lubrication force in float: its residual
             # cannot fall below about 1e-7 relative, so the solve stops at SINGLE_TOLERANCE.
             tol = max(interactions.tolerance, SINGLE_TOLERANCE)
-            self.integrator.setGlobalVariableByName("cg_tolerance2", tol * tol)
+            if self.kind == "custom":
+                self.integrator.setGlobalVariableByName("cg_tolerance2", tol * tol)
+            else:   # the compiled step reads the force's tolerance
+                self._lubrication_force(psys.system).setSolverTolerance(tol)
         self.context = mm.Context(psys.system, self.integrator, plat, props)
         self.platform = plat.getName()
         self.cell = cell
@@ -231,15 +235,22 @@ class OpenMMEngine:
             return self._with_substeps({"solver": "integrator",
                                         "iterations_max": self.integrator.getGlobalVariableByName("lub_iterations_max"),
                                         "unconverged": self.integrator.getGlobalVariableByName("lub_unconverged")})
-        from openmm_fibre.interactions.pairs import plugin
-
-        system = self.context.getSystem()
-        force = next(plugin().FibreLubricationForce.cast(system.getForce(k)) for k in range(system.getNumForces())
-                     if plugin().FibreLubricationForce.isinstance(system.getForce(k)))
-        stat = [force.getSolverStatistic(self.context, k) for k in range(5)]
-        out = {"solver": "force", "solves": stat[0], "iterations_mean": stat[1] / stat[0] if stat[0] else 0.0,
+        if self.lubrication_solver == "compiled":
+            stat = [self.integrator.getSolverStatistic(k) for k in range(5)]
+        else:
+            force = self._lubrication_force(self.context.getSystem())
+            stat = [force.getSolverStatistic(self.context, k) for k in range(5)]
+        out = {"solver": self.lubrication_solver, "solves": stat[0], "iterations_mean": stat[1] / stat[0] if stat[0] else 0.0,
                "iterations_max": stat[2], "unconverged": stat[3], "residual_max": stat[4]}
         return self._with_substeps(out)
+
+    @staticmethod
+    def _lubrication_force(system):
+        from openmm_fibre.interactions.pairs import plugin
+
+        P = plugin()
+        return next(P.FibreLubricationForce.cast(system.getForce(k)) for k in range(system.getNumForces())
+                    if P.FibreLubricationForce.isinstance(system.getForce(k)))
 
     def _with_substeps(self, stats):
         if self.resolve_cutoff:
