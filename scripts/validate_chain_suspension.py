@@ -109,6 +109,9 @@ def main(argv=None):
                     help="re-render docs/validation/NAME.md from its JSON (no runs; the figure loses its time series)")
     ap.add_argument("--curved", action="store_true",
                     help="only the curved fibres of Figs. 4.7-4.10 (NF 46, 0, 4 and 10 degrees; docs/validation/chain_curved.md)")
+    ap.add_argument("--curvatures", type=float, nargs="+", default=[0.0, 4.0, 10.0],
+                    help="theta_fibre values (degrees) of --curved, e.g. 0 0.01 0.1 for AC10's continuity check")
+    ap.add_argument("--curved-name", default="chain_curved", help="doc section of --curved (docs/validation/NAME.md)")
     ap.add_argument("--resume", action="store_true",
                     help="keep the runs already in docs/validation/NAME.json that match a planned run (same label, NF, "
                          "strain, dt, mode, wake), and save the JSON after each new run, so an interrupted sweep goes on")
@@ -120,8 +123,9 @@ def main(argv=None):
         write(res, out, res.get("command", "(see the JSON)"), args)
         return
     if args.curved:
-        res = [run(46, args.strain, wake=False, curvature=t, label=f"{t:g} deg") for t in (0.0, 4.0, 10.0)]
-        write_curved(res, out, "python3 scripts/validate_chain_suspension.py " + " ".join(argv or sys.argv[1:]))
+        res = [run(46, args.strain, wake=False, curvature=t, label=f"{t:g} deg") for t in args.curvatures]
+        write_curved(res, out, "python3 scripts/validate_chain_suspension.py " + " ".join(argv or sys.argv[1:]),
+                     args.curved_name)
         return
     cmd = ("python3 scripts/validate_chain_suspension.py " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
     path = out / "validation" / f"{args.name}.json"
@@ -167,7 +171,7 @@ def r0_transient(res):
     return all(r["strain"] < 106.6 for r in res)
 
 
-def write_curved(res, out, cmd):
+def write_curved(res, out, cmd, name="chain_curved"):
     L = ["## Curved rigid fibres (thesis ch. 4, Figs. 4.7-4.10)", "",
          f"Produced by `{cmd}`. NF 46 (phi 0.0798) rigid arcs of 16 touching beads, total curvature theta_fibre "
          "spread equally over the 14 joints in one plane (A31), P the chord, TIF-PTG on P (4.9), lubrication "
@@ -179,11 +183,18 @@ def write_curved(res, out, cmd):
         implied = (r["eta_r"] - 1) / (2 * tif_coefficient(r["phi"], AR))
         L.append(f"| {r['curvature']:g} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | {implied:.4f} | "
                  f"{fit:.3f} | {r['eta_r'] / fit:.3f} | {r['ci']:.2e} | {r['hard_core_moves']} |")
-    L += ["", "The thesis's fit rises steeply from 0 to 4 degrees (1.657 to 2.466 at this phi: +49 %), which needs "
-          "<Px^2 Py^2> to grow from about 0.037 to 0.083. Alone, a curved fibre's chord follows Jeffery exactly "
-          "(A31: no spin, no curved-fibre drift in this model), so any rise must come from the interactions."
-          + (" At strain 40 the window (20-40) is transient (the suspension section says why), but at equal strain and seed curvatures of 4 and 10 degrees do not raise eta_r here: no sign of the thesis's +49 % at 4 degrees." if r0_transient(res) else "")]
-    (out / "validation" / "chain_curved.md").write_text("\n".join(L) + "\n")
+    base = res[0]
+    spread = [(r["eta_r"] - base["eta_r"]) / np.hypot(r["eta_se"], base["eta_se"]) for r in res[1:]]
+    L += ["", "The thesis's fit rises steeply from 0 to 4 degrees (1.657 to 2.466 at this phi: +49 %; about 0.3 "
+          "eta_r per degree near 0), which needs <Px^2 Py^2> to grow from about 0.037 to 0.083. Alone, a curved "
+          "fibre's chord follows Jeffery exactly (A31: no spin, no curved-fibre drift in this model), so any rise "
+          "must come from the interactions. Measured: each curvature's eta_r differs from the first row's by "
+          + ", ".join(f"{z:+.1f}" for z in spread) + " combined standard errors"
+          + (f"; the window ({base['strain'] / 2:g}-{base['strain']:g}) is shorter than two Jeffery half-periods, "
+             "so it is transient (the suspension section says why)" if r0_transient(res) else "") + "."]
+    slim = [{k: v for k, v in r.items() if k != "series"} for r in res]
+    (out / "validation" / f"{name}.json").write_text(json.dumps({"command": cmd, "runs": slim}, indent=1, default=float))
+    (out / "validation" / f"{name}.md").write_text("\n".join(L) + "\n")
     print("\n".join(L))
 
 

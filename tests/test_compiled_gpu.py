@@ -162,22 +162,3 @@ def test_compiled_gpu_lubrication_equals_the_numpy_engine(scheme, platform):
     assert stats["unconverged"] == 0 and stats["iterations_max"] > 3
     for kind, sim in runs.items():
         assert np.abs(sim.state()[0] - ref.state()[0]).max() < 1e-8, kind
-
-
-@pytest.mark.parametrize("platform", GPU)
-def test_compiled_gpu_lubrication_and_wake_in_a_sheared_cell(platform):
-    """The two rods across the Lees-Edwards boundary with lubrication and the wake: the images
-    moved by the flow within Heun's step (the force's elapsed time), the wake's sources."""
-    if platform == "CUDA":
-        pytest.skip("lubrication and the wake are not offered on CUDA yet (capability plugin-forces-not-cuda)")
-    cell, parts = _cell_pair()
-    inter = Interactions(lubrication=True, cutoff=1.0, wake=True, wake_layers=1)
-    runs = {}
-    for key, kw in (("numpy", {"engine": "reference"}),
-                    ("gpu", {"engine": "openmm", "platform": platform, "precision": "double"})):
-        sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", interactions=inter, cell=cell, **kw)
-        sim.run_to(1.0)
-        runs[key] = sim.state()
-        if key == "gpu":
-            assert sim.engine.kind == "compiled" and sim.engine.lubrication_statistics()["solves"] == 1000
-    assert np.abs(runs["gpu"][0] - runs["numpy"][0]).max() < 1e-6

@@ -112,16 +112,19 @@ def _cell_pair():
     return cell, parts
 
 
-@pytest.mark.parametrize("platform", ["Reference", "CPU"])
+@pytest.mark.parametrize("platform", ["Reference", "CPU", pytest.param("OpenCL", marks=pytest.mark.skipif(
+    "OpenCL" not in AVAILABLE, reason="OpenMM platform OpenCL is not available here"))])
 def test_compiled_lubrication_and_wake_in_a_sheared_cell_equal_the_numpy_engine(platform):
     """Two rods across the Lees-Edwards boundary with lubrication and the wake (one image layer):
-    the box moved inside the compiled step, the force's solve, the wake's sources kept by the
-    integrator."""
+    the box moved inside the compiled step, the lubrication solve (the force's on Reference and
+    CPU, the step's conjugate gradients on OpenCL, with the images moved by the flow within Heun's
+    step), the wake's sources kept by the integrator."""
     cell, parts = _cell_pair()
     inter = Interactions(lubrication=True, cutoff=1.0, wake=True, wake_layers=1)
     runs = {}
+    gpu = {"precision": "double"} if platform == "OpenCL" else {}
     for key, kw in (("numpy", {"engine": "reference"}),
-                    ("compiled", {"engine": "openmm", "platform": platform, "integrator": "compiled"})):
+                    ("compiled", {"engine": "openmm", "platform": platform, "integrator": "compiled", **gpu})):
         sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", interactions=inter, cell=cell, **kw)
         sim.run_to(1.0)
         runs[key] = sim.state()
@@ -131,8 +134,9 @@ def test_compiled_lubrication_and_wake_in_a_sheared_cell_equal_the_numpy_engine(
     alone = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "heun", engine="reference", cell=cell)
     alone.run_to(1.0)
     assert np.abs(runs["numpy"][0] - alone.state()[0]).max() > 0.05          # the interactions did something
-    assert np.abs(runs["compiled"][0] - runs["numpy"][0]).max() < 1e-8
-    assert np.abs(runs["compiled"][1] - runs["numpy"][1]).max() < 1e-7
+    tol = 1e-6 if platform == "OpenCL" else 1e-8   # (2^-32 fixed-point forces there)
+    assert np.abs(runs["compiled"][0] - runs["numpy"][0]).max() < tol
+    assert np.abs(runs["compiled"][1] - runs["numpy"][1]).max() < 10 * tol
 
 
 @pytest.mark.parametrize("scheme", ["overdamped", "exponential"])

@@ -211,6 +211,16 @@ void FibreStokesIntegrator::step(int steps) {
     }
 }
 
+void FibreStokesIntegrator::completeStep(ContextImpl& contextRef, double dt) {
+    strain += dt * std::abs(rate);
+    shear += dt * rate;
+    if (usesLeesEdwardsCell()) {
+        Vec3 a, b, c;
+        cellBox(shear, a, b, c);
+        contextRef.setPeriodicBoxVectors(a, b, c);
+    }
+}
+
 // Checkpoints: the state that is not in the Context (rate, strain, shear, the wake's sources).
 void FibreStokesIntegrator::createCheckpoint(std::ostream& stream) const {
     if (context != nullptr)

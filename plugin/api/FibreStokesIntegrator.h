@@ -95,6 +95,9 @@ public:
     // The box a Lees-Edwards cell has after signed shear s (row vectors a, b, c in reduced form).
     void cellBox(double s, OpenMM::Vec3& a, OpenMM::Vec3& b, OpenMM::Vec3& c) const;
     void step(int steps) override;
+    // For the kernels, at the end of a step of size dt: strain and shear advance with the flow and
+    // a Lees-Edwards box follows the shear.
+    void completeStep(OpenMM::ContextImpl& context, double dt);
     // The bending expressions this integrator recognises (openmm_fibre/engines/openmm/forces.py).
     static std::string StraightJointExpression();
     static std::string BentJointExpression();

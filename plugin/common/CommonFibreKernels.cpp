@@ -4,6 +4,7 @@
 // cutoffs, periodic (also triclinic) boxes and atom reordering with it. Velocities enter as a
 // per-atom parameter bound to the context's velm array.
 #include "FibreKernels.h"
+#include "CommonFibreUtilities.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
 #include "openmm/common/ComputeContext.h"
@@ -74,10 +75,7 @@ void uploadBodyRadius(ComputeContext& cc, const FORCE& force, ComputeArray& arra
 }
 
 std::string literal(double value) {
-    std::stringstream s;
-    s.precision(17);
-    s << "((real) " << std::scientific << value << ")";
-    return s.str();
+    return sourceLiteral(value, "real");
 }
 
 class CommonCalcFibreLubricationForceKernel : public CalcFibreLubricationForceKernel {

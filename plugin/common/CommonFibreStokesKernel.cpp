@@ -10,6 +10,7 @@
 // inertial subunit stays consistent with its position in a Lees-Edwards cell, and getState's
 // positions are the positions the flow was evaluated at.
 #include "FibreKernels.h"
+#include "CommonFibreUtilities.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
 #include "openmm/internal/SplineFitter.h"
@@ -22,7 +23,6 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
-#include <sstream>
 #include <vector>
 
 using namespace FibrePlugin;
@@ -289,10 +289,7 @@ KERNEL void fibreWakeOut(GLOBAL mixed4* RESTRICT velm, GLOBAL const mixed4* REST
 )";
 
 std::string literal(double value) {
-    std::stringstream s;
-    s.precision(17);
-    s << "((mixed) " << std::scientific << value << ")";
-    return s.str();
+    return sourceLiteral(value, "mixed");
 }
 
 class CommonIntegrateFibreStokesStepKernel : public IntegrateFibreStokesStepKernel {
@@ -495,13 +492,7 @@ public:
             velocity(context);
             advance(scheme == FibreStokesIntegrator::Euler ? 0 : 3);
         }
-        integrator.setStrain(integrator.getStrain() + dt * std::abs(rate));
-        integrator.setShear(integrator.getShear() + dt * rate);
-        if (integrator.usesLeesEdwardsCell()) {
-            Vec3 a, b, c;
-            integrator.cellBox(integrator.getShear(), a, b, c);
-            context.setPeriodicBoxVectors(a, b, c);
-        }
+        integrator.completeStep(context, dt);
         cc.setTime(cc.getTime() + dt);
         cc.setStepCount(cc.getStepCount() + 1);
     }

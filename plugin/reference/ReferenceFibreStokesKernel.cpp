@@ -197,13 +197,7 @@ public:
                     x[i] += v[i] * dt;
             });
         }
-        integrator.setStrain(integrator.getStrain() + dt * std::abs(rate));
-        integrator.setShear(integrator.getShear() + dt * rate);
-        if (integrator.usesLeesEdwardsCell()) {
-            Vec3 a, b, c;
-            integrator.cellBox(integrator.getShear(), a, b, c);
-            context.setPeriodicBoxVectors(a, b, c);
-        }
+        integrator.completeStep(context, dt);
         data->time += dt;
         data->stepCount++;
     }
