@@ -53,8 +53,11 @@ PIP_SOURCE=()
 [ -n "${WHEELS:-}" ] && PIP_SOURCE=(--no-index --find-links "$WHEELS")
 step install "pip install openmm[cuda12]==$OPENMM_VERSION" 150 \
     "$PY" -m pip install "${PIP_SOURCE[@]}" "openmm[cuda12]==$OPENMM_VERSION"
-# The build needs scikit-build-core, swig and cmake: without network use the installed ones
-# (no build isolation); with network pip may fetch them.
+# The build needs scikit-build-core, swig and cmake, and must see the CUDA platform just installed:
+# an isolated build environment would hold plain openmm only (no libOpenMMCUDA.so, no cuda.h), so
+# the build tools go into this environment and the package is built without isolation.
+step install "pip install the build tools" 120 \
+    "$PY" -m pip install "${PIP_SOURCE[@]}" "scikit-build-core>=0.10" "swig>=4.2" cmake
 step install "reinstall the package (plugin build)" 240 bash -c \
     "\"$PY\" -m pip install --no-deps --no-build-isolation ${PIP_SOURCE[*]} . || \"$PY\" -m pip install --no-deps ${PIP_SOURCE[*]} ."
 
