@@ -16,33 +16,15 @@ from openmm_fibre.errors import RunError
 from openmm_fibre.io.output import read_observables
 from openmm_fibre.runner import run_scenario
 from openmm_fibre.scenario import parse_scenario
+from run_texts import rod_text
 
 ROOT = Path(__file__).resolve().parents[1]
 
-TEXT = """
-[fluid]
-viscosity = 5.0
-[flow]
-kind = "shear"
-[integrator]
-kind = "overdamped"
-dt = 1e-3
-strain = {strain}
-[output]
-interval = 0.1
-checkpoint_interval = 0.5
-[engine]
-name = "openmm"
-platform = "Reference"
-[[particles]]
-species = "square_rod"
-levels = 3
-orientation = [0.8660254, 0.0, 0.5]
-"""
+
 
 
 def scenario(strain=1.0):
-    return parse_scenario(TEXT.format(strain=strain))
+    return parse_scenario(rod_text(strain))
 
 
 def _one_line(msg, *names):
@@ -101,7 +83,7 @@ def test_output_that_cannot_be_created_is_one_line():
 
 def test_cli_output_at_a_file_exits_2_with_one_line(tmp_path):
     cfg = tmp_path / "run.toml"
-    cfg.write_text(TEXT.format(strain=0.2))
+    cfg.write_text(rod_text(0.2))
     (tmp_path / "file").write_text("x")
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     p = subprocess.run([sys.executable, "-m", "openmm_fibre", "run", str(cfg), "--output", str(tmp_path / "file"),

@@ -13,22 +13,9 @@ from openmm_fibre.io.output import read_observables
 from openmm_fibre.io.writers import Frame, Periodic, Writer
 from openmm_fibre.runner import run_scenario
 from openmm_fibre.scenario import ScenarioError, parse_scenario
+from run_texts import rod_text, run_text
 
-PERIODIC = """
-[fluid]
-viscosity = 5.0
-[flow]
-kind = "shear"
-[integrator]
-kind = "overdamped"
-dt = 1e-3
-strain = {strain}
-[output]
-interval = 0.1
-checkpoint_interval = 0.5
-[engine]
-name = "openmm"
-platform = "Reference"
+PERIODIC_PARTICLES = """
 [cell]
 size = [20.0, 16.0, 18.0]
 [[particles]]
@@ -43,18 +30,12 @@ orientation = [0.0, 1.0, 0.0]
 position = [3.0, -5.0, 4.0]
 """
 
-FREE = PERIODIC.split("[cell]")[0] + """
-[[particles]]
-species = "square_rod"
-levels = 3
-orientation = [0.8660254, 0.0, 0.5]
-"""
 
 CELL = PeriodicCell((20.0, 16.0, 18.0))
 
 
 def periodic(strain=1.5):
-    return parse_scenario(PERIODIC.format(strain=strain))
+    return parse_scenario(run_text(PERIODIC_PARTICLES, strain))
 
 
 def test_periodic_dcd_carries_the_lees_edwards_box_and_strain_time(tmp_path):
@@ -177,7 +158,7 @@ def test_topology_loads_in_mdanalysis_without_the_unknown_element_warning(tmp_pa
     import MDAnalysis as mda
     import mdtraj as md
 
-    sc = parse_scenario(FREE.format(strain=0.2))
+    sc = parse_scenario(rod_text(0.2))
     run_scenario(sc, tmp_path, progress=False, plots=False)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -196,7 +177,7 @@ def test_system_and_integrator_xml_reproduce_the_run(tmp_path, integrator):
 
     from openmm_fibre.engines.openmm.integrators import OverdampedStokesIntegrator, restore_integrator
 
-    text = FREE.format(strain=0.3).replace('platform = "Reference"', f'platform = "Reference"\nintegrator = "{integrator}"')
+    text = rod_text(0.3, integrator=integrator)
     sc = parse_scenario(text)
     run_scenario(sc, tmp_path, progress=False, plots=False)
     system = mm.XmlSerializer.deserialize((tmp_path / "system.xml").read_text())
@@ -310,7 +291,7 @@ def test_a_format_registered_by_one_line_writes_and_resumes(tmp_path, monkeypatc
     from openmm_fibre.io import writers
 
     monkeypatch.setitem(writers.FORMATS, "strainlog", f"{__name__}:StrainLog")
-    sc = parse_scenario(FREE.format(strain=2.0))
+    sc = parse_scenario(rod_text(2.0))
     run_scenario(sc, tmp_path / "whole", progress=False, plots=False, formats=["strainlog"])
     run_scenario(sc, tmp_path / "cut", progress=False, plots=False, formats=["strainlog"], max_frames=13)
     run_scenario(sc, tmp_path / "cut", resume=True, progress=False, plots=False)
@@ -325,9 +306,9 @@ def test_a_format_registered_by_one_line_writes_and_resumes(tmp_path, monkeypatc
 def test_the_scenario_chooses_the_formats(tmp_path):
     """``[output] formats`` reaches the runner: GSD alone writes trajectory.gsd and no DCD; a
     format the package does not have is refused on one line naming the key."""
-    text = FREE.format(strain=0.3).replace("[output]\n", '[output]\nformats = ["gsd"]\n')
+    text = rod_text(0.3).replace("[output]\n", '[output]\nformats = ["gsd"]\n')
     res = run_scenario(parse_scenario(text), tmp_path / "gsd", progress=False, plots=False)
     assert (tmp_path / "gsd" / "trajectory.gsd").is_file() and not (tmp_path / "gsd" / "trajectory.dcd").exists()
     assert res.frames > 1
     with pytest.raises(ScenarioError, match=r"\[output\] formats"):
-        parse_scenario(FREE.format(strain=0.3).replace("[output]\n", '[output]\nformats = ["xyz"]\n'))
+        parse_scenario(rod_text(0.3).replace("[output]\n", '[output]\nformats = ["xyz"]\n'))

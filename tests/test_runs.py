@@ -14,29 +14,11 @@ import pytest
 from openmm_fibre.io.output import load_checkpoint, read_observables
 from openmm_fibre.runner import SimulationBlowUp, run_scenario
 from openmm_fibre.scenario import parse_scenario
+from run_texts import ROD, run_text
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SCENARIO = """
-[fluid]
-viscosity = 5.0
-[flow]
-kind = "shear"
-[integrator]
-kind = "{kind}"
-{mass}
-dt = 1e-3
-strain = {strain}
-[output]
-interval = 0.1
-checkpoint_interval = 0.5
-[engine]
-name = "{engine}"
-platform = "{platform}"
-[[particles]]
-species = "square_rod"
-levels = 6
-orientation = [0.8660254, 0.0, 0.5]
+PARTICLES = ROD.format(levels=6) + """
 [[particles]]
 species = "chain"
 n = 8
@@ -48,11 +30,8 @@ position = [0.0, 0.0, 40.0]
 
 
 def scenario(strain=2.0, kind="overdamped", engine="openmm", platform="Reference", integrator="auto"):
-    mass = "subunit_mass = 0.2" if kind == "inertial" else ""
-    text = SCENARIO.format(strain=strain, kind=kind, mass=mass, engine=engine, platform=platform)
-    if engine == "openmm":
-        text = text.replace(f'platform = "{platform}"', f'platform = "{platform}"\nintegrator = "{integrator}"')
-    return parse_scenario(text)
+    return parse_scenario(run_text(PARTICLES, strain, kind=kind, engine=engine, platform=platform,
+                                   integrator=integrator if engine == "openmm" else None))
 
 
 def test_run_writes_files_that_mdtraj_and_mdanalysis_read(tmp_path):
@@ -132,7 +111,7 @@ def test_killed_run_resumes_from_its_checkpoint(tmp_path):
     """Acceptance 9 (a real kill): SIGKILL the CLI mid-run, resume it; the observables, the
     trajectory frames and the final checkpointed frame equal those of an uninterrupted run."""
     # Long enough (1000 frames) that the kill surely lands mid-run on a fast machine.
-    text = SCENARIO.format(strain=100.0, kind="overdamped", mass="", engine="openmm", platform="Reference")
+    text = run_text(PARTICLES, 100.0)
     cfg = tmp_path / "run.toml"
     cfg.write_text(text)
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -193,8 +172,8 @@ def test_resume_across_a_rate_change_with_the_trapezoidal_scheme(tmp_path):
     """A flow reversal scheduled between the last checkpoint and the interruption, with the
     thesis's two-level scheme (whose previous-step state must survive the checkpoint): the
     resumed run equals the uninterrupted one."""
-    text = SCENARIO.format(strain=3.0, kind="inertial", mass="subunit_mass = 0.2\nscheme = \"trapezoidal\"",
-                           engine="openmm", platform="Reference")
+    text = run_text(PARTICLES, 3.0, kind="inertial").replace("subunit_mass = 0.2\n",
+                                                             'subunit_mass = 0.2\nscheme = "trapezoidal"\n')
     text = text.replace('kind = "shear"', 'kind = "shear"\nschedule = [[1.15, -1.0], [2.5, 1.0]]')
     text = text.replace("dt = 1e-3", "dt = 2.5e-4")  # the trapezoidal scheme needs dt < ~2 m / zeta
     sc = parse_scenario(text)
