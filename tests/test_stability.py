@@ -5,6 +5,8 @@ Independent results: a dense Hessian built here column by column from central di
 the engine's forces (and its dense eigenvalues), the scheme limits of particles that differ only
 in mass, and simulations run without the check (which blow up where the check now refuses)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -178,6 +180,70 @@ def test_the_wake_coupling_between_particles_refuses_a_dense_case_that_blows_up(
     assert not np.isfinite(stretch) or stretch > 1.0
     assert "coupling between particles" in blow_up_hint(parts, inter)
     assert "time step" in blow_up_hint(parts, None)
+
+
+def _rods_in_contact(same_particle):
+    """Two tilted 3-subunit rods side by side at gap 0.02 in a sheared cell, at the same height, so
+    the shear keeps them together; lubrication (cutoff 1) and the wake with one image layer."""
+    cell = PeriodicCell((16.0, 16.0, 16.0))
+    rod = builders.chain(n=3, E=500, bending_E=500).oriented([1, 0.6, 0])
+    parts = [rod.centred_at([8.0, 8.0, 8.0]), rod.centred_at([8.0, 8.0, 10.02])]
+    inter = Interactions(lubrication=True, cutoff=1.0, wake=True, wake_layers=1, wake_same_particle=same_particle)
+    return parts, cell, inter
+
+
+def _gap_and_stretch(sim):
+    x = sim.state()[0].reshape(2, 3, 3)
+    gap = np.linalg.norm(x[0][:, None] - x[1][None], axis=2).min() - 2.0
+    return gap, np.abs(np.linalg.norm(x[:, 1:] - x[:, :-1], axis=2) / 2.0 - 1.0).max()
+
+
+def test_the_wake_fed_back_through_lubrication_is_refused_where_it_grows():
+    """Near contact the squeeze force cancels the relative velocity the wake imposes and becomes the
+    next step's wake source (stability.lubrication_wake_gain): without the rods' own wake the gain
+    is 1.40 and the run is refused; unchecked, the pair is thrown apart (the growth the check
+    foresees). With their own wake the gain is 0.79: the run is offered and the pair stays together."""
+    parts, cell, inter = _rods_in_contact(False)
+    layout = SubunitLayout.from_particles(parts)
+    assert stability.lubrication_wake_gain(layout.positions, layout.particle_of, layout.radius, inter,
+                                           cell)[0] == pytest.approx(1.401, abs=1e-3)
+    with pytest.raises(TimeStepError, match=r"feeds back through lubrication .* growth of 1\.401 per step"):
+        FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "overdamped", engine="reference", interactions=inter,
+                        cell=cell)
+    unchecked = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "overdamped", engine="reference",
+                                interactions=inter, cell=cell, check_stability=False)
+    unchecked.run_to(0.1)
+    assert _gap_and_stretch(unchecked)[0] > 1.0          # from 0.02: the growing mode threw them apart
+    parts, cell, inter = _rods_in_contact(True)
+    layout = SubunitLayout.from_particles(parts)
+    assert stability.lubrication_wake_gain(layout.positions, layout.particle_of, layout.radius, inter,
+                                           cell)[0] == pytest.approx(0.786, abs=1e-3)
+    sim = FibreSimulation(parts, SimpleShear(), 1.0, 2e-3, "overdamped", engine="reference", interactions=inter,
+                          cell=cell)
+    sim.run_to(0.5)
+    gap, stretch = _gap_and_stretch(sim)
+    assert gap < 0.05 and stretch < 0.03
+    assert 0.7 < sim.wake_watch.lubrication_gain < 1.0
+
+
+@pytest.mark.slow
+def test_the_dense_windowed_wake_stops_before_it_blows_up():
+    """The phi = 0.08 suspension of systems/suspension_phi008.toml with the wake between particles in
+    a window of 2.5 at dt 2e-4 (issue 11's defect: the coupling check passed it, g_min -0.963, and its
+    bonds stretched by 59 % at strain 0.2). The lubrication gain grows from 0.82 as particles close
+    in and passes 1 near strain 0.175: the run stops there, bonds still within 5 % (about 80 s)."""
+    from openmm_fibre.scenario import parse_scenario
+
+    text = (Path(__file__).resolve().parents[1] / "systems" / "suspension_phi008.toml").read_text()
+    text = text.replace("wake = false", "wake = true\nwake_window = 2.5\nwake_same_particle = false")
+    sc = parse_scenario(text.replace("dt = 0.001", "dt = 0.0002"), source="phi008-wake")
+    sim = FibreSimulation(sc.particles, sc.flow, sc.viscosity, sc.dt, sc.scheme, cell=sc.cell,
+                          interactions=sc.interactions, platform="CPU")
+    with pytest.raises(StabilityStop, match=r"run stopped at strain 0\.1[5-8]\d* before it would blow up: the "
+                                            r"Oseen wake feeds back through lubrication"):
+        sim.run_to(0.3)
+    x = sim.state()[0].reshape(-1, 16, 3)
+    assert np.abs(np.linalg.norm(x[:, 1:] - x[:, :-1], axis=2) / 2.0 - 1.0).max() < 0.05
 
 
 def _passing_dumbbells():

@@ -508,6 +508,8 @@ def wake_coupling_between(layout, interactions, cell=None, shear=0.0) -> tuple[f
     between particles. Only the modes that bonds can push feed it (the point forces are bond
     forces, which do not move a particle as a rigid body), so the eigenvalues are those over the
     subunit motions orthogonal to every particle's rigid-body motions (a sphere has none left).
+    (With lubrication the squeeze forces are point forces too; their feedback is the separate,
+    dt-independent :func:`lubrication_wake_gain`.)
     An eigenvalue below -1 is then a negative mobility of a stiff mode: with x' = x - a x - a g x_prev
     (a = k dt / zeta) the root 1 - a (1 + g) exceeds 1 at every time step, as touching subunits of
     one particle give (:func:`oseen_coupling_range`).
@@ -749,7 +751,100 @@ def wake_check_parts(particles, layout, interactions, scheme, cell=None):
                 "wake_window, a more dilute suspension, or wake = false")
         if between < factor:
             factor, kw = between, -1
+    if interactions.lubrication and (len(particles) > 1 or cell is not None):
+        gain, i, j, gap = lubrication_wake_gain(layout.positions, layout.particle_of, layout.radius, interactions, cell)
+        if gain > 1:
+            raise TimeStepError(f"{_lubrication_wake_why(gain, i, j, gap, np.asarray(layout.particle_of))}. "
+                                f"{_lubrication_wake_cure(interactions)}")
     return factor, kw, own_factor, g_min
+
+
+def lubrication_wake_gain(x, bodies, radius, interactions, cell=None, shear=0.0):
+    """(gain, i, j, gap) of the lagged wake fed back through lubrication: the largest factor by
+    which a wake disturbance grows per step, whatever dt, and the closest lubricated pair.
+
+    Near contact the squeeze resistance C between subunits of different particles all but cancels
+    the relative velocity the wake imposes along their line of centres; the squeeze force that does
+    it, -C (Z + C)^-1 Z w, is part of the point forces that make the next step's wake. Linearised,
+    the wake maps onto itself as w' = -sign Omega C (Z + C)^-1 Z w (Z the drags, sign +1 for the
+    physical wake): its growth factor is the spectral radius of that map, the extreme eigenvalue of
+    P^1/2 (Z^1/2 Omega Z^1/2) P^1/2 with P = C'(I + C')^-1, C' = Z^-1/2 C Z^-1/2 (eigenvalues in
+    [0, 1): 1 for a locked pair). Only the subunits of lubricated pairs enter. Omega sums what the
+    wake sums: every other subunit (of the same particle too where the wake includes it) and the
+    periodic images within the window. A gain above 1 grows at any time step.
+
+    Measured (docs/VALIDATION.md): two tilted 3-subunit rods side by side at gap 0.02, sheared
+    together, gain 0.79 with the particles' own wake (stable) and 1.40 without it (the pair was
+    thrown 1.5 apart within 0.1 strain); the phi = 0.08 suspension with a window of 2.5 and no
+    own-particle wake, 0.82 at the start, 0.95 at strain 0.16 and 1.03 at 0.18, where its bonds
+    began to stretch (59 % at 0.2).
+    """
+    x, bodies, radius = np.asarray(x, float), np.asarray(bodies), np.asarray(radius, float)
+    none = (0.0, -1, -1, np.inf)
+    if not (interactions.lubrication and interactions.wake) or len(x) < 2:
+        return none
+    cut = float(interactions.cutoff)
+    i, j, d = pairs_between(x, bodies, 2 * float(radius.max()) + cut, cell, shear)
+    r = np.linalg.norm(d, axis=1)
+    gap = r - radius[i] - radius[j]
+    near = gap <= cut
+    if not np.any(near):
+        return none
+    i, j, u, gap = i[near], j[near], d[near] / r[near, None], gap[near]
+    a = 2 * radius[i] * radius[j] / (radius[i] + radius[j])
+    shift = 1.0 / cut if interactions.form == "shifted" else 0.0
+    c = 3 * np.pi * a * a * (1.0 / np.maximum(gap, float(interactions.contact_gap)) - shift)   # (eta cancels)
+    S, local = np.unique(np.r_[i, j], return_inverse=True)
+    li, lj = local[:len(i)], local[len(i):]
+    m = len(S)
+    zeta = 6 * np.pi * radius[S]
+    E = np.zeros((3 * m, len(i)))
+    for k in range(3):
+        E[3 * li + k, np.arange(len(i))] = u[:, k] / np.sqrt(zeta[li])
+        E[3 * lj + k, np.arange(len(i))] = -u[:, k] / np.sqrt(zeta[lj])
+    lam, V = np.linalg.eigh((E * c) @ E.T)
+    lam = np.clip(lam, 0.0, None)
+    half = V * np.sqrt(lam / (1.0 + lam))
+    M = _wake_matrix(x[S], bodies[S], radius[S], interactions, cell, shear)
+    g = np.linalg.eigvalsh(half.T @ M @ half)
+    gain = float(-g[0] if interactions.wake_sign == "physical" else g[-1])
+    k = int(np.argmin(gap))
+    return gain, int(i[k]), int(j[k]), float(gap[k])
+
+
+def _wake_matrix(x, bodies, radius, interactions, cell, shear):
+    """sqrt(zeta_i zeta_j) Omega_ij (3n, 3n) over the pairs the wake sums among the subunits x:
+    every other subunit (of another particle, or of the same one where the wake includes it) and
+    every periodic image within the window."""
+    n = len(x)
+    a = np.sqrt(radius)
+    d0, shifts = image_separations(x, cell, shear, interactions.wake_layers)
+    excluded = np.eye(n, dtype=bool)
+    if not interactions.wake_same_particle:
+        excluded |= bodies[:, None] == bodies[None, :]
+    window2 = float(interactions.wake_window) ** 2
+    M = np.zeros((n, n, 3, 3))
+    for s in shifts:
+        d = d0 + s
+        r2 = np.einsum("ijk,ijk->ij", d, d)
+        skip = (excluded if not np.any(s) else (r2 == 0)) | (r2 > window2)
+        r2 = np.where(skip, 1.0, r2)
+        w = np.where(skip, 0.0, 0.75 * a[:, None] * a[None, :] / np.sqrt(r2))
+        M += w[..., None, None] * (np.eye(3) + d[..., :, None] * d[..., None, :] / r2[..., None, None])
+    M = M.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+    return 0.5 * (M + M.T)
+
+
+def _lubrication_wake_why(gain, i, j, gap, bodies):
+    return (f"the Oseen wake feeds back through lubrication between particles in near contact (closest: "
+            f"subunits {i} and {j} of particles {int(bodies[i])} and {int(bodies[j])}, gap {gap:.3g}): the squeeze "
+            f"force cancels the relative velocity the wake imposes and becomes the next step's wake source, a "
+            f"growth of {gain:.3f} per step, above 1, at any time step (stability.lubrication_wake_gain)")
+
+
+def _lubrication_wake_cure(interactions):
+    same = "" if interactions.wake_same_particle else "wake_same_particle = true (it can lower the gain), "
+    return f"Use {same}a smaller wake_window (now {interactions.wake_window:g}), a more dilute suspension, or wake = false"
 
 
 def couples_between(particles, interactions, cell=None) -> bool:
@@ -802,6 +897,7 @@ class WakeWatch:
         self.reach = (float(interactions.wake_window) if self.windowed else
                       2 * float(self.radius.max()) + WAKE_SCREEN_GAP)
         self.screens = 0
+        self.lubrication_gain = 0.0   # the largest lubrication_wake_gain screened (lubrication on)
         self.checks = 0          # screens that had to bound or solve (did not pass on the Gershgorin bound)
         self.solves = 0          # eigenproblems solved
         self.screen_seconds = 0.0   # all of the screening, eigenproblems included
@@ -850,6 +946,13 @@ class WakeWatch:
             if not np.all(np.isfinite(x)):
                 return   # diverged already: the run's own checks report it
             self.screens += 1
+            if self.interactions.lubrication:
+                gain, i, j, gap = lubrication_wake_gain(x, self.bodies, self.radius, self.interactions, self.cell, shear)
+                self.lubrication_gain = max(self.lubrication_gain, gain)
+                if gain > 1:
+                    raise StabilityStop(f"run stopped at strain {strain:.6g} before it would blow up: "
+                                        f"{_lubrication_wake_why(gain, i, j, gap, self.bodies)}. "
+                                        f"{_lubrication_wake_cure(self.interactions)}")
             step = self.dt / abs(rate)
             now = self._pairs(x, shear)
             fresh = abs(strain - self.ref_strain) < WAKE_RECHECK_STRAIN
