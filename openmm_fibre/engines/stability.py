@@ -773,7 +773,7 @@ def lubrication_wake_gain(x, bodies, radius, interactions, cell=None, shear=0.0)
     wake sums: every other subunit (of the same particle too where the wake includes it) and the
     periodic images within the window. A gain above 1 grows at any time step.
 
-    Measured (docs/VALIDATION.md): two tilted 3-subunit rods side by side at gap 0.02, sheared
+    Measured (tests/test_stability.py): two tilted 3-subunit rods side by side at gap 0.02, sheared
     together, gain 0.79 with the particles' own wake (stable) and 1.40 without it (the pair was
     thrown 1.5 apart within 0.1 strain); the phi = 0.08 suspension with a window of 2.5 and no
     own-particle wake, 0.82 at the start, 0.95 at strain 0.16 and 1.03 at 0.18, where its bonds
@@ -1015,6 +1015,10 @@ class WakeWatch:
 def blow_up_hint(particles, interactions) -> str:
     """The likely cause of a blow-up, for the run's stop message."""
     if interactions is not None and getattr(interactions, "wake", False):
+        if len(particles) > 1 and getattr(interactions, "lubrication", False):
+            return ("likely the Oseen wake's coupling between particles, or its feedback through lubrication: lagged point forces "
+                    "(squeeze forces of particles in near contact among them) feed back; try a smaller wake_window, "
+                    "a more dilute suspension, or wake = false")
         if len(particles) > 1:
             return ("likely the Oseen wake's coupling between particles: lagged point forces of particles that came "
                     "close feed back; try a smaller wake_window, a more dilute suspension, or wake = false")
