@@ -844,7 +844,8 @@ def _lubrication_wake_why(gain, i, j, gap, bodies):
 
 def _lubrication_wake_cure(interactions):
     same = "" if interactions.wake_same_particle else "wake_same_particle = true (it can lower the gain), "
-    return f"Use {same}a smaller wake_window (now {interactions.wake_window:g}), a more dilute suspension, or wake = false"
+    return (f"Use {same}a smaller wake_window (now {interactions.wake_window:g}), a more dilute suspension, or "
+            "wake = false")
 
 
 def couples_between(particles, interactions, cell=None) -> bool:
@@ -947,7 +948,8 @@ class WakeWatch:
                 return   # diverged already: the run's own checks report it
             self.screens += 1
             if self.interactions.lubrication:
-                gain, i, j, gap = lubrication_wake_gain(x, self.bodies, self.radius, self.interactions, self.cell, shear)
+                gain, i, j, gap = lubrication_wake_gain(x, self.bodies, self.radius, self.interactions, self.cell,
+                                                        shear)
                 self.lubrication_gain = max(self.lubrication_gain, gain)
                 if gain > 1:
                     raise StabilityStop(f"run stopped at strain {strain:.6g} before it would blow up: "
@@ -1016,9 +1018,9 @@ def blow_up_hint(particles, interactions) -> str:
     """The likely cause of a blow-up, for the run's stop message."""
     if interactions is not None and getattr(interactions, "wake", False):
         if len(particles) > 1 and getattr(interactions, "lubrication", False):
-            return ("likely the Oseen wake's coupling between particles, or its feedback through lubrication: lagged point forces "
-                    "(squeeze forces of particles in near contact among them) feed back; try a smaller wake_window, "
-                    "a more dilute suspension, or wake = false")
+            return ("likely the Oseen wake's coupling between particles, or its feedback through lubrication: "
+                    "lagged point forces (squeeze forces of particles in near contact among them) feed back; try a "
+                    "smaller wake_window, a more dilute suspension, or wake = false")
         if len(particles) > 1:
             return ("likely the Oseen wake's coupling between particles: lagged point forces of particles that came "
                     "close feed back; try a smaller wake_window, a more dilute suspension, or wake = false")
