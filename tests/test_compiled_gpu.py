@@ -162,3 +162,19 @@ def test_compiled_gpu_lubrication_equals_the_numpy_engine(scheme, platform):
     assert stats["unconverged"] == 0 and stats["iterations_max"] > 3
     for kind, sim in runs.items():
         assert np.abs(sim.state()[0] - ref.state()[0]).max() < 1e-8, kind
+
+
+@pytest.mark.parametrize("platform", GPU)
+@pytest.mark.parametrize("scheme", ["overdamped", "exponential"])
+def test_compiled_gpu_keeps_positions_unwrapped(scheme, platform):
+    """A rod placed two cells up (y = 40 in a cell of 16) moves with the flow there, u_x = 40, as on
+    Reference: the compiled step never lets OpenMM translate particles into the box (a wrap without
+    the Lees-Edwards velocity jump would give the inertial scheme u_x = 8)."""
+    cell = PeriodicCell((16.0, 16.0, 16.0))
+    rod = builders.chain(n=3, E=500, bending_E=500, mass=0.05).oriented([1, 0.6, 0]).centred_at([5.0, 40.0, 8.0])
+    sim = FibreSimulation([rod], SimpleShear(), 1.0, 2e-3, scheme, engine="openmm", platform=platform, cell=cell,
+                          precision="double", integrator="compiled")
+    sim.step(10)
+    x, v = sim.state()
+    assert x[:, 1].mean() == pytest.approx(40.0, abs=1e-6)
+    assert v[:, 0].mean() == pytest.approx(40.0, rel=1e-6)
