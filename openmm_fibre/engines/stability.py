@@ -626,21 +626,7 @@ def _coupling_dense(x, bodies, radius, offsets, interactions, cell, shear):
     """:func:`wake_coupling_between` from the dense matrix of all the subunits x (every pair and
     periodic image within the window)."""
     n = len(x)
-    a = np.sqrt(radius)
-    d0, shifts = image_separations(x, cell, shear, interactions.wake_layers)
-    same = bodies[:, None] == bodies[None, :]
-    window2 = float(interactions.wake_window) ** 2
-    M = np.zeros((n, n, 3, 3))
-    eye = np.eye(3)
-    for s in shifts:
-        d = d0 + s
-        r2 = np.einsum("ijk,ijk->ij", d, d)
-        skip = (same if not np.any(s) else (r2 == 0)) | (r2 > window2)
-        r2 = np.where(skip, 1.0, r2)
-        w = np.where(skip, 0.0, 0.75 * a[:, None] * a[None, :] / np.sqrt(r2))
-        M += w[..., None, None] * (eye + d[..., :, None] * d[..., None, :] / r2[..., None, None])
-    M = M.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
-    M = 0.5 * (M + M.T)
+    M = _wake_matrix(x, bodies, radius, interactions, cell, shear, between_only=True)
     if not np.any(M):
         return 0.0, 0.0
     R = _rigid_modes(x, offsets)
@@ -812,15 +798,15 @@ def lubrication_wake_gain(x, bodies, radius, interactions, cell=None, shear=0.0)
     return gain, int(i[k]), int(j[k]), float(gap[k])
 
 
-def _wake_matrix(x, bodies, radius, interactions, cell, shear):
+def _wake_matrix(x, bodies, radius, interactions, cell, shear, between_only=False):
     """sqrt(zeta_i zeta_j) Omega_ij (3n, 3n) over the pairs the wake sums among the subunits x:
-    every other subunit (of another particle, or of the same one where the wake includes it) and
-    every periodic image within the window."""
+    every other subunit (of another particle, or of the same one where the wake includes it and
+    not ``between_only``) and every periodic image within the window."""
     n = len(x)
     a = np.sqrt(radius)
     d0, shifts = image_separations(x, cell, shear, interactions.wake_layers)
     excluded = np.eye(n, dtype=bool)
-    if not interactions.wake_same_particle:
+    if between_only or not interactions.wake_same_particle:
         excluded |= bodies[:, None] == bodies[None, :]
     window2 = float(interactions.wake_window) ** 2
     M = np.zeros((n, n, 3, 3))
