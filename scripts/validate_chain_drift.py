@@ -167,7 +167,23 @@ def write(runs, out):
             if 0.01 in pair and 0.005 in pair and pair[0.01] != 0:
                 L.append(f"- {mode} mode, {name}, C start 3: halving d_gamma changes the rate by "
                          f"{100 * (pair[0.005] / pair[0.01] - 1):+.1f} %.")
-    L += ["", "![drift](../figures/chain_drift.png)", ""]
+    L += [""]
+    for (C0, dt), rate in sorted(rigid.items()):
+        flex = [r for r in runs if r["material"] != "rigid" and r["C_start"] == C0 and r["dt"] == dt]
+        if flex:
+            dev = max(abs(r["dlnC_dgamma"] - rate) for r in flex)
+            L.append(f"- C start {C0:g}, d_gamma {dt:g}: the flexible fibres' rates differ from the rigid control's by "
+                     f"at most {dev:.2e}; largest joint angle {max(r['max_joint_angle'] for r in flex):.1e} rad.")
+    L += ["", "Reading. The fibre (chord 30, 32 with the end beads) nearly spans the cell of side 33.8, so its own "
+          "images come within a bead diameter of its ends whenever it lies near the flow direction. From C = 0.3 "
+          "(an orbit near the vorticity axis, away from its images) every material drifts exactly as the rigid "
+          "control does, the images' own effect: no drift from flexibility, and no E dependence (eq. 3.34's "
+          "slope -1 is not reproduced). From C = 3 the orbit passes through the flow direction, where the images "
+          "act strongly and C (eq. 2.4) is ill-conditioned; the rigid control itself ends at very different C "
+          "when d_gamma is halved, so those rates measure the images and the step, not the stiffness. The joints "
+          "bend by at most about 4e-7 rad in either mode: as in free space (docs/validation/chain.md), neither "
+          "reading of the joints reproduces the drift of Figs. 3.15-3.16, as the spec's errata predicted (A7, A14).",
+          "", "![drift](../figures/chain_drift.png)", ""]
     (out / "validation" / "chain_drift.md").write_text("\n".join(L) + "\n")
     print("\n".join(L))
 
