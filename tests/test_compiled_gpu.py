@@ -5,6 +5,10 @@ OpenCL runs on the CPU through PoCL here and in CI, compiling the kernels a GPU 
 checked where a GPU is present (scripts/device_check.sh). Tolerances are the platform-agreement
 ones (tests/test_platforms.py): double and mixed precision accumulate forces in 2^-32 fixed point."""
 
+import shutil
+import subprocess
+from pathlib import Path
+
 import numpy as np
 import openmm as mm
 import pytest
@@ -178,3 +182,55 @@ def test_compiled_gpu_keeps_positions_unwrapped(scheme, platform):
     x, v = sim.state()
     assert x[:, 1].mean() == pytest.approx(40.0, abs=1e-6)
     assert v[:, 0].mean() == pytest.approx(40.0, rel=1e-6)
+
+
+# The macros and types OpenMM's CUDA platform puts before a common-compute source (its
+# compute header, 8.6.1), for the three precisions: enough for nvcc to compile the plugin's
+# kernel sources as device code where no GPU is lent (a host helper called from a kernel, a
+# missing DEVICE, a type error). Running them stays with scripts/device_check.sh.
+CUDA_PREAMBLE = """#define KERNEL extern "C" __global__
+#define DEVICE __device__
+#define LOCAL __shared__
+#define LOCAL_ARG
+#define GLOBAL
+#define RESTRICT __restrict__
+#define LOCAL_ID threadIdx.x
+#define LOCAL_SIZE blockDim.x
+#define GLOBAL_ID (blockIdx.x*blockDim.x+threadIdx.x)
+#define GLOBAL_SIZE (blockDim.x*gridDim.x)
+#define SYNC_THREADS __syncthreads();
+#define RSQRT rsqrt
+typedef long long mm_long;
+"""
+CUDA_TYPES = {
+    "double": "typedef double real; typedef double mixed; typedef double4 real4; typedef double4 mixed4;\n"
+              "#define make_real4 make_double4\n#define make_mixed4 make_double4\n",
+    "mixed": "#define USE_MIXED_PRECISION\ntypedef float real; typedef double mixed; typedef float4 real4; "
+             "typedef double4 mixed4;\n#define make_real4 make_float4\n#define make_mixed4 make_double4\n",
+    "single": "typedef float real; typedef float mixed; typedef float4 real4; typedef float4 mixed4;\n"
+              "#define make_real4 make_float4\n#define make_mixed4 make_float4\n"}
+
+
+def _kernel_source(path, name):
+    text = (Path(__file__).resolve().parents[1] / path).read_text()
+    start = text.index(f"const char* {name} = R\"(") + len(f"const char* {name} = R\"(")
+    return text[start:text.index(')";', start)]
+
+
+@pytest.mark.skipif(shutil.which("nvcc") is None, reason="nvcc (a CUDA toolkit) is not installed here")
+@pytest.mark.parametrize("precision,field", [("double", 0), ("mixed", 1), ("single", 0)])
+def test_the_kernel_sources_compile_as_cuda_device_code(precision, field, tmp_path):
+    """The compiled step's and the wake force's kernels through nvcc as CUDA would build them
+    (the defines the kernels set, a linear flow or a field): it caught helpers without DEVICE."""
+    defines = {"NUM_ATOMS": 100, "PADDED_NUM_ATOMS": 128, "FIELD": field, "WAKE": 1, "WAKE_SIGN": "((mixed) 1)",
+               "DOT_SIZE": 128, "NX": 10, "NY": 10, "WRAP": 1, "X0": "((mixed) 0)", "X1": "((mixed) 4)",
+               "PERIODIC": 1, "LAYERS": 1, "EXCLUDE": 0, "WINDOW": 1, "WINDOW2": "((real) 4)",
+               "OSEEN": "((real) 0.04)", "DRAG": "((real) 18.8)", **{f"K{k}": "((mixed) 0.5)" for k in range(9)}}
+    head = CUDA_PREAMBLE + CUDA_TYPES[precision] + "".join(f"#define {k} {v}\n" for k, v in defines.items())
+    for path, name in (("plugin/common/CommonFibreStokesKernel.cpp", "stokesSource"),
+                       ("plugin/common/CommonFibreKernels.cpp", "wakeSource")):
+        cu = tmp_path / f"{name}.cu"
+        cu.write_text(head + _kernel_source(path, name))
+        out = subprocess.run(["nvcc", "-c", "-arch=sm_80", "-o", str(tmp_path / "k.o"), str(cu)],
+                             capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr[-3000:]

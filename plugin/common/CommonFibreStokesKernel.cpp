@@ -33,7 +33,7 @@ namespace {
 // Arrays indexed by the original particle order (mobility, the wake's sources) are read through
 // atomIndex, so they stay valid should OpenMM ever reorder; the rest are per step.
 const char* stokesSource = R"(
-inline mixed4 fibrePosition(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection, int i) {
+inline DEVICE mixed4 fibrePosition(GLOBAL const real4* RESTRICT posq, GLOBAL const real4* RESTRICT posqCorrection, int i) {
     real4 p = posq[i];
 #ifdef USE_MIXED_PRECISION
     real4 c = posqCorrection[i];
@@ -43,7 +43,7 @@ inline mixed4 fibrePosition(GLOBAL const real4* RESTRICT posq, GLOBAL const real
 #endif
 }
 
-inline void fibreStorePosition(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, int i, mixed4 p) {
+inline DEVICE void fibreStorePosition(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRICT posqCorrection, int i, mixed4 p) {
 #ifdef USE_MIXED_PRECISION
     posq[i] = make_real4((real) p.x, (real) p.y, (real) p.z, (real) p.w);
     posqCorrection[i] = make_real4(p.x - (real) p.x, p.y - (real) p.y, p.z - (real) p.z, 0);
@@ -54,7 +54,7 @@ inline void fibreStorePosition(GLOBAL real4* RESTRICT posq, GLOBAL real4* RESTRI
 
 #if FIELD
 // One component of the bicubic spline as SplineFitter::evaluate2DSpline forms it (0 outside).
-inline mixed fibreSpline(GLOBAL const mixed* RESTRICT gx, GLOBAL const mixed* RESTRICT gy,
+inline DEVICE mixed fibreSpline(GLOBAL const mixed* RESTRICT gx, GLOBAL const mixed* RESTRICT gy,
                          GLOBAL const mixed* RESTRICT coeff, mixed u, mixed v) {
     if (u < gx[0] || u > gx[NX - 1] || v < gy[0] || v > gy[NY - 1])
         return 0;
@@ -170,7 +170,7 @@ KERNEL void fibreAdvance(int mode, mixed dt, GLOBAL real4* RESTRICT posq, GLOBAL
 // (its mobility, or (1 - E) times it for the exponential scheme), F(w) the force at velocities
 // w and F0 = F(0) the squeeze force of the affine flow alone. The force reads the CG direction
 // from the velocities (their w component, the inverse mass, is kept).
-inline mixed4 fibreAffine(mixed4 r, mixed rate) {
+inline DEVICE mixed4 fibreAffine(mixed4 r, mixed rate) {
 #if FIELD
     return make_mixed4(0, 0, 0, 0);
 #else
@@ -178,7 +178,7 @@ inline mixed4 fibreAffine(mixed4 r, mixed rate) {
 #endif
 }
 
-inline mixed fibreWeight(int exponential, mixed dt, mixed mob, mixed invMass) {
+inline DEVICE mixed fibreWeight(int exponential, mixed dt, mixed mob, mixed invMass) {
     return exponential ? (1 - exp(-dt*invMass/mob))*mob : mob;
 }
 
