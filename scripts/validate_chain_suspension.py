@@ -258,8 +258,27 @@ def write(res, out, cmd, args):
             for r in rows:
                 L.append(f"| {r['label']} | {dt:g} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
                          f"{r['eta_r'] / base:.3f} | {r['ci']:.2e} | {r.get('hard_core_moves', '')} |")
+        L.append("")
+        for label in sorted({r["label"] for r in res["stiffness"] if r["label"] != "rigid"}):
+            parts = []
+            for dt in sorted({r["dt"] for r in res["stiffness"]}, reverse=True):
+                rows = {r["label"]: r for r in res["stiffness"] if r["dt"] == dt}
+                if label in rows and "rigid" in rows:
+                    soft, rigid = rows[label], rows["rigid"]
+                    z = (soft["eta_r"] - rigid["eta_r"]) / np.hypot(soft["eta_se"], rigid["eta_se"])
+                    parts.append(f"{100 * (soft['eta_r'] / rigid['eta_r'] - 1):+.1f} % ({z:+.1f} combined standard "
+                                 f"errors) at dt {dt:g}")
+            L.append(f"- {label} against rigid: " + "; ".join(parts) + ".")
+        base_rows = [r for r in res["stiffness"] if r["label"] == "rigid"]
+        if len(base_rows) > 1:
+            L.append(f"- rigid itself: {base_rows[0]['eta_r']:.4f} at dt {base_rows[0]['dt']:g}, "
+                     f"{base_rows[-1]['eta_r']:.4f} at dt {base_rows[-1]['dt']:g} "
+                     f"({100 * (base_rows[-1]['eta_r'] / base_rows[0]['eta_r'] - 1):+.1f} %): the runs are not "
+                     "converged in the step.")
+    figure = out / "figures" / f"{args.name}.png"
     L += ["", f"![suspensions](../figures/{args.name}.png)" if plotted else
-          "(Re-rendered from the JSON: no figure.)", "",
+          (f"![suspensions](../figures/{args.name}.png) (the figure of the run that wrote the JSON; re-rendered "
+           "from the JSON)" if figure.exists() else "(Re-rendered from the JSON: no figure.)"), "",
           "Reading. (1) A window shorter than the Jeffery half-period (53 strain) is not steady: fibres started "
           "at random turn into the flow direction within a few strain and stay near it for most of an orbit, "
           "so eta_r falls from its isotropic start towards 1 before the first flips; only windows of several "
