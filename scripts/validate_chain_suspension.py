@@ -118,6 +118,10 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "docs"))
     args = ap.parse_args(argv)
     out = Path(args.out)
+    if args.from_json and args.curved:
+        saved = json.loads((out / "validation" / f"{args.curved_name}.json").read_text())
+        write_curved(saved["runs"], out, saved["command"], args.curved_name)
+        return
     if args.from_json:
         res = json.loads((out / "validation" / f"{args.name}.json").read_text())
         write(res, out, res.get("command", "(see the JSON)"), args)
@@ -172,7 +176,10 @@ def r0_transient(res):
 
 
 def write_curved(res, out, cmd, name="chain_curved"):
-    L = ["## Curved rigid fibres (thesis ch. 4, Figs. 4.7-4.10)", "",
+    curvatures = ", ".join(f"{r['curvature']:g}" for r in res)
+    title = ("## Curved rigid fibres (thesis ch. 4, Figs. 4.7-4.10)" if name == "chain_curved" else
+             f"## Curved rigid fibres at {curvatures} degrees (thesis ch. 4; spec AC10's continuity)")
+    L = [title, "",
          f"Produced by `{cmd}`. NF 46 (phi 0.0798) rigid arcs of 16 touching beads, total curvature theta_fibre "
          "spread equally over the 14 joints in one plane (A31), P the chord, TIF-PTG on P (4.9), lubrication "
          "solved implicitly, hard core, no wake; second-half means with 5 block errors, one seed.", "",
