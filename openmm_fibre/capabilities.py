@@ -18,7 +18,8 @@ from typing import Callable
 
 from openmm_fibre.errors import CapabilityError
 
-__all__ = ["Combination", "Rule", "RULES", "refusals", "check", "check_openmm_choice", "combination_of", "flow_kind", "markdown_table", "AXES"]
+__all__ = ["Combination", "Rule", "RULES", "GPU", "refusals", "check", "check_openmm_choice", "combination_of", "flow_kind",
+           "markdown_table", "AXES"]
 
 INERTIAL = ("exponential", "trapezoidal")
 OVERDAMPED = ("euler", "heun")

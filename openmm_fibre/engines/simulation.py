@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import openmm as mm
 
-from openmm_fibre.capabilities import check_openmm_choice, combination_of
+from openmm_fibre.capabilities import GPU, check_openmm_choice, combination_of
 from openmm_fibre.engines.openmm.compiled import choose_integrator
 from openmm_fibre.engines.openmm.engine import PLATFORMS, OpenMMEngine, lubrication_solver
 from openmm_fibre.engines.openmm.system import build_system
@@ -153,7 +153,7 @@ class FibreSimulation:
             if kind == "compiled":
                 # the compiled step uses the force's own solve on Reference and CPU, and runs conjugate
                 # gradients over the force (its matrix-vector product) on OpenCL and CUDA
-                solver = "integrator" if platform in ("OpenCL", "CUDA") else "force"
+                solver = "integrator" if platform in GPU else "force"
         elif integrator not in ("auto", "custom", "compiled"):
             raise ParameterError(f"integrator must be one of ('auto', 'compiled', 'custom'), got {integrator!r}")
         if self.interactions is not None and engine == "openmm":

@@ -27,15 +27,13 @@ import logging
 
 import numpy as np
 
-from openmm_fibre.capabilities import check, combination_of, refusals
+from openmm_fibre.capabilities import GPU, check, combination_of, refusals
 from openmm_fibre.errors import ParameterError
 from openmm_fibre.interactions.pairs import LUBRICATION_GROUP, WAKE_GROUP, plugin
 
 __all__ = ["INTEGRATORS", "SCHEME_CODES", "single_relaxation_time", "unsupported", "choose_integrator", "compiled_integrator"]
 
 log = logging.getLogger(__name__)
-
-GPU = ("OpenCL", "CUDA")
 
 INTEGRATORS = ("auto", "compiled", "custom")
 SCHEME_CODES = {"overdamped": 0, "heun": 1, "exponential": 2}
@@ -59,7 +57,7 @@ def unsupported(scheme, platform, interactions, layout, viscosity, flow=None, ce
     combination = combination_of(engine="openmm", scheme=scheme, flow=flow, interactions=interactions, cell=cell,
                                  platform=platform, integrator="compiled")
     reasons = [r.message() for r in refusals(combination) if r.name.startswith("compiled-")]
-    if platform in ("OpenCL", "CUDA") and not _has_kernels(platform):
+    if platform in GPU and not _has_kernels(platform):
         reasons.append(f"the plugin was built without {platform} kernels for the compiled integrator")
     if interactions is not None and interactions.lubrication and scheme == "exponential" and platform not in GPU:
         if single_relaxation_time(layout, viscosity) is None:

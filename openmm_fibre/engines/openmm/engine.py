@@ -12,7 +12,7 @@ import logging
 import numpy as np
 import openmm as mm
 
-from openmm_fibre.capabilities import check, combination_of
+from openmm_fibre.capabilities import GPU, check, combination_of
 from openmm_fibre.engines.fluid import fluid_forces
 from openmm_fibre.engines.openmm.compiled import choose_integrator, compiled_integrator, single_relaxation_time
 from openmm_fibre.engines.openmm.integrators import InertialStokesIntegrator, OverdampedStokesIntegrator
@@ -71,7 +71,7 @@ def _platform(name, precision):
         raise ParameterError(f"OpenMM platform {name!r} is not available here (available: {', '.join(names)})")
     platform = mm.Platform.getPlatformByName(name)
     props = {}
-    if name in ("OpenCL", "CUDA"):
+    if name in GPU:
         # Mixed precision keeps positions and the per-DOF updates in double: a small strain
         # step added to a position of order 100 is lost in single precision.
         props["Precision"] = precision or "mixed"
@@ -89,7 +89,7 @@ def lubrication_solver(interactions, engine, platform, scheme, layout, viscosity
     choice = interactions.solver
     tau = None
     reasons = []
-    if platform in ("OpenCL", "CUDA"):
+    if platform in GPU:
         reasons.append(f"the {platform} platform has no solve mode")
     if scheme == "exponential":
         tau = single_relaxation_time(layout, viscosity)
@@ -136,8 +136,7 @@ class OpenMMEngine:
         if self.kind == "compiled":
             self.integrator = compiled_integrator(dt, flow, viscosity, radii, scheme, interactions, cell)
             # the plugin force's own solve (Reference and CPU), or the step's conjugate gradients (OpenCL, CUDA)
-            self.lubrication_solver = (("compiled" if platform in ("OpenCL", "CUDA") else "force") if self.lubricated
-                                       else None)
+            self.lubrication_solver = ("compiled" if platform in GPU else "force") if self.lubricated else None
             self.resolve_cutoff = False
         else:
             if scheme in ("overdamped", "heun"):
@@ -173,7 +172,7 @@ class OpenMMEngine:
         self._tree = bond_tree(psys.layout) if cell is not None else None
         self._unit_gradient = getattr(flow, "unit_gradient", None)
         margin = plugin().FibreLubricationForce.MovingImageMargin() if self.lubricated else np.inf
-        if cell is not None and self.platform in ("OpenCL", "CUDA") and dt > margin:
+        if cell is not None and self.platform in GPU and dt > margin:
             raise ParameterError(f"lubrication in a periodic cell on {self.platform} needs a strain step of at most "
                              f"{margin} (its neighbour list allows the sheared images to move that much "
                              f"of the cell height within a step), got dt = {dt}")
@@ -240,7 +239,8 @@ class OpenMMEngine:
         else:
             force = self._lubrication_force(self.context.getSystem())
             stat = [force.getSolverStatistic(self.context, k) for k in range(5)]
-        out = {"solver": self.lubrication_solver, "solves": stat[0], "iterations_mean": stat[1] / stat[0] if stat[0] else 0.0,
+        out = {"solver": self.lubrication_solver, "solves": stat[0],
+               "iterations_mean": stat[1] / stat[0] if stat[0] else 0.0,
                "iterations_max": stat[2], "unconverged": stat[3], "residual_max": stat[4]}
         return self._with_substeps(out)
 
