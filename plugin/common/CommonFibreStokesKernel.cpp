@@ -373,12 +373,13 @@ public:
         advanceKernel = program->createKernel("fibreAdvance");
         wakeInKernel = program->createKernel("fibreWakeIn");
         wakeOutKernel = program->createKernel("fibreWakeOut");
+        ArrayInterface& correction = cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq();
         if (lubricationGroup >= 0) {
             solveKernel = program->createKernel("fibreSolve");
             for (int k = 0; k < 5; k++)
                 solveKernel->addArg();   // mode, exponential, dt, rate, alpha
             solveKernel->addArg(cc.getPosq());
-            solveKernel->addArg(cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq());
+            solveKernel->addArg(correction);
             solveKernel->addArg(cc.getVelm());
             solveKernel->addArg(cc.getAtomIndexArray());
             solveKernel->addArg(mobility);
@@ -396,7 +397,6 @@ public:
             relaxKernel->addArg(mobility);
             relaxKernel->addArg(rhs);
         }
-        ArrayInterface& correction = cc.getUseMixedPrecision() ? cc.getPosqCorrection() : cc.getPosq();
         ComputeArray& fx = field ? gridX : mobility;   // unread without a field
         ComputeArray& fy = field ? gridY : mobility;
         ComputeArray& cxa = field ? coeffX : mobility;
