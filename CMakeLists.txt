@@ -28,11 +28,13 @@ set(DEST openmm_fibre_plugin)
 set(RPATH "$ORIGIN;$ORIGIN/../OpenMM.libs/lib;$ORIGIN/../OpenMM.libs/lib/plugins")
 
 add_library(FibrePlugin SHARED plugin/api/FibreLubricationForce.cpp plugin/api/FibreWakeForce.cpp
-            plugin/api/FibreStokesIntegrator.cpp plugin/api/FibreSerialization.cpp)
+            plugin/api/FibreStokesIntegrator.cpp plugin/api/FibreChainIntegrator.cpp
+            plugin/api/FibreSerialization.cpp)
 target_include_directories(FibrePlugin PUBLIC plugin/api "${OPENMM_INCLUDE}")
 target_link_libraries(FibrePlugin PUBLIC "${OPENMM_LIB}")
 
-add_library(FibrePluginReference SHARED plugin/reference/ReferenceFibreKernels.cpp plugin/reference/ReferenceFibreStokesKernel.cpp)
+add_library(FibrePluginReference SHARED plugin/reference/ReferenceFibreKernels.cpp plugin/reference/ReferenceFibreStokesKernel.cpp
+            plugin/reference/ReferenceFibreChainKernel.cpp)
 target_link_libraries(FibrePluginReference PRIVATE FibrePlugin)
 set(KERNEL_LIBS FibrePluginReference)
 
@@ -74,7 +76,7 @@ add_custom_command(
     COMMAND "${SWIG_EXECUTABLE}" -python -c++ -I${OPENMM_INCLUDE} -I${CMAKE_CURRENT_SOURCE_DIR}/plugin/api
             -outdir "${SWIG_OUT}" -o "${SWIG_OUT}/fibre_wrap.cxx" "${CMAKE_CURRENT_SOURCE_DIR}/plugin/python/fibre.i"
     DEPENDS plugin/python/fibre.i plugin/api/FibreLubricationForce.h plugin/api/FibreWakeForce.h
-            plugin/api/FibreStokesIntegrator.h)
+            plugin/api/FibreStokesIntegrator.h plugin/api/FibreChainIntegrator.h)
 Python_add_library(_fibre MODULE WITH_SOABI "${SWIG_OUT}/fibre_wrap.cxx")
 target_link_libraries(_fibre PRIVATE FibrePlugin)
 

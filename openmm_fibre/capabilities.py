@@ -106,11 +106,15 @@ class Rule:
 
 
 RULES: tuple[Rule, ...] = (
-    Rule("chain-numpy-engine", "[engine] name",
-         "the chain method's fibre-level step (Jeffery rotation plus the deviational rotation of whole fibres) runs "
-         "on the NumPy engine (name = \"reference\") only: its compiled OpenMM step is not built yet, and a "
-         "per-degree-of-freedom CustomIntegrator cannot express rigid-body rates",
-         lambda c: c.method == "chain" and c.engine == "openmm", "the chain method on the OpenMM engine"),
+    Rule("chain-reference-cpu", "[engine] platform",
+         "the chain method's compiled fibre-level step (FibreChainIntegrator) runs on the Reference and CPU platforms "
+         "(host code: its per-fibre solves are not ported to OpenCL or CUDA)",
+         lambda c: c.method == "chain" and c.on_gpu_platform, "the chain method on OpenCL or CUDA"),
+    Rule("chain-compiled-step", "[engine] integrator",
+         "the chain method's OpenMM step is the compiled FibreChainIntegrator (a per-degree-of-freedom "
+         "CustomIntegrator cannot express rigid-body rates): use integrator auto or compiled",
+         lambda c: c.method == "chain" and c.engine == "openmm" and c.integrator == "custom",
+         "the chain method with the CustomIntegrator"),
     Rule("chain-own-scheme", "[integrator] scheme",
          "the chain method is inertialess (thesis Part II) and has its own time integration, [method] rotation "
          "(\"midpoint\" or the thesis's \"euler\"): use [integrator] kind = \"overdamped\" with its default scheme",

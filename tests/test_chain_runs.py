@@ -133,6 +133,20 @@ def test_chain_keys_without_the_chain_method_are_refused():
         parse_scenario(SCENARIO.replace('kind = "chain"', 'kind = "subunit"').format(method="mode = \"thesis\""))
 
 
-def test_chain_method_on_the_openmm_engine_is_refused_by_the_table():
-    with pytest.raises(Exception, match="chain-numpy-engine"):
-        parse_scenario(SCENARIO.format(method="").replace('name = "reference"', 'name = "openmm"'))
+def test_chain_method_on_a_gpu_platform_is_refused_by_the_table():
+    with pytest.raises(Exception, match="chain-reference-cpu"):
+        parse_scenario(SCENARIO.format(method="").replace('name = "reference"', 'name = "openmm"\nplatform = "OpenCL"'))
+
+
+def test_chain_scenario_on_the_openmm_engine_matches_the_numpy_engine(tmp_path):
+    """The same scenario (AC3's non-interacting suspension) through both engines: the frames'
+    orientations in observables.h5 agree to round-off (the compiled step is a port)."""
+    pytest.importorskip("openmm_fibre_plugin")
+    out = {}
+    for name in ("reference", "openmm"):
+        text = SCENARIO.format(method="").replace('name = "reference"', f'name = "{name}"').replace("strain = 4.0",
+                                                                                                  "strain = 1.0")
+        run_scenario(parse_scenario(text), tmp_path / name, progress=False, plots=False, formats=())
+        with h5py.File(tmp_path / name / "observables.h5") as f:
+            out[name] = f["orientation"][:]
+    assert np.abs(out["openmm"] - out["reference"]).max() < 1e-12

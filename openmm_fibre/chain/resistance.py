@@ -110,17 +110,22 @@ def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutof
     return U, q[:, 1], f_lub.reshape(x.shape)
 
 
+# Overlaps shallower than this (in bead radii) are round-off: a pair moved apart leaves gap 0 to
+# within it, and counting it again would make the count (and the next sweep) a coin toss.
+HARD_CORE_TOLERANCE = 1e-10
+
+
 def hard_core(x, com, radius, cell=None, shear=0.0, sweeps=3):
-    """Move fibres apart, whole, where beads of different fibres overlap (gap < 0): each of the
-    pair's fibres by half the overlap along the pair's normal, over up to ``sweeps`` passes.
-    Returns (x, com, moves)."""
+    """Move fibres apart, whole, where beads of different fibres overlap (gap < 0, beyond
+    HARD_CORE_TOLERANCE a): each of the pair's fibres by half the overlap along the pair's
+    normal, over up to ``sweeps`` passes. Returns (x, com, moves)."""
     nf, ne, _ = x.shape
     x, com = x.copy(), com.copy()
     moves = 0
     for _ in range(sweeps):
         xf = x.reshape(-1, 3)
         i, j, d, gap = bead_pairs(xf, ne, radius, 0.0, cell, shear)
-        over = gap < 0
+        over = gap < -HARD_CORE_TOLERANCE * radius
         if not np.any(over):
             break
         i, j, d, gap = i[over], j[over], d[over], gap[over]

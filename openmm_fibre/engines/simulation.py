@@ -78,8 +78,9 @@ class FibreSimulation:
         None (default): the subunit method (thesis Part III). A
         :class:`~openmm_fibre.chain.engine.ChainMethod`: the chain-of-spheres method of Part II,
         the particles being bead chains (``chain`` builder, straight or arc) moved as whole fibres
-        by :class:`~openmm_fibre.chain.engine.ChainEngine` (NumPy engine; no stability check:
-        the fibres have no bonds to step).
+        by :class:`~openmm_fibre.chain.engine.ChainEngine` (NumPy engine) or, with engine
+        "openmm", by the compiled :class:`~openmm_fibre.chain.compiled.CompiledChainEngine`
+        (rigid fibres; Reference and CPU). No stability check: the fibres have no bonds to step.
     """
 
     def __init__(self, particles, flow, viscosity, dt, scheme="overdamped", *,
@@ -110,6 +111,7 @@ class FibreSimulation:
         self.wake_watch = None
         waked = interactions is not None and interactions.wake
         if method is not None:
+            self._chain_platform = platform
             self._chain(method, interactions, cell)
             return
         if check_stability:
@@ -183,8 +185,16 @@ class FibreSimulation:
         self.interactions = interactions if interactions is not None and interactions.active else None
         self.cell = cell
         self.psys = build_system(self.particles, cell)
+        positions = np.array([p.positions for p in self.particles])
+        if self.combination.engine == "openmm":
+            from openmm_fibre.chain.compiled import CompiledChainEngine
+
+            self.engine = CompiledChainEngine(fibres, centres, frames, self.flow, self.viscosity, self.dt, method,
+                                              self.interactions, cell, positions=positions,
+                                              platform=self._chain_platform)
+            return
         self.engine = ChainEngine(fibres, centres, frames, self.flow, self.viscosity, self.dt, method,
-                                  self.interactions, cell, positions=np.array([p.positions for p in self.particles]))
+                                  self.interactions, cell, positions=positions)
 
     # delegation
     @property

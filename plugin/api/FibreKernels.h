@@ -4,6 +4,7 @@
 #include "FibreLubricationForce.h"
 #include "FibreWakeForce.h"
 #include "FibreStokesIntegrator.h"
+#include "FibreChainIntegrator.h"
 #include "openmm/internal/ContextImpl.h"
 #include "openmm/KernelImpl.h"
 #include "openmm/System.h"
@@ -50,6 +51,17 @@ public:
     // Kernels that solve lubrication themselves (OpenCL, CUDA): the counters of
     // FibreLubricationForce::getSolverStatistic for those solves (others: 0).
     virtual double getSolverStatistic(int k) const { return 0.0; }
+};
+
+// The fibre-level step of FibreChainIntegrator (Reference and CPU).
+class IntegrateFibreChainStepKernel : public OpenMM::KernelImpl {
+public:
+    static std::string Name() { return "IntegrateFibreChainStep"; }
+    IntegrateFibreChainStepKernel(std::string name, const OpenMM::Platform& platform) : OpenMM::KernelImpl(name, platform) {}
+    virtual void initialize(const OpenMM::System& system, const FibreChainIntegrator& integrator) = 0;
+    // One step: every fibre's centre and frame, its beads' positions and velocities, the bead
+    // forces at the new positions, strain, shear and the re-entry into the cell.
+    virtual void execute(OpenMM::ContextImpl& context, FibreChainIntegrator& integrator) = 0;
 };
 
 } // namespace FibrePlugin

@@ -1,6 +1,6 @@
 """Compiled OpenMM plugin of openmm-fibre (built by ``pip install``): forces OpenMM's custom
-forces cannot express because they depend on velocities, and the compiled Stokes integrator
-(``FibreStokesIntegrator``).
+forces cannot express because they depend on velocities, the compiled Stokes integrator
+(``FibreStokesIntegrator``) and the chain method's fibre-level step (``FibreChainIntegrator``).
 
 Importing it loads the kernel libraries into OpenMM: Reference and CPU always, OpenCL where
 the OpenCL platform exists, CUDA where the plugin was built against OpenMM's CUDA platform. :data:`LOADED` and :data:`FAILED` say which.
@@ -24,6 +24,6 @@ for _name in ("libFibrePluginReference.so", "libFibrePluginOpenCL.so", "libFibre
     except Exception as _error:  # an OpenCL or CUDA library without its driver on this machine
         FAILED[_name] = str(_error)
 
-from .fibre import FibreLubricationForce, FibreStokesIntegrator, FibreWakeForce  # noqa: E402
+from .fibre import FibreChainIntegrator, FibreLubricationForce, FibreStokesIntegrator, FibreWakeForce  # noqa: E402
 
-__all__ = ["FibreLubricationForce", "FibreStokesIntegrator", "FibreWakeForce", "LOADED", "FAILED"]
+__all__ = ["FibreChainIntegrator", "FibreLubricationForce", "FibreStokesIntegrator", "FibreWakeForce", "LOADED", "FAILED"]

@@ -14,6 +14,7 @@
 #include "FibreLubricationForce.h"
 #include "FibreWakeForce.h"
 #include "FibreStokesIntegrator.h"
+#include "FibreChainIntegrator.h"
 %}
 
 // C++ exceptions (OpenMMException) as Python exceptions, not an abort.
@@ -24,6 +25,30 @@
         PyErr_SetString(PyExc_Exception, e.what());
         SWIG_fail;
     }
+}
+
+// Sequences of numbers in and out of the chain integrator, without NumPy's C API (OpenMM's own
+// std::vector<double> typemaps need it).
+%typemap(in) const std::vector<double>& (std::vector<double> temp) {
+    PyObject* seq = PySequence_Fast($input, "expected a sequence of numbers");
+    if (seq == NULL)
+        SWIG_fail;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    temp.resize(n);
+    for (Py_ssize_t i = 0; i < n; i++)
+        temp[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
+    Py_DECREF(seq);
+    if (PyErr_Occurred())
+        SWIG_fail;
+    $1 = &temp;
+}
+%typemap(typecheck, precedence=SWIG_TYPECHECK_DOUBLE_ARRAY) const std::vector<double>& {
+    $1 = PySequence_Check($input) ? 1 : 0;
+}
+%typemap(out) std::vector<double> {
+    $result = PyList_New($1.size());
+    for (size_t i = 0; i < $1.size(); i++)
+        PyList_SET_ITEM($result, i, PyFloat_FromDouble($1[i]));
 }
 
 %apply int& OUTPUT { int& body };
@@ -147,6 +172,57 @@ public:
         }
         static bool isinstance(OpenMM::Integrator& integrator) {
             return (dynamic_cast<FibrePlugin::FibreStokesIntegrator*>(&integrator) != NULL);
+        }
+    }
+};
+
+class FibreChainIntegrator : public OpenMM::Integrator {
+public:
+    FibreChainIntegrator(double strainStep, double rate, double viscosity, double radius, int beadsPerFibre);
+    int addFibre(double aspectRatio, const std::vector<double>& offsets, const std::vector<double>& com,
+                 const std::vector<double>& frame);
+    int getNumFibres() const;
+    int getBeadsPerFibre() const;
+    double getRadius() const;
+    double getViscosity() const;
+    void setFlowGradient(const std::vector<double>& k);
+    void setRotation(int value);
+    int getRotation() const;
+    void setDeviationFromTotal(bool value);
+    bool getDeviationFromTotal() const;
+    void setTensorDeviation(bool value);
+    bool getTensorDeviation() const;
+    void setTranslateDeviation(bool value);
+    bool getTranslateDeviation() const;
+    void setLubrication(double cutoff, double contactGap, double coefficient, bool shifted, bool implicit,
+                        bool contactRule, bool hardCore);
+    bool usesLubrication() const;
+    void setWake(double sign, int layers, double windowX, double windowY, double windowZ);
+    bool usesWake() const;
+    void setWakeSourcesIncludeLubrication(bool value);
+    bool getWakeSourcesIncludeLubrication() const;
+    void setLeesEdwardsCell(double lx, double ly, double lz);
+    bool usesLeesEdwardsCell() const;
+    double getRate() const;
+    void setRate(double value);
+    double getStrainStep() const;
+    double getStrain() const;
+    void setStrain(double value);
+    double getShear() const;
+    void setShear(double value);
+    std::vector<double> getFibreState(int n) const;
+    void setFibreState(int n, const std::vector<double>& com, const std::vector<double>& frame);
+    std::vector<double> getBeadVectors(int kind) const;
+    void setBeadVectors(int kind, const std::vector<double>& values);
+    double getStatistic(int k) const;
+    void step(int steps);
+
+    %extend {
+        static FibrePlugin::FibreChainIntegrator& cast(OpenMM::Integrator& integrator) {
+            return dynamic_cast<FibrePlugin::FibreChainIntegrator&>(integrator);
+        }
+        static bool isinstance(OpenMM::Integrator& integrator) {
+            return (dynamic_cast<FibrePlugin::FibreChainIntegrator*>(&integrator) != NULL);
         }
     }
 };

@@ -16,6 +16,8 @@ using namespace OpenMM;
 
 // ReferenceFibreStokesKernel.cpp
 KernelImpl* createReferenceFibreStokesKernel(std::string name, const Platform& platform);
+// ReferenceFibreChainKernel.cpp
+KernelImpl* createReferenceFibreChainKernel(std::string name, const Platform& platform);
 
 namespace {
 
@@ -515,6 +517,8 @@ public:
             return new ReferenceCalcFibreWakeForceKernel(name, platform);
         if (name == IntegrateFibreStokesStepKernel::Name())
             return createReferenceFibreStokesKernel(name, platform);
+        if (name == IntegrateFibreChainStepKernel::Name())
+            return createReferenceFibreChainKernel(name, platform);
         throw OpenMMException("openmm-fibre: unknown kernel " + name);
     }
 };
@@ -530,6 +534,7 @@ extern "C" OPENMM_EXPORT void registerKernelFactories() {
             platform.registerKernelFactory(CalcFibreLubricationForceKernel::Name(), new ReferenceFibreKernelFactory());
             platform.registerKernelFactory(CalcFibreWakeForceKernel::Name(), new ReferenceFibreKernelFactory());
             platform.registerKernelFactory(IntegrateFibreStokesStepKernel::Name(), new ReferenceFibreKernelFactory());
+            platform.registerKernelFactory(IntegrateFibreChainStepKernel::Name(), new ReferenceFibreKernelFactory());
         }
         catch (std::exception&) {
             // That platform is not present.

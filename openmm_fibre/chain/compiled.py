@@ -1,0 +1,174 @@
+"""The chain method on OpenMM: :class:`CompiledChainEngine`, the beads as OpenMM particles and the
+fibre-level step in the compiled plugin (``FibreChainIntegrator``, Reference and CPU platforms).
+
+The step is a port of :class:`~openmm_fibre.chain.engine.ChainEngine` to C++ (thesis section 3.3:
+affine translation plus the interaction drift, Jeffery's rotation plus the deviational rotation,
+the beads laid on the new frames, velocities by finite differences, then lubrication and the Oseen
+wake at the new positions, the Lees-Edwards re-entry). The NumPy engine stays the readable
+reference; this one is the fast path, and the two agree to round-off (tests/test_chain_compiled.py).
+A per-degree-of-freedom CustomIntegrator cannot express it: the rates are rigid-body rates, sums
+over a fibre's beads.
+
+Rigid fibres only, straight or curved. Elastic joints (``ChainMethod(E=..., G=...)``) are refused
+here with their reason: the joint solves (:mod:`openmm_fibre.chain.joints`) are not ported.
+
+The NumPy engine is built first, for the settings' validation and the fibres' starting frames,
+and then let go.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from openmm_fibre.chain.engine import ChainEngine
+from openmm_fibre.errors import ParameterError
+
+__all__ = ["CompiledChainEngine", "PLATFORMS"]
+
+#: The platforms with a kernel for the chain step.
+PLATFORMS = ("Reference", "CPU")
+
+_TOTAL, _INTERACTION, _BARE, _WAKE = range(4)
+
+
+class CompiledChainEngine:
+    """OpenMM engine of the chain-of-spheres method; an :class:`~openmm_fibre.engines.base.Engine`.
+
+    Parameters are those of :class:`~openmm_fibre.chain.engine.ChainEngine`, plus
+
+    platform : {"Reference", "CPU", "auto"}
+        The OpenMM platform ("auto": Reference; the step is the same serial kernel on both).
+    """
+
+    name = "openmm"
+
+    def __init__(self, fibres, centres, frames, flow, viscosity, dt, method=None, interactions=None, cell=None,
+                 positions=None, platform="auto"):
+        import openmm as mm
+
+        try:
+            import openmm_fibre_plugin as plugin
+        except ImportError as error:
+            raise ParameterError(f"the chain method's OpenMM engine needs the compiled plugin ({error}); "
+                                 "use [engine] name = \"reference\"") from None
+        platform = "Reference" if platform == "auto" else platform
+        if platform not in PLATFORMS:
+            raise ParameterError(f"the chain method's compiled step runs on {PLATFORMS}, not {platform!r}")
+        ref = ChainEngine(fibres, centres, frames, flow, viscosity, dt, method, interactions, cell, positions)
+        if any(ref.elastic):
+            raise ParameterError("[method] E, G: elastic chain fibres step in the NumPy engine only ([engine] name = "
+                                 "\"reference\"); the OpenMM engine's compiled chain step moves rigid fibres")
+        self.method = m = ref.method
+        self.interactions, self.cell = ref.interactions, cell
+        self.n_beads, self.n_fibres = ref.n_beads, len(ref.com)
+        self.platform = platform
+        inter = self.interactions
+        if inter is not None and inter.lubrication and cell is not None:
+            cell.check_reach(2 * ref.radius + inter.cutoff, "chain lubrication")
+        g = plugin.FibreChainIntegrator(ref.strain_step, ref.rate, ref.viscosity, ref.radius, ref.n_beads)
+        for n in range(self.n_fibres):
+            g.addFibre(float(ref.aspect[n]), ref.body[n].ravel().tolist(), ref.com[n].tolist(),
+                       ref.frame[n].ravel().tolist())
+        g.setFlowGradient(np.asarray(flow.unit_gradient, float).ravel().tolist())
+        g.setRotation(0 if m.rotation == "midpoint" else 1)
+        g.setDeviationFromTotal(m.deviation == "total")
+        g.setTensorDeviation(m.deviation_solve == "tensor")
+        g.setTranslateDeviation(bool(m.translate_deviation))
+        if inter is not None and inter.lubrication:
+            g.setLubrication(float(inter.cutoff), float(inter.contact_gap), float(m.lubrication_coefficient),
+                             inter.form == "shifted", m.lubrication_solve == "implicit", bool(m.contact_rule),
+                             bool(m.hard_core))
+        if inter is not None and inter.wake:
+            if np.isfinite(inter.wake_window):
+                window = [float(inter.wake_window)] * 3
+            else:
+                window = [float(s) for s in cell.size] if cell is not None else [np.inf] * 3
+            g.setWake(1.0 if inter.wake_sign == "physical" else -1.0, int(inter.wake_layers), *window)
+            g.setWakeSourcesIncludeLubrication(m.wake_sources == "drag+lubrication")
+        if cell is not None:
+            g.setLeesEdwardsCell(*(float(s) for s in cell.size))
+        system = mm.System()
+        for _ in range(self.n_fibres * self.n_beads):
+            system.addParticle(1.0)
+        self.integrator = g
+        self.context = mm.Context(system, g, mm.Platform.getPlatformByName(platform))
+        x, v = ref.state()
+        self.context.setPositions(x)
+        self.context.setVelocities(v)
+
+    # -- the engine protocol ---------------------------------------------------
+    @property
+    def strain(self) -> float:
+        return self.integrator.getStrain()
+
+    @property
+    def rate(self) -> float:
+        return self.integrator.getRate()
+
+    @property
+    def shear(self) -> float:
+        return self.integrator.getShear()
+
+    @property
+    def strain_step(self) -> float:
+        return self.integrator.getStrainStep()
+
+    def step(self, n=1):
+        try:
+            self.integrator.step(int(n))
+        except Exception as error:   # an OpenMMException from the kernel (coincident beads, a singular solve)
+            raise ParameterError(f"the chain step failed at strain {self.strain:.6g}: {error}") from None
+
+    def state(self):
+        """(positions, velocities) of every bead, (NF * NE, 3), fibres whole."""
+        s = self.context.getState(getPositions=True, getVelocities=True)
+        return (np.array(s.getPositions(asNumpy=True)._value, float),
+                np.array(s.getVelocities(asNumpy=True)._value, float))
+
+    def set_rate(self, rate):
+        if not np.isfinite(rate) or rate == 0:
+            raise ParameterError(f"flow rate must be finite and non-zero, got {rate}")
+        self.integrator.setRate(float(rate))
+
+    def _beads(self, kind) -> np.ndarray:
+        return np.array(self.integrator.getBeadVectors(kind), float).reshape(-1, 3)
+
+    def fluid_forces(self):
+        """(NF * NE, 3) force of the fluid on each bead after the last step (eq. 3.9 with 3.10)."""
+        return self._beads(_TOTAL)
+
+    def conservative_forces(self):
+        """(NF * NE, 3) minus the fluid's: an inertialess fibre's beads are in balance."""
+        return -self.fluid_forces()
+
+    def interaction_forces(self):
+        """(NF * NE, 3) lubrication plus zeta V' on each bead after the last step."""
+        return self._beads(_INTERACTION)
+
+    def wake_velocities(self):
+        """(NF * NE, 3) the wake velocity V' at each bead after the last step."""
+        return self._beads(_WAKE)
+
+    def fibre_states(self):
+        """(centres (NF, 3), frames (NF, 3, 3)) of every fibre."""
+        s = np.array([self.integrator.getFibreState(n) for n in range(self.n_fibres)], float)
+        return s[:, :3], s[:, 3:].reshape(-1, 3, 3)
+
+    def lubrication_statistics(self):
+        if self.interactions is None or not self.interactions.lubrication:
+            return None
+        g = self.integrator
+        return {"solver": self.method.lubrication_solve, "contact_events": int(g.getStatistic(0)),
+                "contact_removals": int(g.getStatistic(1)), "hard_core_moves": int(g.getStatistic(2))}
+
+    @property
+    def floor_hits(self) -> int:
+        return int(self.integrator.getStatistic(3))
+
+    def checkpoint(self) -> bytes:
+        """The Context's checkpoint: bead positions and velocities, and the integrator's fibre
+        frames, centres, forces, wake, counters, strain, shear and rate."""
+        return self.context.createCheckpoint()
+
+    def restore(self, data: bytes):
+        self.context.loadCheckpoint(data)

@@ -1,0 +1,813 @@
+// Reference (and CPU) kernel of FibreChainIntegrator: the chain method's fibre-level step, a line-
+// for-line port of openmm_fibre/chain/engine.py (ChainEngine._step), chain/hydro.py (the wake,
+// lubrication, the contact rule), chain/resistance.py (the implicit deviation, the hard core) and
+// chain/kinematics.py (Jeffery's rate, eq. 3.31). Rounding to the nearest image follows NumPy
+// (half to even), and every pair loop visits pairs in the NumPy engine's order (i < j), so that
+// the two engines agree to round-off.
+#include "FibreKernels.h"
+#include "openmm/OpenMMException.h"
+#include "openmm/internal/ContextImpl.h"
+#include "openmm/reference/ReferencePlatform.h"
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <vector>
+
+using namespace FibrePlugin;
+using namespace OpenMM;
+
+namespace {
+
+typedef std::array<double, 9> Mat3;   // row-major
+
+// Eq. 3.31's denominator floor, a fraction of sum |R|^2 (chain.kinematics.GYRATION_FLOOR).
+const double GYRATION_FLOOR = 1e-6;
+// Relative slack on the wake window's faces (chain.hydro._WINDOW_SLACK).
+const double WINDOW_SLACK = 1e-10;
+// Translation drag standing in for "held at zero" when the deviation does not translate.
+const double FROZEN = 1e30;
+// Overlaps shallower than this (in radii) are round-off (chain.resistance.HARD_CORE_TOLERANCE).
+const double HARD_CORE_TOLERANCE = 1e-10;
+
+Vec3 times(const Mat3& m, const Vec3& v) {
+    return Vec3(m[0] * v[0] + m[1] * v[1] + m[2] * v[2], m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+                m[6] * v[0] + m[7] * v[1] + m[8] * v[2]);
+}
+
+Vec3 transposedTimes(const Mat3& m, const Vec3& v) {
+    return Vec3(m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+                m[2] * v[0] + m[5] * v[1] + m[8] * v[2]);
+}
+
+Mat3 multiply(const Mat3& a, const Mat3& b) {
+    Mat3 c;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            c[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
+    return c;
+}
+
+Mat3 identity() {
+    return {1, 0, 0, 0, 1, 0, 0, 0, 1};
+}
+
+double sinc(double t) {   // sin(t) / t through NumPy's sinc(t / pi)
+    if (t == 0)
+        return 1.0;
+    double y = M_PI * (t / M_PI);
+    return std::sin(y) / y;
+}
+
+// Rodrigues' formula (chain.shape.rotation_matrices).
+Mat3 rotation(const Vec3& rho) {
+    double t = std::sqrt(rho.dot(rho));
+    double s = sinc(t), h = sinc(0.5 * t), c = 0.5 * h * h;
+    Mat3 k = {0, -rho[2], rho[1], rho[2], 0, -rho[0], -rho[1], rho[0], 0};
+    Mat3 k2 = multiply(k, k), out = identity();
+    for (int i = 0; i < 9; i++)
+        out[i] += s * k[i] + c * k2[i];
+    return out;
+}
+
+// exp(A) by scaling and squaring of its Taylor series (a 3 x 3 velocity gradient times dt).
+Mat3 exponential(const Mat3& a) {
+    double norm = 0;
+    for (double x : a)
+        norm = std::max(norm, std::abs(x));
+    int squarings = 0;
+    while (norm > 0.05 && squarings < 60) {
+        norm *= 0.5;
+        squarings++;
+    }
+    Mat3 scaled;
+    for (int i = 0; i < 9; i++)
+        scaled[i] = std::ldexp(a[i], -squarings);
+    Mat3 sum = identity(), term = identity();
+    for (int k = 1; k <= 20; k++) {
+        term = multiply(term, scaled);
+        for (double& x : term)
+            x /= k;
+        for (int i = 0; i < 9; i++)
+            sum[i] += term[i];
+    }
+    for (int s = 0; s < squarings; s++)
+        sum = multiply(sum, sum);
+    return sum;
+}
+
+// Eigen-decomposition of a symmetric 3 x 3 matrix by cyclic Jacobi rotations: values, and vectors
+// as the columns of vec.
+void symmetricEigen(Mat3 a, double values[3], Mat3& vec) {
+    vec = identity();
+    for (int sweep = 0; sweep < 50; sweep++) {
+        double off = a[1] * a[1] + a[2] * a[2] + a[5] * a[5];
+        double scale = a[0] * a[0] + a[4] * a[4] + a[8] * a[8];
+        if (off <= 1e-34 * scale || off == 0)
+            break;
+        for (int p = 0; p < 2; p++)
+            for (int q = p + 1; q < 3; q++) {
+                double apq = a[3 * p + q];
+                if (apq == 0)
+                    continue;
+                double theta = (a[3 * q + q] - a[3 * p + p]) / (2 * apq);
+                double t = (theta >= 0 ? 1.0 : -1.0) / (std::abs(theta) + std::sqrt(theta * theta + 1));
+                double c = 1 / std::sqrt(t * t + 1), s = t * c;
+                for (int k = 0; k < 3; k++) {   // a <- a J
+                    double akp = a[3 * k + p], akq = a[3 * k + q];
+                    a[3 * k + p] = c * akp - s * akq;
+                    a[3 * k + q] = s * akp + c * akq;
+                }
+                for (int k = 0; k < 3; k++) {   // a <- J^T a
+                    double apk = a[3 * p + k], aqk = a[3 * q + k];
+                    a[3 * p + k] = c * apk - s * aqk;
+                    a[3 * q + k] = s * apk + c * aqk;
+                }
+                for (int k = 0; k < 3; k++) {
+                    double vkp = vec[3 * k + p], vkq = vec[3 * k + q];
+                    vec[3 * k + p] = c * vkp - s * vkq;
+                    vec[3 * k + q] = s * vkp + c * vkq;
+                }
+            }
+    }
+    for (int k = 0; k < 3; k++)
+        values[k] = a[4 * k];
+}
+
+// Python's float modulo (the sign of the divisor), for PeriodicCell.tilt.
+double pythonMod(double x, double m) {
+    double r = std::fmod(x, m);
+    if (r != 0 && ((m < 0) != (r < 0)))
+        r += m;
+    return r;
+}
+
+class ReferenceIntegrateFibreChainStepKernel : public IntegrateFibreChainStepKernel {
+public:
+    ReferenceIntegrateFibreChainStepKernel(std::string name, const Platform& platform)
+        : IntegrateFibreChainStepKernel(name, platform), cachedRate(0), cachedDt(0) {}
+
+    void initialize(const System& system, const FibreChainIntegrator& g) override {
+        nf = g.getNumFibres();
+        ne = g.getBeadsPerFibre();
+        a = g.radius;
+        eta = g.viscosity;
+        zeta = 6 * M_PI * eta * a;
+    }
+
+    void execute(ContextImpl& context, FibreChainIntegrator& g) override {
+        ReferencePlatform::PlatformData* data = reinterpret_cast<ReferencePlatform::PlatformData*>(context.getPlatformData());
+        std::vector<Vec3>& x = *data->positions;
+        std::vector<Vec3>& v = *data->velocities;
+        int n = nf * ne;
+        periodic = g.usesLeesEdwardsCell();
+        shear = g.shear;
+        rate = g.rate;
+        delta = periodic ? tilt(g, shear) : 0.0;
+        double dt = g.strainStep / std::abs(rate);
+        Mat3 K;
+        for (int k = 0; k < 9; k++)
+            K[k] = g.gradient[k] * rate;
+        bool lubrication = g.usesLubrication(), interacting = lubrication || g.usesWake();
+        bool solved = lubrication && g.implicit;
+        const std::vector<Vec3>& F = g.deviationTotal ? g.forceTotal : g.forceInteraction;
+        xOld = x;
+        std::vector<Vec3> R(n), drift(nf), wDev(nf), com(nf), comNew(nf);
+        for (int f = 0; f < nf; f++)
+            com[f] = Vec3(g.com[3 * f], g.com[3 * f + 1], g.com[3 * f + 2]);
+        for (int i = 0; i < n; i++)
+            R[i] = x[i] - com[i / ne];
+        // 1. translation: the exact affine motion of the centre, plus the interaction drift.
+        if (g.translate)
+            for (int f = 0; f < nf; f++) {
+                Vec3 s;
+                for (int b = 0; b < ne; b++)
+                    s += F[f * ne + b];
+                drift[f] = s / (ne * zeta);
+            }
+        if (rate != cachedRate || dt != cachedDt) {
+            Mat3 kdt;
+            for (int k = 0; k < 9; k++)
+                kdt[k] = K[k] * dt;
+            propagator = exponential(kdt);
+            cachedRate = rate;
+            cachedDt = dt;
+        }
+        for (int f = 0; f < nf; f++)
+            comNew[f] = times(propagator, com[f]);
+        // 2. rotation: Jeffery plus the deviational rate of the interaction moments.
+        std::vector<Vec3> fLubSolved;
+        if (!interacting && !g.deviationTotal) {
+            // a fibre alone feels no interaction forces
+        }
+        else if (solved) {
+            std::vector<Vec3> U;
+            solveDeviation(g, xOld, com, R, K, U, wDev, fLubSolved);
+            if (g.translate)
+                drift = U;
+        }
+        else
+            for (int f = 0; f < nf; f++) {
+                Vec3 M;
+                for (int b = 0; b < ne; b++)
+                    M += R[f * ne + b].cross(F[f * ne + b]);
+                wDev[f] = deviational(&R[f * ne], M, g);
+            }
+        if (g.haveContacts && g.contactRule && !solved)
+            contactRule(g, com, wDev, drift);
+        for (int f = 0; f < nf; f++)
+            comNew[f] += drift[f] * dt;
+        std::vector<Mat3> turn(nf);
+        for (int f = 0; f < nf; f++) {
+            Vec3 P = orientation(x, f);
+            Vec3 w = jeffery(P, K, g.aspect[f]) + wDev[f];
+            if (g.rotation == FibreChainIntegrator::Midpoint) {
+                Vec3 half = times(rotation(w * (0.5 * dt)), P);
+                w = jeffery(half, K, g.aspect[f]) + wDev[f];
+            }
+            turn[f] = rotation(w * dt);
+            Mat3 frame;
+            std::copy(g.frame.begin() + 9 * f, g.frame.begin() + 9 * f + 9, frame.begin());
+            frame = multiply(turn[f], frame);
+            std::copy(frame.begin(), frame.end(), g.frame.begin() + 9 * f);
+            com[f] = comNew[f];
+        }
+        // 3. the beads on the new frames.
+        for (int i = 0; i < n; i++) {
+            int f = i / ne;
+            Mat3 frame;
+            std::copy(g.frame.begin() + 9 * f, g.frame.begin() + 9 * f + 9, frame.begin());
+            x[i] = com[f] + times(frame, Vec3(g.offsets[3 * i], g.offsets[3 * i + 1], g.offsets[3 * i + 2]));
+        }
+        if (g.hardCore && lubrication)
+            g.statistics[2] += hardCore(g, x, com);
+        // 4. velocities (3.32), and the flow where the beads were over the step.
+        std::vector<Vec3> vUndisturbed(n), vDev(n);
+        for (int i = 0; i < n; i++) {
+            int f = i / ne;
+            v[i] = (x[i] - xOld[i]) / dt;
+            Vec3 at = g.rotation == FibreChainIntegrator::Euler ? x[i] : (xOld[i] + x[i]) * 0.5;
+            vDev[i] = drift[f] + wDev[f].cross(x[i] - com[f]);
+            vUndisturbed[i] = times(K, at) + vDev[i];
+        }
+        // 5. forces at the new positions (the shear of the step's start, as the NumPy engine).
+        std::vector<Vec3> fLub(n), wake(n);
+        g.contacts.clear();
+        g.haveContacts = false;
+        if (interacting) {
+            if (g.usesWake())
+                wakeVelocity(g, x, g.forceBare, wake);
+            if (lubrication) {
+                lubricationForces(g, x, v, fLub, g.contacts);
+                g.haveContacts = true;
+                g.statistics[0] += g.contacts.size();
+                if (solved)
+                    fLub = fLubSolved;
+            }
+        }
+        g.wakeVelocity = wake;
+        for (int i = 0; i < n; i++) {
+            Vec3 drag = (v[i] - vUndisturbed[i]) * (-zeta);
+            g.forceBare[i] = g.wakeLubrication ? drag + fLub[i] : drag;
+            g.forceInteraction[i] = fLub[i] + wake[i] * zeta;
+            g.forceTotal[i] = drag + fLub[i] - vDev[i] * zeta + wake[i] * zeta;
+        }
+        g.strain += g.strainStep;
+        g.shear += rate * dt;
+        // 6. re-entry (L955), in the cell of the new shear.
+        if (periodic)
+            reenter(g, x, v, com);
+        for (int f = 0; f < nf; f++)
+            for (int k = 0; k < 3; k++)
+                g.com[3 * f + k] = com[f][k];
+        context.setTime(context.getTime() + dt);
+    }
+
+private:
+    static double tilt(const FibreChainIntegrator& g, double s) {
+        double lx = g.cell[0], ly = g.cell[1];
+        return pythonMod(s * ly + 0.5 * lx, lx) - 0.5 * lx;
+    }
+
+    Vec3 orientation(const std::vector<Vec3>& x, int f) const {
+        Vec3 d = x[f * ne + ne - 1] - x[f * ne];
+        return d / std::sqrt(d.dot(d));
+    }
+
+    // Eq. 3.29: w_J = P x [ (r^2/(r^2+1)) K.P - (1/(r^2+1)) K^T.P ].
+    static Vec3 jeffery(const Vec3& P, const Mat3& K, double aspect) {
+        double r2 = aspect * aspect;
+        return P.cross(times(K, P) * (r2 / (r2 + 1.0)) - transposedTimes(K, P) * (1.0 / (r2 + 1.0)));
+    }
+
+    // I_g = sum (|R|^2 delta - R R) over a fibre's beads, and its floor.
+    Mat3 gyration(const Vec3* R, double& floor) const {
+        Mat3 ig = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+        double r2 = 0;
+        for (int b = 0; b < ne; b++) {
+            double q = R[b].dot(R[b]);
+            r2 += q;
+            for (int i = 0; i < 3; i++)
+                for (int j = 0; j < 3; j++)
+                    ig[3 * i + j] += (i == j ? q : 0.0) - R[b][i] * R[b][j];
+        }
+        floor = GYRATION_FLOOR * r2;
+        return ig;
+    }
+
+    // Eqs. 3.30-3.31 (chain.kinematics.deviational_angular_velocity).
+    Vec3 deviational(const Vec3* R, const Vec3& M, FibreChainIntegrator& g) const {
+        double floor;
+        Mat3 ig = gyration(R, floor);
+        if (g.tensorDeviation) {
+            double ev[3];
+            Mat3 vec;
+            symmetricEigen(ig, ev, vec);
+            Vec3 w;
+            for (int k = 0; k < 3; k++) {
+                if (ev[k] < floor)
+                    g.statistics[3] += 1;
+                Vec3 e(vec[k], vec[3 + k], vec[6 + k]);
+                w += e * (e.dot(M) / std::max(ev[k], floor));
+            }
+            return w / zeta;
+        }
+        double norm = std::sqrt(M.dot(M));
+        if (norm == 0)
+            return Vec3();
+        Vec3 m = M / norm;
+        double q = m.dot(times(ig, m));
+        if (q < floor)
+            g.statistics[3] += 1;
+        return M / (zeta * std::max(q, floor));
+    }
+
+    // NumPy's rint(u / length), skipped where it is 0 (|u| <= length / 2 rounds to 0, half to even).
+    static double nearest(double u, double length) {
+        return std::abs(u) <= 0.5 * length ? 0.0 : std::nearbyint(u / length);
+    }
+
+    // d = x_i - x_j replaced by its nearest image (PeriodicCell.minimum_image: z, y, then x).
+    Vec3 minimumImage(Vec3 d, const FibreChainIntegrator& g) const {
+        if (!periodic)
+            return d;
+        d[2] -= nearest(d[2], g.cell[2]) * g.cell[2];
+        double ny = nearest(d[1], g.cell[1]);
+        d[0] -= ny * delta;
+        d[1] -= ny * g.cell[1];
+        d[0] -= nearest(d[0], g.cell[0]) * g.cell[0];
+        return d;
+    }
+
+    struct Pair {
+        int i, j;
+        Vec3 d;
+        double gap;
+    };
+
+    // Bead pairs (i < j) with gap h - 2a <= cutoff (chain.hydro.bead_pairs): beads of different
+    // fibres, and of one fibre only where the nearest copy is an image. In ascending (i, j) order.
+    void beadPairs(const std::vector<Vec3>& x, double cutoff, const FibreChainIntegrator& g, std::vector<Pair>& out) const {
+        out.clear();
+        int n = (int) x.size();
+        double reach = 2 * a + cutoff;
+        std::vector<std::pair<int, int>> candidates;
+        if (!cellList(x, reach, g, candidates)) {
+            for (int i = 0; i < n; i++)
+                for (int j = i + 1; j < n; j++)
+                    testPair(x, i, j, reach, cutoff, g, out);
+            return;
+        }
+        std::sort(candidates.begin(), candidates.end());
+        for (const std::pair<int, int>& c : candidates)
+            testPair(x, c.first, c.second, reach, cutoff, g, out);
+    }
+
+    void testPair(const std::vector<Vec3>& x, int i, int j, double reach, double cutoff, const FibreChainIntegrator& g,
+                  std::vector<Pair>& out) const {
+        Vec3 raw = x[i] - x[j];
+        Vec3 d = minimumImage(raw, g);
+        if (std::abs(d[0]) > reach || std::abs(d[1]) > reach || std::abs(d[2]) > reach)
+            return;
+        double r2 = d.dot(d);
+        if (r2 > reach * reach)
+            return;
+        if (i / ne == j / ne) {
+            if (!periodic)
+                return;
+            double tolerance = 1e-9 * std::min(g.cell[0], std::min(g.cell[1], g.cell[2]));
+            Vec3 e = d - raw;
+            if (!(std::abs(e[0]) > tolerance || std::abs(e[1]) > tolerance || std::abs(e[2]) > tolerance))
+                return;
+        }
+        double gap = std::sqrt(r2) - 2 * a;
+        if (gap <= cutoff)
+            out.push_back({i, j, d, gap});
+    }
+
+    // Candidate pairs (i < j) within reach, from a cell list in the sheared coordinates
+    // (x - t y, y, z) where the Lees-Edwards lattice is rectangular (distances there are at most
+    // sqrt(1 + |t| + t^2) times the true ones, as PeriodicCell.pairs_within). False (no list)
+    // in free space or where the cell holds fewer than 3 list cells along an edge.
+    bool cellList(const std::vector<Vec3>& x, double reach, const FibreChainIntegrator& g,
+                  std::vector<std::pair<int, int>>& out) const {
+        if (!periodic)
+            return false;
+        double t = delta / g.cell[1];
+        double range = reach * std::sqrt(1 + std::abs(t) + t * t) * (1 + 1e-12);
+        int cells[3];
+        for (int k = 0; k < 3; k++) {
+            cells[k] = (int) std::floor(g.cell[k] / range);
+            if (cells[k] < 3)
+                return false;
+        }
+        int n = (int) x.size();
+        std::vector<int> home(n);
+        std::vector<std::vector<int>> bins((size_t) cells[0] * cells[1] * cells[2]);
+        for (int i = 0; i < n; i++) {
+            double s[3] = {x[i][0] - t * x[i][1], x[i][1], x[i][2]};
+            int c[3];
+            for (int k = 0; k < 3; k++) {
+                double u = s[k] - g.cell[k] * std::floor(s[k] / g.cell[k]);
+                c[k] = std::min(cells[k] - 1, std::max(0, (int) (u / g.cell[k] * cells[k])));
+            }
+            home[i] = (c[0] * cells[1] + c[1]) * cells[2] + c[2];
+            bins[home[i]].push_back(i);
+        }
+        for (int i = 0; i < n; i++) {
+            int h = home[i], c0 = h / (cells[1] * cells[2]), c1 = (h / cells[2]) % cells[1], c2 = h % cells[2];
+            for (int d0 = -1; d0 <= 1; d0++)
+                for (int d1 = -1; d1 <= 1; d1++)
+                    for (int d2 = -1; d2 <= 1; d2++) {
+                        int b = (((c0 + d0 + cells[0]) % cells[0]) * cells[1] + (c1 + d1 + cells[1]) % cells[1]) * cells[2] +
+                                (c2 + d2 + cells[2]) % cells[2];
+                        for (int j : bins[b])
+                            if (j > i)
+                                out.push_back({i, j});
+                    }
+        }
+        return true;
+    }
+
+    // The x velocity of the image j' relative to j (Lees-Edwards layers move at +rate L_y each).
+    double imageShift(const std::vector<Vec3>& x, const Pair& p) const {
+        return periodic ? rate * ((x[p.i][1] - x[p.j][1]) - p.d[1]) : 0.0;
+    }
+
+    // The lagged squeeze force of eq. 3.10 and the contacts (chain.hydro.lubrication_forces).
+    void lubricationForces(const FibreChainIntegrator& g, const std::vector<Vec3>& x, const std::vector<Vec3>& v,
+                           std::vector<Vec3>& f, std::vector<FibreChainIntegrator::Contact>& contacts) const {
+        std::vector<Pair> pairs;
+        beadPairs(x, g.lubricationCutoff, g, pairs);
+        for (const Pair& p : pairs) {
+            double h = std::sqrt(p.d.dot(p.d));
+            Vec3 rhat = p.d / h;
+            Vec3 rel = v[p.i] - v[p.j];
+            rel[0] -= imageShift(x, p);
+            if (p.gap >= g.contactGap && p.gap <= g.lubricationCutoff) {
+                double c = g.coefficient * eta * a * a / p.gap;
+                Vec3 force = rhat * (-c * rhat.dot(rel));
+                f[p.i] += force;
+                f[p.j] -= force;
+            }
+            if (p.gap < g.contactGap)
+                contacts.push_back({p.i, p.j, rhat});
+        }
+    }
+
+    // The contact rule (chain.hydro.contact_projection, translation_projection): one sweep each.
+    void contactRule(FibreChainIntegrator& g, const std::vector<Vec3>& com, std::vector<Vec3>& w, std::vector<Vec3>& u) const {
+        for (const FibreChainIntegrator::Contact& c : g.contacts)
+            for (int side = 0; side < 2; side++) {
+                int bead = side == 0 ? c.i : c.j, f = bead / ne;
+                Vec3 normal = side == 0 ? c.normal : -c.normal;
+                Vec3 R = xOld[bead] - com[f];
+                Vec3 axis = R.cross(normal);
+                double size = std::sqrt(axis.dot(axis));
+                if (size <= 1e-12 * (std::sqrt(R.dot(R)) + 1.0))
+                    continue;
+                Vec3 e = axis / size;
+                double we = w[f].dot(e);
+                if (we < 0) {
+                    w[f] -= e * we;
+                    g.statistics[1] += 1;
+                }
+            }
+        if (!g.translate)
+            return;
+        for (const FibreChainIntegrator::Contact& c : g.contacts)
+            for (int side = 0; side < 2; side++) {
+                int f = (side == 0 ? c.i : c.j) / ne;
+                Vec3 normal = side == 0 ? c.normal : -c.normal;
+                double un = u[f].dot(normal);
+                if (un < 0) {
+                    u[f] -= normal * un;
+                    g.statistics[1] += 1;
+                }
+            }
+    }
+
+    // The deviational motion of every fibre solved with the lubrication it meets in the same step
+    // (chain.resistance.implicit_deviation): (Z + sum c g g^T) q = -sum c s0 g + J^T (zeta V').
+    void solveDeviation(const FibreChainIntegrator& g, const std::vector<Vec3>& x, const std::vector<Vec3>& com,
+                        const std::vector<Vec3>& R, const Mat3& K, std::vector<Vec3>& U, std::vector<Vec3>& W,
+                        std::vector<Vec3>& fLub) const {
+        int n = nf * ne, m = 6 * nf;
+        std::vector<double> A((size_t) m * m, 0.0), b(m, 0.0);
+        std::vector<Vec3> v0(n);
+        for (int f = 0; f < nf; f++) {
+            Vec3 wJ = jeffery(orientation(x, f), K, g.aspect[f]);
+            Vec3 affine = times(K, com[f]);
+            for (int k = 0; k < ne; k++)
+                v0[f * ne + k] = affine + wJ.cross(R[f * ne + k]);
+            double floor, ev[3];
+            Mat3 vec, ig = gyration(&R[f * ne], floor);
+            symmetricEigen(ig, ev, vec);
+            for (int i = 0; i < 3; i++) {
+                A[(size_t) (6 * f + i) * m + 6 * f + i] = g.translate ? ne * zeta : FROZEN;
+                for (int j = 0; j < 3; j++) {
+                    double s = 0;
+                    for (int k = 0; k < 3; k++)
+                        s += vec[3 * i + k] * std::max(ev[k], floor) * vec[3 * j + k];
+                    A[(size_t) (6 * f + 3 + i) * m + 6 * f + 3 + j] = zeta * s;
+                }
+            }
+            Vec3 force, moment;
+            for (int k = 0; k < ne; k++) {
+                Vec3 q = g.wakeVelocity[f * ne + k] * zeta;
+                force += q;
+                moment += R[f * ne + k].cross(q);
+            }
+            for (int k = 0; k < 3; k++) {
+                if (g.translate)
+                    b[6 * f + k] = force[k];
+                b[6 * f + 3 + k] = moment[k];
+            }
+        }
+        std::vector<Pair> pairs;
+        beadPairs(x, g.lubricationCutoff, g, pairs);
+        std::vector<double> cs(pairs.size()), s0(pairs.size()), vals(12 * pairs.size());
+        std::vector<int> cols(12 * pairs.size());
+        double shift = g.shifted ? 1.0 / g.lubricationCutoff : 0.0;
+        for (size_t p = 0; p < pairs.size(); p++) {
+            const Pair& q = pairs[p];
+            double h = std::sqrt(q.d.dot(q.d));
+            Vec3 nh = q.d / h;
+            double c = g.coefficient * eta * a * a * (1.0 / std::max(q.gap, g.contactGap) - shift);
+            Vec3 rel = v0[q.i] - v0[q.j];
+            rel[0] -= imageShift(x, q);
+            cs[p] = c;
+            s0[p] = nh.dot(rel);
+            Vec3 ri = R[q.i].cross(nh), rj = R[q.j].cross(nh);
+            double* g12 = &vals[12 * p];
+            int* c12 = &cols[12 * p];
+            int fi = q.i / ne, fj = q.j / ne;
+            for (int k = 0; k < 3; k++) {
+                g12[k] = nh[k];
+                g12[3 + k] = ri[k];
+                g12[6 + k] = -nh[k];
+                g12[9 + k] = -rj[k];
+            }
+            for (int k = 0; k < 6; k++) {
+                c12[k] = 6 * fi + k;
+                c12[6 + k] = 6 * fj + k;
+            }
+            for (int r = 0; r < 12; r++) {
+                for (int s = 0; s < 12; s++)
+                    A[(size_t) c12[r] * m + c12[s]] += c * g12[r] * g12[s];
+                b[c12[r]] -= c * s0[p] * g12[r];
+            }
+        }
+        solveByComponents(A, b, pairs);
+        fLub.assign(n, Vec3());
+        for (size_t p = 0; p < pairs.size(); p++) {
+            double s = s0[p];
+            for (int k = 0; k < 12; k++)
+                s += vals[12 * p + k] * b[cols[12 * p + k]];
+            Vec3 nh = pairs[p].d / std::sqrt(pairs[p].d.dot(pairs[p].d));
+            Vec3 force = nh * (-cs[p] * s);
+            fLub[pairs[p].i] += force;
+            fLub[pairs[p].j] -= force;
+        }
+        U.assign(nf, Vec3());
+        W.assign(nf, Vec3());
+        for (int f = 0; f < nf; f++) {
+            if (g.translate)
+                U[f] = Vec3(b[6 * f], b[6 * f + 1], b[6 * f + 2]);
+            W[f] = Vec3(b[6 * f + 3], b[6 * f + 4], b[6 * f + 5]);
+        }
+    }
+
+    // A q = b where A couples fibres only through lubrication pairs: each connected set of fibres
+    // is its own dense solve (a lone fibre's 6 x 6 block, a cluster's 6k x 6k), q written over b.
+    void solveByComponents(const std::vector<double>& A, std::vector<double>& b, const std::vector<Pair>& pairs) const {
+        int m = 6 * nf;
+        std::vector<int> root(nf);
+        for (int f = 0; f < nf; f++)
+            root[f] = f;
+        auto find = [&](int f) {
+            while (root[f] != f)
+                f = root[f] = root[root[f]];
+            return f;
+        };
+        for (const Pair& p : pairs) {
+            int u = find(p.i / ne), w = find(p.j / ne);
+            if (u != w)
+                root[std::max(u, w)] = std::min(u, w);
+        }
+        std::vector<std::vector<int>> members(nf);
+        for (int f = 0; f < nf; f++)
+            members[find(f)].push_back(f);
+        for (const std::vector<int>& group : members) {
+            if (group.empty())
+                continue;
+            int k = 6 * (int) group.size();
+            std::vector<int> index;
+            for (int f : group)
+                for (int c = 0; c < 6; c++)
+                    index.push_back(6 * f + c);
+            std::vector<double> sub((size_t) k * k), rhs(k);
+            for (int r = 0; r < k; r++) {
+                rhs[r] = b[index[r]];
+                for (int c = 0; c < k; c++)
+                    sub[(size_t) r * k + c] = A[(size_t) index[r] * m + index[c]];
+            }
+            choleskySolve(sub, rhs, k);
+            for (int r = 0; r < k; r++)
+                b[index[r]] = rhs[r];
+        }
+    }
+
+    // A x = b for the symmetric positive definite A (m x m, row-major), x written over b.
+    static void choleskySolve(std::vector<double>& A, std::vector<double>& b, int m) {
+        for (int j = 0; j < m; j++) {
+            double* rj = &A[(size_t) j * m];
+            double d = rj[j];
+            for (int k = 0; k < j; k++)
+                d -= rj[k] * rj[k];
+            if (!(d > 0))
+                throw OpenMMException("FibreChainIntegrator: the lubrication resistance matrix is not positive definite");
+            d = std::sqrt(d);
+            rj[j] = d;
+            for (int i = j + 1; i < m; i++) {
+                double* ri = &A[(size_t) i * m];
+                double s = ri[j];
+                for (int k = 0; k < j; k++)
+                    s -= ri[k] * rj[k];
+                ri[j] = s / d;
+            }
+        }
+        for (int i = 0; i < m; i++) {
+            double s = b[i];
+            for (int k = 0; k < i; k++)
+                s -= A[(size_t) i * m + k] * b[k];
+            b[i] = s / A[(size_t) i * m + i];
+        }
+        for (int i = m - 1; i >= 0; i--) {
+            double s = b[i];
+            for (int k = i + 1; k < m; k++)
+                s -= A[(size_t) k * m + i] * b[k];
+            b[i] = s / A[(size_t) i * m + i];
+        }
+    }
+
+    // Move overlapping fibres apart, whole (chain.resistance.hard_core); returns the moves.
+    int hardCore(const FibreChainIntegrator& g, std::vector<Vec3>& x, std::vector<Vec3>& com) const {
+        int moves = 0;
+        std::vector<Pair> pairs;
+        for (int sweep = 0; sweep < 3; sweep++) {
+            beadPairs(x, 0.0, g, pairs);
+            std::vector<Vec3> shift(nf);
+            std::vector<double> size(nf, 0.0);
+            int over = 0;
+            for (const Pair& p : pairs) {
+                if (!(p.gap < -HARD_CORE_TOLERANCE * a))
+                    continue;
+                over++;
+                Vec3 push = p.d / std::sqrt(p.d.dot(p.d)) * (-0.5 * p.gap);
+                double s = push.dot(push);
+                int fi = p.i / ne, fj = p.j / ne;
+                if (s > size[fi]) {
+                    shift[fi] = push;
+                    size[fi] = s;
+                }
+                if (fi != fj && s > size[fj]) {
+                    shift[fj] = -push;
+                    size[fj] = s;
+                }
+            }
+            if (over == 0)
+                break;
+            for (size_t i = 0; i < x.size(); i++)
+                x[i] += shift[i / ne];
+            for (int f = 0; f < nf; f++)
+                com[f] += shift[f];
+            moves += over;
+        }
+        return moves;
+    }
+
+    // The Oseen wake V' at every bead from the bare forces q of the other fibres and every image
+    // (chain.hydro.wake_velocity): the copies d0 + ka a + kb b + kc c of each source around its
+    // nearest one d0 (y, then x, then z), |k| <= layers, inside the window, not the target's own
+    // fibre at its reference-cell separation.
+    void wakeVelocity(const FibreChainIntegrator& g, const std::vector<Vec3>& x, const std::vector<Vec3>& q,
+                      std::vector<Vec3>& out) const {
+        int n = (int) x.size(), layers = periodic ? g.wakeLayers : 0;
+        double hx = g.window[0] * (1 + WINDOW_SLACK), hy = g.window[1] * (1 + WINDOW_SLACK),
+               hz = g.window[2] * (1 + WINDOW_SLACK);
+        double lx = g.cell[0], ly = g.cell[1], lz = g.cell[2];
+        double scale = -g.wakeSign / (8 * M_PI * eta);
+        for (int i = 0; i < n; i++) {
+            Vec3 sum;
+            for (int j = 0; j < n; j++) {
+                bool own = (i / ne == j / ne);
+                if (own && !periodic)
+                    continue;
+                Vec3 d0 = x[i] - x[j];
+                double nx = 0, ny = 0, nz = 0;
+                if (periodic) {
+                    ny = nearest(d0[1], ly);
+                    d0[0] -= ny * delta;
+                    d0[1] -= ny * ly;
+                    nx = nearest(d0[0], lx);
+                    d0[0] -= nx * lx;
+                    nz = nearest(d0[2], lz);
+                    d0[2] -= nz * lz;
+                }
+                const Vec3& f = q[j];
+                int b0, b1, c0, c1;
+                span(d0[1], ly, hy, layers, b0, b1);
+                span(d0[2], lz, hz, layers, c0, c1);
+                for (int kb = b0; kb <= b1; kb++) {
+                    double Y = d0[1] + kb * ly;
+                    if (std::abs(Y) > hy)
+                        continue;
+                    int a0, a1;
+                    span(d0[0] + kb * delta, lx, hx, layers, a0, a1);
+                    for (int ka = a0; ka <= a1; ka++) {
+                        double X = d0[0] + ka * lx + kb * delta;
+                        if (std::abs(X) > hx)
+                            continue;
+                        for (int kc = c0; kc <= c1; kc++) {
+                            double Z = d0[2] + kc * lz;
+                            if (std::abs(Z) > hz)
+                                continue;
+                            if (own && ka == nx && kb == ny && kc == nz)
+                                continue;
+                            double r2 = X * X + Y * Y + Z * Z;
+                            if (r2 == 0)
+                                throw OpenMMException("FibreChainIntegrator: coincident beads (the Oseen tensor is singular)");
+                            double w = 1.0 / std::sqrt(r2);
+                            double proj = (X * f[0] + Y * f[1] + Z * f[2]) * w * w * w;
+                            sum += f * w + Vec3(X, Y, Z) * proj;
+                        }
+                    }
+                }
+            }
+            out[i] = sum * scale;
+        }
+    }
+
+    // The lattice indices k in [-layers, layers] whose copies u + k length may lie within the
+    // window's half-width h (one index of slack each way; the exact test stays in the loop).
+    static void span(double u, double length, double h, int layers, int& lo, int& hi) {
+        if (layers == 0 || !std::isfinite(h)) {
+            lo = -layers;
+            hi = layers;
+            return;
+        }
+        lo = std::max(-layers, (int) std::floor((-h - u) / length) - 1);
+        hi = std::min(layers, (int) std::ceil((h - u) / length) + 1);
+    }
+
+    // Fibres whose centre left the cell shift by a lattice vector, whole; across y the image
+    // also moves at -rate L_y along x.
+    void reenter(const FibreChainIntegrator& g, std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<Vec3>& com) const {
+        double lx = g.cell[0], ly = g.cell[1], lz = g.cell[2], t = tilt(g, g.shear);
+        for (int f = 0; f < nf; f++) {
+            double ny = std::floor(com[f][1] / ly), nz = std::floor(com[f][2] / lz);
+            Vec3 shift(-ny * t, -ny * ly, -nz * lz);
+            double nx = std::floor((com[f][0] + shift[0]) / lx);
+            shift[0] -= nx * lx;
+            if (shift[0] == 0 && shift[1] == 0 && shift[2] == 0)
+                continue;
+            com[f] += shift;
+            for (int b = 0; b < ne; b++) {
+                x[f * ne + b] += shift;
+                v[f * ne + b][0] -= ny * rate * ly;
+            }
+        }
+    }
+
+    int nf, ne;
+    double a, eta, zeta, shear, rate, delta, cachedRate, cachedDt;
+    bool periodic;
+    Mat3 propagator;
+    std::vector<Vec3> xOld;
+};
+
+} // namespace
+
+KernelImpl* createReferenceFibreChainKernel(std::string name, const Platform& platform) {
+    return new ReferenceIntegrateFibreChainStepKernel(name, platform);
+}

@@ -1,0 +1,184 @@
+"""The chain method's two engines: the NumPy ChainEngine (the readable reference) and the OpenMM
+engine, the beads as OpenMM particles and the fibre-level step compiled in the plugin
+(FibreChainIntegrator). Independent reference: the other engine, written separately in another
+language; they must agree to round-off (acceptance 3: 1e-9 relative on a 16-fibre suspension with
+lubrication and the wake over 200 steps). Also: the wake's sources (the drag of the undisturbed
+motion, or with lubrication, which blows up), checkpoints, and what the compiled step refuses."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("openmm_fibre_plugin")
+
+from openmm_fibre.chain.compiled import CompiledChainEngine  # noqa: E402
+from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
+from openmm_fibre.chain.geometry import ChainFibre, fibres_from_species  # noqa: E402
+from openmm_fibre.errors import CapabilityError, ParameterError  # noqa: E402
+from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
+from openmm_fibre.flows.linear import PlanarExtension, SimpleShear, UniaxialExtension  # noqa: E402
+from openmm_fibre.interactions.pairs import Interactions  # noqa: E402
+from openmm_fibre.particles.builders import BUILDERS  # noqa: E402
+from openmm_fibre.particles.suspension import random_suspension  # noqa: E402
+
+SIDE = 33.8
+CELL = PeriodicCell((SIDE,) * 3)
+
+
+def _suspension(nf=16, seed=1, curvature=0.0, side=SIDE):
+    chain = BUILDERS["chain"](n=16, shape="arc", curvature_deg=curvature) if curvature else BUILDERS["chain"](n=16)
+    ps = random_suspension(chain, (side,) * 3, count=nf, seed=seed, margin=0.1)
+    return fibres_from_species(ps, 16.9, None, None)
+
+
+def _pair(args, platform="Reference"):
+    return ChainEngine(*args), CompiledChainEngine(*args, platform=platform)
+
+
+def _relative(a, b):
+    return np.abs(a - b).max() / max(np.abs(a).max(), 1e-300)
+
+
+def _agree(numpy_engine, compiled, tol):
+    xa, va = numpy_engine.state()
+    xb, vb = compiled.state()
+    assert _relative(xa, xb) < tol
+    assert _relative(va, vb) < 1e3 * tol
+    assert _relative(numpy_engine.fluid_forces(), compiled.fluid_forces()) < 1e3 * tol
+    assert numpy_engine.strain == compiled.strain and numpy_engine.shear == compiled.shear
+
+
+def test_engines_agree_on_a_16_fibre_suspension_with_lubrication_and_the_wake_over_200_steps():
+    """Acceptance 3: the thesis's NF 16 cell (phi 0.028), lubrication 0.2 a implicit, the hard
+    core, the wake (window l, one layer), Lees-Edwards: 200 steps of d_gamma 0.01, through
+    contacts and hard-core moves (counted alike), to 1e-9 relative."""
+    fibres, com, frames = _suspension(seed=2)
+    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
+    a, b = _pair((fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(), inter, CELL))
+    a.step(200)
+    b.step(200)
+    _agree(a, b, 1e-9)
+    sa, sb = a.lubrication_statistics(), b.lubrication_statistics()
+    assert sa == sb and sa["contact_events"] > 50 and sa["hard_core_moves"] > 50
+    assert _relative(a.wake_v.reshape(-1, 3), b.wake_velocities()) < 1e-6
+
+
+@pytest.mark.parametrize("method, flow, cell, inter", [
+    (dict(lubrication_solve="lagged", deviation_solve="tensor"), SimpleShear(), CELL,
+     dict(lubrication=True, cutoff=0.5)),
+    (dict(rotation="euler", translate_deviation=False), SimpleShear(), CELL,
+     dict(lubrication=True, cutoff=0.5, form="shifted")),
+    (dict(deviation="total"), SimpleShear(), CELL, dict(wake=True, wake_sign="thesis", wake_layers=2)),
+    (dict(lubrication_coefficient=1.5 * np.pi), PlanarExtension(), None, dict(lubrication=True, wake=True)),
+    (dict(), UniaxialExtension(), None, None),
+], ids=["lagged-contact-rule-tensor", "euler-shifted-no-translation", "total-deviation-thesis-wake",
+        "free-space-extension-wake", "free-space-lone-jeffery"])
+def test_engines_agree_on_every_option(method, flow, cell, inter):
+    """The options of ChainMethod and Interactions, each through both engines (60 steps; at
+    NF 24, seed 3, the lagged case meets contacts and the contact rule removes components)."""
+    fibres, com, frames = _suspension(nf=24, seed=3)
+    interactions = None if inter is None else Interactions(**inter)
+    a, b = _pair((fibres, com, frames, flow, 1.0, 0.01, ChainMethod(**method), interactions, cell))
+    a.step(60)
+    b.step(60)
+    _agree(a, b, 1e-10)
+    assert a.floor_hits == b.floor_hits
+    if interactions is not None and interactions.lubrication:
+        assert a.lubrication_statistics() == b.lubrication_statistics()
+    if method.get("lubrication_solve") == "lagged":
+        assert a.lubrication_statistics()["contact_removals"] > 10
+
+
+def test_engines_agree_on_curved_fibres_on_the_cpu_platform():
+    """Curved rigid fibres (ch. 4, 30 degrees): the chord is not a body axis."""
+    fibres, com, frames = _suspension(nf=8, curvature=30.0)
+    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
+    a, b = _pair((fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(), inter, CELL), platform="CPU")
+    a.step(60)
+    b.step(60)
+    _agree(a, b, 1e-10)
+
+
+def test_a_lone_fibre_on_openmm_follows_jefferys_orbit():
+    """Independent of the NumPy engine: the orbit constant of a lone rigid fibre (eq. 2.2) is
+    conserved to second order in the step over one period (a_r 16.9, period 2 pi (a_r + 1/a_r))."""
+    from openmm_fibre.analysis.orientation import orbit_constant
+
+    P0 = np.array([[0.3, 0.8, 0.52]]) / np.linalg.norm([0.3, 0.8, 0.52])
+    b = CompiledChainEngine(ChainFibre(), [[0, 0, 0]], P0, SimpleShear(), 1.0, 0.01)
+    c0 = orbit_constant(P0[0], 16.9)
+    period = 2 * np.pi * (16.9 + 1 / 16.9)
+    worst = 0.0
+    for _ in range(20):
+        b.step(int(round(period / 0.01 / 20)))
+        x, _ = b.state()
+        P = (x[-1] - x[0]) / np.linalg.norm(x[-1] - x[0])
+        worst = max(worst, abs(orbit_constant(P, 16.9) - c0) / c0)
+    assert worst < 1e-3
+
+
+def test_wake_sources_with_lubrication_feed_back_and_blow_up():
+    """The reading of spec A4 with lubrication in the wake's sources: in the thesis's cell the
+    implicit lubrication cancels what the wake imposes between touching fibres, and that force
+    is the next step's source (gain ~ zeta Omega between touching chains, ~3): the wake grows
+    step by step, alternating. With the drag of the undisturbed motion only it stays bounded."""
+    fibres, com, frames = _suspension(seed=2)
+    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
+    peak = {}
+    for sources in ("drag", "drag+lubrication"):
+        args = (fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(wake_sources=sources), inter, CELL)
+        e = CompiledChainEngine(*args)
+        if sources == "drag+lubrication":   # both engines read the option alike before the growth
+            ref = ChainEngine(*args)
+            ref.step(20)
+            e.step(20)
+            _agree(ref, e, 1e-10)
+        worst = 0.0
+        while e.strain < 2.0 - 1e-9:
+            e.step(20)
+            worst = max(worst, np.abs(e.wake_velocities()).max())
+        peak[sources] = worst
+    assert peak["drag"] < 20
+    assert peak["drag+lubrication"] > 100 * peak["drag"]
+
+
+def test_a_checkpoint_resumes_the_compiled_chain_bit_for_bit():
+    """Context checkpoint: positions, velocities, frames, centres, forces, wake and counters."""
+    fibres, com, frames = _suspension(nf=8)
+    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
+    args = (fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(), inter, CELL)
+    a = CompiledChainEngine(*args)
+    a.step(30)
+    saved = a.checkpoint()
+    a.step(30)
+    b = CompiledChainEngine(*args)
+    b.restore(saved)
+    b.step(30)
+    assert np.array_equal(a.state()[0], b.state()[0]) and np.array_equal(a.fluid_forces(), b.fluid_forces())
+    assert a.strain == b.strain and a.lubrication_statistics() == b.lubrication_statistics()
+
+
+def test_the_compiled_chain_step_refuses_what_it_does_not_run():
+    fibres, com, frames = _suspension(nf=2)
+    elastic = [ChainFibre(E=1e8, G=3.7e7)] * 2
+    with pytest.raises(ParameterError, match=r"\[method\] E, G: elastic chain fibres step in the NumPy engine"):
+        CompiledChainEngine(elastic, com, frames, SimpleShear(), 1.0, 0.01)
+    with pytest.raises(ParameterError, match="runs on"):
+        CompiledChainEngine(fibres, com, frames, SimpleShear(), 1.0, 0.01, platform="OpenCL")
+    with pytest.raises(ParameterError, match="wake_sources"):
+        ChainMethod(wake_sources="lubrication")
+
+
+def test_fibre_simulation_routes_the_chain_method_to_the_compiled_step():
+    from openmm_fibre.engines.simulation import FibreSimulation
+
+    ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=4, seed=1, margin=0.1)
+    sims = [FibreSimulation(ps, SimpleShear(), 1.0, 0.01, engine=e, cell=CELL, method=ChainMethod(),
+                            interactions=Interactions(lubrication=True)) for e in ("openmm", "reference")]
+    assert sims[0].engine_name == "openmm" and sims[0].platform == "Reference"
+    assert sims[0].combination.integrator == "compiled"
+    for s in sims:
+        s.step(20)
+    assert _relative(sims[1].state()[0], sims[0].state()[0]) < 1e-12
+    with pytest.raises(CapabilityError, match="chain-compiled-step"):
+        FibreSimulation(ps, SimpleShear(), 1.0, 0.01, engine="openmm", cell=CELL, method=ChainMethod(),
+                        integrator="custom")
