@@ -294,9 +294,10 @@ def write(res, out, cmd, args):
           "relative to a neighbour, more than the lubrication range 0.2 a, so pairs step from outside the "
           "range into overlap; the hard core separates them (moves counted) and its displacements enter the "
           "finite-difference velocities (3.32), so the particle-stress viscosity is polluted wherever moves "
-          "are many (it is a diagnostic, A34). (3) With the wake the single reflection drives large deviational "
-          "motions (contact events and moves grow tenfold at NF 16): the wake's stresslets of fibres one "
-          "length apart (errata) are strong in this cell.", ""]
+          "are many (it is a diagnostic, A34). (3) The wake's sources are the drag of the undisturbed motion "
+          "(chain_wake_sources.md): with lubrication among them, as this row was first run, the wake fed back "
+          "through touching pairs and the run blew up (12419 contact events and 46911 hard-core moves in "
+          "strain 10).", ""]
     (out / "validation" / f"{args.name}.md").write_text("\n".join(L) + "\n")
     print("\n".join(L))
 

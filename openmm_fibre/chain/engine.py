@@ -37,12 +37,13 @@ from openmm_fibre.chain.kinematics import (DEVIATION_SOLVES, cross, deviational_
 from openmm_fibre.errors import ParameterError
 from openmm_fibre.particles.layout import stokes_drag
 
-__all__ = ["ChainEngine", "ChainMethod", "MODES", "ROTATIONS", "DEVIATIONS"]
+__all__ = ["ChainEngine", "ChainMethod", "MODES", "ROTATIONS", "DEVIATIONS", "WAKE_SOURCES"]
 
 MODES = ("consistent", "thesis")
 LUBRICATION_SOLVES = ("implicit", "lagged")
 ROTATIONS = ("midpoint", "euler")
 DEVIATIONS = ("interaction", "total")
+WAKE_SOURCES = ("drag", "drag+lubrication")
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,18 @@ class ChainMethod:
         ~0.03 a and lets fibres interpenetrate.
     hard_core : bool
         Move overlapping fibres apart after each step (A18's safety net), counted.
+    wake_sources : {"drag", "drag+lubrication"}
+        The Stokeslets of the wake (single reflection, A4). "drag" (default): the drag of each
+        bead's undisturbed motion, -zeta (V - V_inf - V_dev). "drag+lubrication": plus the
+        lubrication forces, the spec's bare forces as A4 writes them. Those feed the wake back
+        on itself through every touching pair: the implicit lubrication cancels the relative
+        velocity the wake imposes, and that force is the next step's source, with a gain of
+        zeta Omega between touching chains (about 3, docs/validation/chain_wake.md). Measured:
+        NF 16 in the thesis's cell (lubrication 0.2 a, window l) blows up within 2 strain for
+        each of 5 seeds (forces 1e4-1e6, 1e4 hard-core moves) with it, and stays bounded
+        (forces ~1e2) without it (docs/validation/chain_wake_sources.md). A lubrication force is an
+        equal and opposite pair at 2a: its Oseen field near the pair is the near field eq. 3.10
+        already represents, and far away it cancels to a force dipole.
     aspect_ratio, E, G : float
         The material of fibres laid from bead chains (:func:`FibreSimulation` with this method,
         scenarios): a_r of Jeffery's equation and TIF-PTG (thesis 16.9), and the joint moduli
@@ -94,13 +107,15 @@ class ChainMethod:
     contact_rule: bool = True
     lubrication_solve: str = "implicit"
     hard_core: bool = True
+    wake_sources: str = "drag"
     aspect_ratio: float = 16.9
     E: float | None = None
     G: float | None = None
 
     def __post_init__(self):
         for key, allowed in (("mode", MODES), ("rotation", ROTATIONS), ("deviation", DEVIATIONS),
-                             ("deviation_solve", DEVIATION_SOLVES), ("lubrication_solve", LUBRICATION_SOLVES)):
+                             ("deviation_solve", DEVIATION_SOLVES), ("lubrication_solve", LUBRICATION_SOLVES),
+                             ("wake_sources", WAKE_SOURCES)):
             if getattr(self, key) not in allowed:
                 raise ParameterError(f"method {key} must be one of {allowed}, got {getattr(self, key)!r}")
         if not (np.isfinite(self.lubrication_coefficient) and self.lubrication_coefficient > 0):
@@ -446,9 +461,10 @@ class ChainEngine:
         return out
 
     def _forces(self, v_undisturbed, v_dev):
-        """Bead forces at the new positions: the bare forces -zeta (V - V_dev - V_inf) + F_lub
-        (the wake's sources), the interaction forces F_lub + zeta V' and the total force of the
-        fluid -zeta (V - V_inf - V') + F_lub (eq. 3.9 with 3.10); ``v_undisturbed`` = V_inf + V_dev."""
+        """Bead forces at the new positions: the bare forces -zeta (V - V_dev - V_inf), plus F_lub
+        with ``wake_sources = "drag+lubrication"`` (the wake's sources), the interaction forces
+        F_lub + zeta V' and the total force of the fluid -zeta (V - V_inf - V') + F_lub (eq. 3.9
+        with 3.10); ``v_undisturbed`` = V_inf + V_dev."""
         f_lub = np.zeros_like(self.x)
         wake = np.zeros_like(self.x)
         inter = self.interactions
@@ -471,9 +487,10 @@ class ChainEngine:
                 if self._f_lub_solved is not None:
                     f_lub = self._f_lub_solved   # the lubrication the step was solved with
         self.wake_v = wake
-        self.f_bare = -self.drag * (self.v - v_undisturbed) + f_lub
+        drag = -self.drag * (self.v - v_undisturbed)
+        self.f_bare = drag + f_lub if self.method.wake_sources == "drag+lubrication" else drag
         self.f_int = f_lub + self.drag * wake
-        self.f_total = self.f_bare - self.drag * v_dev + self.drag * wake
+        self.f_total = drag + f_lub - self.drag * v_dev + self.drag * wake
 
     def _apply_contact_rule(self, w_dev, drift, R):
         from openmm_fibre.chain import hydro

@@ -567,6 +567,9 @@ class MethodTable(Table):
     lubrication_solve: Literal["implicit", "lagged"] = Field("implicit", description=(
         "Lubrication solved with the step's deviational motion, or lagged a step (the thesis)."))
     hard_core: Boolean = Field(True, description="Move overlapping fibres apart after each step (counted).")
+    wake_sources: Literal["drag", "drag+lubrication"] = Field("drag", description=(
+        "The wake's Stokeslets: the drag of the undisturbed motion, or drag plus lubrication (spec A4 as written, "
+        "unstable where fibres touch)."))
     aspect_ratio: Annotated[float, Strict(), Field(gt=1, allow_inf_nan=False)] = Field(
         16.9, description="a_r of Jeffery's equation and TIF-PTG (> 1; thesis 16.9).")
     E: NonNegative = Field(None, description="Joint Young's modulus E_sim (absent: rigid fibres; 0: the Hinch thread).")
