@@ -1,0 +1,103 @@
+"""Steps per second and cost per strain of the chain method, NumPy engine and compiled OpenMM
+engine side by side in one run (issue 12, acceptance 7), for NF = 16, 46 and 90 rigid fibres of 16
+beads in the thesis's cell (side 33.8), lubrication 0.2 a with the hard core, with and without the
+wake (window l). NF 16 and 46 are random suspensions (seed 1); random placement stalls near NF 60,
+so NF 90 starts from an aligned lattice (fibres along x on a 10 x 9 grid in y-z), which costs the
+same per step. Writes docs/validation/chain_benchmark.md (and .json).
+
+    python3 scripts/benchmark_chain.py            # about 3 min on one core
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from openmm_fibre.chain.compiled import CompiledChainEngine  # noqa: E402
+from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
+from openmm_fibre.chain.geometry import ChainFibre, fibres_from_species  # noqa: E402
+from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
+from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
+from openmm_fibre.interactions.pairs import Interactions  # noqa: E402
+from openmm_fibre.particles.builders import BUILDERS  # noqa: E402
+from openmm_fibre.particles.suspension import random_suspension  # noqa: E402
+
+SIDE = 33.8
+CELL = PeriodicCell((SIDE,) * 3)
+DT = 0.01
+OUT = Path(__file__).resolve().parents[1] / "docs" / "validation"
+
+
+def start(nf):
+    """(fibres, centres, frames): random at NF <= 46, the aligned lattice at NF 90."""
+    if nf <= 46:
+        ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=nf, seed=1, margin=0.1)
+        return fibres_from_species(ps, 16.9, None, None)
+    ny, nz = 10, -(-nf // 10)
+    grid = [(SIDE / 2, (j + 0.5) * SIDE / ny, (k + 0.5) * SIDE / nz) for j in range(ny) for k in range(nz)][:nf]
+    return [ChainFibre()] * nf, np.array(grid), np.tile([1.0, 0.0, 0.0], (nf, 1))
+
+
+def timed(engine, steps):
+    engine.step(1)                      # set-up and caches outside the timing
+    t = time.perf_counter()
+    engine.step(steps)
+    return steps / (time.perf_counter() - t)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--nf", type=int, nargs="+", default=[16, 46, 90])
+    p.add_argument("--seconds", type=float, default=6.0, help="rough time per measurement")
+    args = p.parse_args(argv)
+    rows = []
+    for nf in args.nf:
+        fibres, com, frames = start(nf)
+        for wake in (False, True):
+            inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
+            run = (fibres, com, frames, SimpleShear(), 1.0, DT, ChainMethod(), inter, CELL)
+            rates = {}
+            for name, make in (("numpy", ChainEngine), ("openmm", CompiledChainEngine)):
+                e = make(*run)
+                probe = timed(e, 2)
+                rates[name] = timed(e, max(2, int(probe * args.seconds)))
+            row = {"nf": nf, "wake": wake, **{f"{k}_steps_per_s": v for k, v in rates.items()},
+                   "ratio": rates["openmm"] / rates["numpy"]}
+            rows.append(row)
+            print(f"NF {nf:3d} wake {str(wake):5s}: numpy {rates['numpy']:8.2f} steps/s, openmm (Reference) "
+                  f"{rates['openmm']:8.2f} steps/s, x{row['ratio']:.2f}", flush=True)
+    cmd = "python3 scripts/benchmark_chain.py" + ("" if argv is None and len(sys.argv) == 1 else
+                                                  " " + " ".join(sys.argv[1:] if argv is None else argv))
+    lines = ["## The chain method's cost per step (issue 12, acceptance 7)", "",
+             f"Produced by `{cmd}` on {platform.processor() or platform.machine()}, one process, side by side in "
+             "one run. Rigid 16-bead fibres in the cell of side 33.8, d_gamma 0.01, lubrication 0.2 a (implicit) "
+             "with the hard core; the wake with window l and one image layer. NF 16 and 46: random (seed 1); "
+             "NF 90: the aligned lattice (random placement stalls near NF 60). The OpenMM engine is the compiled "
+             "FibreChainIntegrator on the Reference platform (the CPU platform runs the same serial kernel). "
+             "No GPU platform runs the chain step. Cost per strain = 100 steps.", "",
+             "| NF | wake | NumPy steps/s | OpenMM steps/s | OpenMM / NumPy | NumPy s per strain | OpenMM s per strain |",
+             "|---:|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['nf']} | {'yes' if r['wake'] else 'no'} | {r['numpy_steps_per_s']:.2f} | "
+                     f"{r['openmm_steps_per_s']:.2f} | {r['ratio']:.2f} | {1 / (DT * r['numpy_steps_per_s']):.2f} | "
+                     f"{1 / (DT * r['openmm_steps_per_s']):.2f} |")
+    full = [r for r in rows if r["nf"] == max(args.nf) and r["wake"]]
+    if full:
+        lines += ["", f"The thesis's longest run, strain 1000 at NF {full[0]['nf']} with the wake, would take "
+                  f"{1000 / (DT * full[0]['openmm_steps_per_s']) / 3600:.1f} h on the OpenMM engine and "
+                  f"{1000 / (DT * full[0]['numpy_steps_per_s']) / 3600:.1f} h on the NumPy engine (one core)."]
+    (OUT / "chain_benchmark.md").write_text("\n".join(lines) + "\n")
+    (OUT / "chain_benchmark.json").write_text(json.dumps({"command": cmd, "rows": rows}, indent=1) + "\n")
+    print(f"wrote {OUT / 'chain_benchmark.md'}")
+
+
+if __name__ == "__main__":
+    main()
