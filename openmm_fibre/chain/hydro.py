@@ -674,7 +674,10 @@ def lubrication_forces(x, v, radius=1.0, viscosity=1.0, *, cutoff=0.2, eps_gap=1
     f = -(c * np.einsum("pk,pk->p", rhat, rel))[:, None] * rhat
     np.add.at(forces, i, f)
     np.add.at(forces, j, -f)
-    touch = gap < eps_gap
+    # The contacts in ascending (i, j) order (the k-d tree's order is not fixed): the contact rule
+    # sweeps them in it, as the compiled step does.
+    touch = np.flatnonzero(gap < eps_gap)
+    touch = touch[np.lexsort((j[touch], i[touch]))]
     contacts = Contacts(i[touch] // ne, i[touch] % ne, j[touch] // ne, j[touch] % ne, rhat[touch], gap[touch],
                         float(gap.min()))
     return forces.reshape(x.shape), contacts
