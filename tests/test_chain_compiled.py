@@ -60,6 +60,9 @@ def test_engines_agree_on_a_16_fibre_suspension_with_lubrication_and_the_wake_ov
     sa, sb = a.lubrication_statistics(), b.lubrication_statistics()
     assert sa == sb and sa["contact_events"] > 50 and sa["hard_core_moves"] > 50
     assert _relative(a.wake_v.reshape(-1, 3), b.wake_velocities()) < 1e-6
+    assert _relative(a.f_int.reshape(-1, 3), b.interaction_forces()) < 1e-6
+    com, frame = b.fibre_states()
+    assert _relative(a.com, com) < 1e-9 and np.abs(a.frame - frame).max() < 1e-9
 
 
 @pytest.mark.parametrize("method, flow, cell, inter", [

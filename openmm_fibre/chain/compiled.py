@@ -109,10 +109,6 @@ class CompiledChainEngine:
     def shear(self) -> float:
         return self.integrator.getShear()
 
-    @property
-    def strain_step(self) -> float:
-        return self.integrator.getStrainStep()
-
     def step(self, n=1):
         try:
             self.integrator.step(int(n))

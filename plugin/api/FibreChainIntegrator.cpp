@@ -3,7 +3,6 @@
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
 #include <cmath>
-#include <algorithm>
 #include <istream>
 #include <ostream>
 
@@ -22,7 +21,7 @@ bool finite(const std::vector<double>& values) {
     return true;
 }
 
-std::vector<Vec3>* beadVectors(FibreChainIntegrator& integrator, int kind) {
+const std::vector<Vec3>* beadVectors(const FibreChainIntegrator& integrator, int kind) {
     switch (kind) {
     case 0: return &integrator.forceTotal;
     case 1: return &integrator.forceInteraction;
@@ -141,31 +140,13 @@ std::vector<double> FibreChainIntegrator::getFibreState(int n) const {
     return out;
 }
 
-void FibreChainIntegrator::setFibreState(int n, const std::vector<double>& centre, const std::vector<double>& bodyFrame) {
-    if (n < 0 || n >= getNumFibres())
-        refuse("fibre index out of range");
-    if (centre.size() != 3 || bodyFrame.size() != 9 || !finite(centre) || !finite(bodyFrame))
-        refuse("a fibre state is a finite centre of 3 and frame of 9 numbers");
-    std::copy(centre.begin(), centre.end(), com.begin() + 3 * n);
-    std::copy(bodyFrame.begin(), bodyFrame.end(), frame.begin() + 9 * n);
-}
-
 std::vector<double> FibreChainIntegrator::getBeadVectors(int kind) const {
-    const std::vector<Vec3>& v = *beadVectors(const_cast<FibreChainIntegrator&>(*this), kind);
+    const std::vector<Vec3>& v = *beadVectors(*this, kind);
     std::vector<double> out(3 * v.size());
     for (size_t i = 0; i < v.size(); i++)
         for (int k = 0; k < 3; k++)
             out[3 * i + k] = v[i][k];
     return out;
-}
-
-void FibreChainIntegrator::setBeadVectors(int kind, const std::vector<double>& values) {
-    std::vector<Vec3>& v = *beadVectors(*this, kind);
-    if (values.size() != 3 * aspect.size() * beads || !finite(values))
-        refuse("bead vectors are 3 NF NE finite numbers");
-    v.resize(aspect.size() * beads);
-    for (size_t i = 0; i < v.size(); i++)
-        v[i] = Vec3(values[3 * i], values[3 * i + 1], values[3 * i + 2]);
 }
 
 double FibreChainIntegrator::getStatistic(int k) const {

@@ -90,12 +90,10 @@ public:
     void setShear(double value) { shear = value; }
     // Fibre n's centre of mass (3) then its frame (9, row-major).
     std::vector<double> getFibreState(int n) const;
-    void setFibreState(int n, const std::vector<double>& com, const std::vector<double>& frame);
     // Bead vectors after the last step, 3 NF NE numbers: kind 0 the total force of the fluid,
     // 1 the interaction forces (lubrication + zeta V'), 2 the wake's sources,
     // 3 the wake velocity V'.
     std::vector<double> getBeadVectors(int kind) const;
-    void setBeadVectors(int kind, const std::vector<double>& values);
     // Counters: 0 contact events, 1 contact-rule removals, 2 hard-core moves, 3 gyration floor hits.
     double getStatistic(int k) const;
     void step(int steps) override;

@@ -211,9 +211,7 @@ public:
     double getShear() const;
     void setShear(double value);
     std::vector<double> getFibreState(int n) const;
-    void setFibreState(int n, const std::vector<double>& com, const std::vector<double>& frame);
     std::vector<double> getBeadVectors(int kind) const;
-    void setBeadVectors(int kind, const std::vector<double>& values);
     double getStatistic(int k) const;
     void step(int steps);
 
