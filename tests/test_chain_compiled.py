@@ -101,6 +101,28 @@ def test_engines_agree_on_curved_fibres_on_the_cpu_platform():
     _agree(a, b, 1e-10)
 
 
+def test_the_threaded_wake_on_cpu_gives_the_reference_platforms_numbers():
+    """The CPU platform splits the wake's target rows over threads; each row keeps its order, so
+    the trajectory is the Reference platform's bit for bit."""
+    import openmm as mm
+
+    fibres, com, frames = _suspension(nf=8)
+    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
+    args = (fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(), inter, CELL)
+    cpu = mm.Platform.getPlatformByName("CPU")
+    old = cpu.getPropertyDefaultValue("Threads")
+    cpu.setPropertyDefaultValue("Threads", "3")
+    try:
+        threaded = CompiledChainEngine(*args, platform="CPU")
+    finally:
+        cpu.setPropertyDefaultValue("Threads", old)
+    serial = CompiledChainEngine(*args, platform="Reference")
+    threaded.step(30)
+    serial.step(30)
+    assert np.array_equal(threaded.state()[0], serial.state()[0])
+    assert np.array_equal(threaded.wake_velocities(), serial.wake_velocities())
+
+
 def test_a_lone_fibre_on_openmm_follows_jefferys_orbit():
     """Independent of the NumPy engine: the orbit constant of a lone rigid fibre (eq. 2.2) is
     conserved to second order in the step over one period (a_r 16.9, period 2 pi (a_r + 1/a_r))."""
@@ -177,7 +199,7 @@ def test_fibre_simulation_routes_the_chain_method_to_the_compiled_step():
     ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=4, seed=1, margin=0.1)
     sims = [FibreSimulation(ps, SimpleShear(), 1.0, 0.01, engine=e, cell=CELL, method=ChainMethod(),
                             interactions=Interactions(lubrication=True)) for e in ("openmm", "reference")]
-    assert sims[0].engine_name == "openmm" and sims[0].platform == "Reference"
+    assert sims[0].engine_name == "openmm" and sims[0].platform == "CPU"
     assert sims[0].combination.integrator == "compiled"
     for s in sims:
         s.step(20)

@@ -37,7 +37,8 @@ class CompiledChainEngine:
     Parameters are those of :class:`~openmm_fibre.chain.engine.ChainEngine`, plus
 
     platform : {"Reference", "CPU", "auto"}
-        The OpenMM platform ("auto": Reference; the step is the same serial kernel on both).
+        The OpenMM platform ("auto": CPU). The same kernel on both; on CPU the wake's sum runs
+        over the platform's threads (its ``Threads`` property), with the same result.
     """
 
     name = "openmm"
@@ -51,7 +52,7 @@ class CompiledChainEngine:
         except ImportError as error:
             raise ParameterError(f"the chain method's OpenMM engine needs the compiled plugin ({error}); "
                                  "use [engine] name = \"reference\"") from None
-        platform = "Reference" if platform == "auto" else platform
+        platform = "CPU" if platform == "auto" else platform
         if platform not in PLATFORMS:
             raise ParameterError(f"the chain method's compiled step runs on {PLATFORMS}, not {platform!r}")
         ref = ChainEngine(fibres, centres, frames, flow, viscosity, dt, method, interactions, cell, positions)

@@ -178,7 +178,7 @@ void FibreChainIntegrator::initialize(ContextImpl& contextRef) {
     context = &contextRef;
     owner = &contextRef.getOwner();
     kernel = context->getPlatform().createKernel(IntegrateFibreChainStepKernel::Name(), contextRef);
-    kernel.getAs<IntegrateFibreChainStepKernel>().initialize(system, *this);
+    kernel.getAs<IntegrateFibreChainStepKernel>().initialize(system, *this, contextRef);
 }
 
 void FibreChainIntegrator::cleanup() {

@@ -58,7 +58,8 @@ class IntegrateFibreChainStepKernel : public OpenMM::KernelImpl {
 public:
     static std::string Name() { return "IntegrateFibreChainStep"; }
     IntegrateFibreChainStepKernel(std::string name, const OpenMM::Platform& platform) : OpenMM::KernelImpl(name, platform) {}
-    virtual void initialize(const OpenMM::System& system, const FibreChainIntegrator& integrator) = 0;
+    virtual void initialize(const OpenMM::System& system, const FibreChainIntegrator& integrator,
+                            OpenMM::ContextImpl& context) = 0;
     // One step: every fibre's centre and frame, its beads' positions and velocities, the bead
     // forces at the new positions, strain, shear and the re-entry into the cell.
     virtual void execute(OpenMM::ContextImpl& context, FibreChainIntegrator& integrator) = 0;

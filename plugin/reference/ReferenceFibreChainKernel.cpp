@@ -7,10 +7,14 @@
 #include "FibreKernels.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
+#include "openmm/internal/ThreadPool.h"
 #include "openmm/reference/ReferencePlatform.h"
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cmath>
+#include <memory>
+#include <string>
 #include <vector>
 
 using namespace FibrePlugin;
@@ -146,12 +150,19 @@ public:
     ReferenceIntegrateFibreChainStepKernel(std::string name, const Platform& platform)
         : IntegrateFibreChainStepKernel(name, platform), cachedRate(0), cachedDt(0) {}
 
-    void initialize(const System& system, const FibreChainIntegrator& g) override {
+    void initialize(const System& system, const FibreChainIntegrator& g, ContextImpl& context) override {
         nf = g.getNumFibres();
         ne = g.getBeadsPerFibre();
         a = g.radius;
         eta = g.viscosity;
         zeta = 6 * M_PI * eta * a;
+        // The wake's target rows over the CPU platform's threads (each row is summed by one
+        // thread in one order: the result does not depend on the count).
+        threads = 1;
+        if (context.getPlatform().getName() == "CPU")
+            threads = std::stoi(context.getPlatform().getPropertyValue(context.getOwner(), "Threads"));
+        if (threads > 1)
+            pool.reset(new ThreadPool(threads));
     }
 
     void execute(ContextImpl& context, FibreChainIntegrator& g) override {
@@ -232,11 +243,11 @@ public:
             com[f] = comNew[f];
         }
         // 3. the beads on the new frames.
-        for (int i = 0; i < n; i++) {
-            int f = i / ne;
+        for (int f = 0; f < nf; f++) {
             Mat3 frame;
             std::copy(g.frame.begin() + 9 * f, g.frame.begin() + 9 * f + 9, frame.begin());
-            x[i] = com[f] + times(frame, Vec3(g.offsets[3 * i], g.offsets[3 * i + 1], g.offsets[3 * i + 2]));
+            for (int i = f * ne; i < (f + 1) * ne; i++)
+                x[i] = com[f] + times(frame, Vec3(g.offsets[3 * i], g.offsets[3 * i + 1], g.offsets[3 * i + 2]));
         }
         if (g.hardCore && lubrication)
             g.statistics[2] += hardCore(g, x, com);
@@ -717,55 +728,69 @@ private:
                hz = g.window[2] * (1 + WINDOW_SLACK);
         double lx = g.cell[0], ly = g.cell[1], lz = g.cell[2];
         double scale = -g.wakeSign / (8 * M_PI * eta);
-        for (int i = 0; i < n; i++) {
-            Vec3 sum;
-            for (int j = 0; j < n; j++) {
-                bool own = (i / ne == j / ne);
-                if (own && !periodic)
-                    continue;
-                Vec3 d0 = x[i] - x[j];
-                double nx = 0, ny = 0, nz = 0;
-                if (periodic) {
-                    ny = nearest(d0[1], ly);
-                    d0[0] -= ny * delta;
-                    d0[1] -= ny * ly;
-                    nx = nearest(d0[0], lx);
-                    d0[0] -= nx * lx;
-                    nz = nearest(d0[2], lz);
-                    d0[2] -= nz * lz;
-                }
-                const Vec3& f = q[j];
-                int b0, b1, c0, c1;
-                span(d0[1], ly, hy, layers, b0, b1);
-                span(d0[2], lz, hz, layers, c0, c1);
-                for (int kb = b0; kb <= b1; kb++) {
-                    double Y = d0[1] + kb * ly;
-                    if (std::abs(Y) > hy)
+        std::atomic<bool> coincident(false);
+        auto rows = [&](int first, int last) {
+            for (int i = first; i < last; i++) {
+                Vec3 sum;
+                for (int j = 0; j < n; j++) {
+                    bool own = (i / ne == j / ne);
+                    if (own && !periodic)
                         continue;
-                    int a0, a1;
-                    span(d0[0] + kb * delta, lx, hx, layers, a0, a1);
-                    for (int ka = a0; ka <= a1; ka++) {
-                        double X = d0[0] + ka * lx + kb * delta;
-                        if (std::abs(X) > hx)
+                    Vec3 d0 = x[i] - x[j];
+                    double nx = 0, ny = 0, nz = 0;
+                    if (periodic) {
+                        ny = nearest(d0[1], ly);
+                        d0[0] -= ny * delta;
+                        d0[1] -= ny * ly;
+                        nx = nearest(d0[0], lx);
+                        d0[0] -= nx * lx;
+                        nz = nearest(d0[2], lz);
+                        d0[2] -= nz * lz;
+                    }
+                    const Vec3& f = q[j];
+                    int b0, b1, c0, c1;
+                    span(d0[1], ly, hy, layers, b0, b1);
+                    span(d0[2], lz, hz, layers, c0, c1);
+                    for (int kb = b0; kb <= b1; kb++) {
+                        double Y = d0[1] + kb * ly;
+                        if (std::abs(Y) > hy)
                             continue;
-                        for (int kc = c0; kc <= c1; kc++) {
-                            double Z = d0[2] + kc * lz;
-                            if (std::abs(Z) > hz)
+                        int a0, a1;
+                        span(d0[0] + kb * delta, lx, hx, layers, a0, a1);
+                        for (int ka = a0; ka <= a1; ka++) {
+                            double X = d0[0] + ka * lx + kb * delta;
+                            if (std::abs(X) > hx)
                                 continue;
-                            if (own && ka == nx && kb == ny && kc == nz)
-                                continue;
-                            double r2 = X * X + Y * Y + Z * Z;
-                            if (r2 == 0)
-                                throw OpenMMException("FibreChainIntegrator: coincident beads (the Oseen tensor is singular)");
-                            double w = 1.0 / std::sqrt(r2);
-                            double proj = (X * f[0] + Y * f[1] + Z * f[2]) * w * w * w;
-                            sum += f * w + Vec3(X, Y, Z) * proj;
+                            for (int kc = c0; kc <= c1; kc++) {
+                                double Z = d0[2] + kc * lz;
+                                if (std::abs(Z) > hz)
+                                    continue;
+                                if (own && ka == nx && kb == ny && kc == nz)
+                                    continue;
+                                double r2 = X * X + Y * Y + Z * Z;
+                                if (r2 == 0) {
+                                    coincident = true;   // reported after the threads join
+                                    continue;
+                                }
+                                double w = 1.0 / std::sqrt(r2);
+                                double proj = (X * f[0] + Y * f[1] + Z * f[2]) * w * w * w;
+                                sum += f * w + Vec3(X, Y, Z) * proj;
+                            }
                         }
                     }
                 }
+                out[i] = sum * scale;
             }
-            out[i] = sum * scale;
+        };
+        if (!pool)
+            rows(0, n);
+        else {
+            pool->execute([&](ThreadPool&, int k) { rows((int) ((long long) n * k / threads),
+                                                         (int) ((long long) n * (k + 1) / threads)); });
+            pool->waitForThreads();
         }
+        if (coincident)
+            throw OpenMMException("FibreChainIntegrator: coincident beads (the Oseen tensor is singular)");
     }
 
     // The lattice indices k in [-layers, layers] whose copies u + k length may lie within the
@@ -799,7 +824,8 @@ private:
         }
     }
 
-    int nf, ne;
+    int nf, ne, threads;
+    std::unique_ptr<ThreadPool> pool;
     double a, eta, zeta, shear, rate, delta, cachedRate, cachedDt;
     bool periodic;
     Mat3 propagator;
