@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -47,7 +48,6 @@ def start(nf):
 
 
 def timed(engine, steps):
-    engine.step(1)                      # set-up and caches outside the timing
     t = time.perf_counter()
     engine.step(steps)
     return steps / (time.perf_counter() - t)
@@ -64,16 +64,19 @@ def main(argv=None):
         for wake in (False, True):
             inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
             run = (fibres, com, frames, SimpleShear(), 1.0, DT, ChainMethod(), inter, CELL)
-            rates = {}
-            for name, make in (("numpy", ChainEngine), ("openmm", CompiledChainEngine)):
-                e = make(*run)
-                probe = timed(e, 2)
-                rates[name] = timed(e, max(2, int(probe * args.seconds)))
-            row = {"nf": nf, "wake": wake, **{f"{k}_steps_per_s": v for k, v in rates.items()},
-                   "ratio": rates["openmm"] / rates["numpy"]}
+            engines = {"numpy": ChainEngine(*run), "openmm": CompiledChainEngine(*run, platform="CPU")}
+            steps = max(2, int(timed(engines["numpy"], 2) * args.seconds))
+            timed(engines["openmm"], 2)
+            # the same steps on both, from the same start: the rate, and how far apart they end
+            rates = {name: timed(e, steps) for name, e in engines.items()}
+            x = {name: e.state()[0] for name, e in engines.items()}
+            apart = float(np.abs(x["numpy"] - x["openmm"]).max() / np.abs(x["numpy"]).max())
+            row = {"nf": nf, "wake": wake, "steps": steps + 2, **{f"{k}_steps_per_s": v for k, v in rates.items()},
+                   "ratio": rates["openmm"] / rates["numpy"], "apart": apart}
             rows.append(row)
-            print(f"NF {nf:3d} wake {str(wake):5s}: numpy {rates['numpy']:8.2f} steps/s, openmm (Reference) "
-                  f"{rates['openmm']:8.2f} steps/s, x{row['ratio']:.2f}", flush=True)
+            print(f"NF {nf:3d} wake {str(wake):5s}: numpy {rates['numpy']:8.2f} steps/s, openmm (CPU) "
+                  f"{rates['openmm']:8.2f} steps/s, x{row['ratio']:.2f}; after {steps + 2} steps positions "
+                  f"{apart:.1e} apart", flush=True)
     cmd = "python3 scripts/benchmark_chain.py" + ("" if argv is None and len(sys.argv) == 1 else
                                                   " " + " ".join(sys.argv[1:] if argv is None else argv))
     lines = ["## The chain method's cost per step (issue 12, acceptance 7)", "",
@@ -81,14 +84,17 @@ def main(argv=None):
              "one run. Rigid 16-bead fibres in the cell of side 33.8, d_gamma 0.01, lubrication 0.2 a (implicit) "
              "with the hard core; the wake with window l and one image layer. NF 16 and 46: random (seed 1); "
              "NF 90: the aligned lattice (random placement stalls near NF 60). The OpenMM engine is the compiled "
-             "FibreChainIntegrator on the Reference platform (the CPU platform runs the same serial kernel). "
-             "No GPU platform runs the chain step. Cost per strain = 100 steps.", "",
-             "| NF | wake | NumPy steps/s | OpenMM steps/s | OpenMM / NumPy | NumPy s per strain | OpenMM s per strain |",
-             "|---:|---|---:|---:|---:|---:|---:|"]
+             f"FibreChainIntegrator on the CPU platform ({os.cpu_count()} threads for the wake's sum; the rest of "
+             "the step is serial). No GPU platform runs the chain step. Both engines take the same steps from the "
+             "same start; the last column is how far apart their bead positions end (largest difference over the "
+             "largest coordinate). Cost per strain = 100 steps.", "",
+             "| NF | wake | NumPy steps/s | OpenMM steps/s | OpenMM / NumPy | NumPy s per strain | OpenMM s per strain "
+             "| steps | positions apart |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['nf']} | {'yes' if r['wake'] else 'no'} | {r['numpy_steps_per_s']:.2f} | "
                      f"{r['openmm_steps_per_s']:.2f} | {r['ratio']:.2f} | {1 / (DT * r['numpy_steps_per_s']):.2f} | "
-                     f"{1 / (DT * r['openmm_steps_per_s']):.2f} |")
+                     f"{1 / (DT * r['openmm_steps_per_s']):.2f} | {r['steps']} | {r['apart']:.1e} |")
     full = [r for r in rows if r["nf"] == max(args.nf) and r["wake"]]
     if full:
         lines += ["", f"The thesis's longest run, strain 1000 at NF {full[0]['nf']} with the wake, would take "
