@@ -99,7 +99,7 @@ def main(argv=None):
     if full:
         lines += ["", f"The thesis's longest run, strain 1000 at NF {full[0]['nf']} with the wake, would take "
                   f"{1000 / (DT * full[0]['openmm_steps_per_s']) / 3600:.1f} h on the OpenMM engine and "
-                  f"{1000 / (DT * full[0]['numpy_steps_per_s']) / 3600:.1f} h on the NumPy engine (one core)."]
+                  f"{1000 / (DT * full[0]['numpy_steps_per_s']) / 3600:.1f} h on the NumPy engine ({os.cpu_count()} cores)."]
     (OUT / "chain_benchmark.md").write_text("\n".join(lines) + "\n")
     (OUT / "chain_benchmark.json").write_text(json.dumps({"command": cmd, "rows": rows}, indent=1) + "\n")
     print(f"wrote {OUT / 'chain_benchmark.md'}")
