@@ -111,6 +111,51 @@ def test_random_rotations_are_haar_distributed():
     assert (chi**2).mean() == pytest.approx(1.0, abs=0.05)
 
 
+def test_relaxation_packs_beyond_insertion_whole_and_without_overlap():
+    """NF 64 (phi 0.111, where insertion stalls): placement "relaxation"
+    gives rigid copies, centroids in the box, brute-force minimum-image gaps >= 2a + margin with
+    the bound active, orientations not aligned (a2's largest eigenvalue well below 1); the same
+    suspension for the same seed."""
+    with pytest.raises(SuspensionError, match="could not place"):
+        random_suspension(FIBRE, CELL, count=64, seed=1, max_attempts=2000)
+    ps = random_suspension(FIBRE, CELL, count=64, seed=1, placement="relaxation")
+    ref = np.linalg.norm(FIBRE.positions[:, None] - FIBRE.positions[None], axis=-1)
+    for p in ps:
+        np.testing.assert_allclose(np.linalg.norm(p.positions[:, None] - p.positions[None], axis=-1),
+                                   ref, atol=1e-10)
+        assert np.all((p.centroid >= 0) & (p.centroid < CELL))
+    assert 2.1 - 1e-12 <= min_image_gaps(ps, np.full(3, CELL)) < 2.5
+    P = np.array([s.orientation() for s in ps])
+    a2 = np.einsum("ni,nj->ij", P, P) / len(P)
+    assert np.linalg.eigvalsh(a2).max() < 0.5
+
+    def xyz(seed):
+        return np.array([p.positions for p in random_suspension(FIBRE, CELL, count=40, seed=seed,
+                                                                placement="relaxation")])
+
+    np.testing.assert_array_equal(xyz(3), xyz(3))
+
+
+@pytest.mark.slow
+def test_relaxation_places_the_thesis_nf90_isotropic():
+    """The thesis's NF 90 (phi 0.156) in the 33.8 cube: no overlap, and orientations isotropic
+    over 3 seeds (270 fibres: a2 within 0.06 of I/3, 2 standard errors)."""
+    P = []
+    for seed in (1, 2, 3):
+        ps = random_suspension(FIBRE, CELL, count=90, seed=seed, placement="relaxation")
+        assert min_image_gaps(ps, np.full(3, CELL)) >= 2.1 - 1e-12
+        P += [s.orientation() for s in ps]
+    P = np.array(P)
+    np.testing.assert_allclose(np.einsum("ni,nj->ij", P, P) / len(P), np.eye(3) / 3, atol=0.06)
+
+
+def test_relaxation_refuses_what_it_cannot_pack():
+    with pytest.raises(SuspensionError, match="could not pack 150 particles at volume fraction 0.2603 in 3 Monte Carlo sweeps"):
+        random_suspension(FIBRE, CELL, count=150, seed=1, placement="relaxation", max_attempts=3)
+    with pytest.raises(SuspensionError, match="placement must be one of"):
+        random_suspension(FIBRE, CELL, count=2, placement="random")
+
+
 # ---------------------------------------------------------------------------- refusals
 @pytest.mark.parametrize("kwargs, message", [
     ({}, "exactly one of count and volume_fraction, got neither"),

@@ -297,7 +297,7 @@ def _suspension(t, src: str, base: Path, cell, subunit_mass):
         sp = sp.with_mass(subunit_mass)
     try:
         ps = random_suspension(sp, cell.size, count=t.count, volume_fraction=t.volume_fraction, seed=t.seed,
-                               margin=t.margin, max_attempts=t.max_attempts)
+                               margin=t.margin, max_attempts=t.max_attempts, placement=t.placement)
     except SuspensionError as e:
         raise ScenarioError(f"{src}: [suspension]: {e}") from None
     log.info("%s: [suspension] placed %d copies of %s (seed %d)", src, len(ps), sp.name, t.seed)

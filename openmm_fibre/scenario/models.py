@@ -505,8 +505,12 @@ class SuspensionTable(ParticleTable):
     volume_fraction: Positive = Field(None, description="Wanted volume fraction (instead of count).")
     seed: Annotated[int, Strict(), Field(ge=0)] = Field(0, description="Random seed: same seed, same suspension.")
     margin: NonNegative = Field(0.1, description="Extra gap between particles' subunits at placement, in radii.")
+    placement: Literal["insertion", "relaxation"] = Field("insertion", description=(
+        "Sequential random insertion, or insertion in a dilute cell compressed with hard-particle Monte Carlo "
+        "(reaches the thesis's NF 90, phi 0.156, that insertion cannot)."))
     max_attempts: Annotated[int, Strict(), Field(ge=1)] = Field(
-        DEFAULT_MAX_ATTEMPTS, description="Random trials allowed for any one particle before placement fails.")
+        DEFAULT_MAX_ATTEMPTS, description=("Insertion: random trials allowed for any one particle; relaxation: "
+                                           "Monte Carlo sweeps, before placement fails."))
 
     @classmethod
     def known_keys(cls) -> list[str]:
