@@ -48,7 +48,9 @@ def thesis_fit_rigid(phi):
 
 def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent", label="", curvature=0.0):
     chain = BUILDERS["chain"](n=16, shape="arc", curvature_deg=curvature) if curvature else BUILDERS["chain"](n=16)
-    ps = random_suspension(chain, CELL.size, count=nf, seed=seed, margin=0.1)
+    # Insertion as before up to NF 46; beyond it stalls (near NF 60), and the relaxation packs them.
+    placement = "insertion" if nf <= 46 else "relaxation"
+    ps = random_suspension(chain, CELL.size, count=nf, seed=seed, margin=0.1, placement=placement)
     fibres, com, frames = fibres_from_species(ps, AR, E, G)
     inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
     e = ChainEngine(fibres, com, frames, SimpleShear(), 1.0, dt, ChainMethod(mode=mode, E=E, G=G), inter, CELL)
@@ -87,6 +89,7 @@ def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent",
     m4 = steady_mean(t, a4, window, 5).mean
     ci = interaction_coefficient(m2, m4, K, AR)
     return {"label": label, "curvature": curvature, "nf": nf, "phi": phi, "strain": strain, "dt": dt, "wake": wake, "E": E, "mode": mode,
+            "seed": seed, "placement": placement,
             "window": list(window), "eta_r": eta.mean, "eta_se": eta.stderr, "psi1": psi1.mean, "psi1_se": psi1.stderr,
             "psi2": psi2.mean, "psi2_se": psi2.stderr, "eta_particle": etap.mean, "eta_particle_se": etap.stderr,
             "ci": ci.ci, "ci_thesis_style": ci.thesis_ci, "ci_rank": int(ci.rank),
@@ -101,6 +104,8 @@ def main(argv=None):
     ap.add_argument("--stiff-strain", type=float, default=30.0, help="strain of each stiffness run (NF 46)")
     ap.add_argument("--skip-stiffness", action="store_true")
     ap.add_argument("--nf", type=int, nargs="*", default=[5, 16, 31, 46], help="fibre counts of the rigid runs")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1], help="placement seeds of the rigid and stiffness runs")
+    ap.add_argument("--stiff-nf", type=int, default=46, help="fibre count of the stiffness runs")
     ap.add_argument("--no-wake-run", action="store_true", help="skip the NF 16 run with the wake")
     ap.add_argument("--stiff-dts", type=float, nargs="+", default=[0.01, 0.005], help="steps of the stiffness runs")
     ap.add_argument("--stiff-modes", nargs="+", default=["thesis", "consistent"], help="joint modes of the stiffness runs")
@@ -151,14 +156,20 @@ def main(argv=None):
 
     if not args.no_wake_run:
         planned("rigid", 16, args.wake_strain, wake=True, label="rigid, lubrication + wake")
-    for nf in args.nf:
-        planned("rigid", nf, args.strain, wake=False, label="rigid, lubrication")
+    def seeded(label, seed):   # seed 1 keeps the label of the runs made before there were seeds
+        return label if seed == 1 else f"{label}, seed {seed}"
+
+    for seed in args.seeds:
+        for nf in args.nf:
+            planned("rigid", nf, args.strain, wake=False, seed=seed, label=seeded("rigid, lubrication", seed))
     if not args.skip_stiffness:
-        for dt in args.stiff_dts:
-            planned("stiffness", 46, args.stiff_strain, wake=False, dt=dt, label="rigid")
-            for mode in args.stiff_modes:
-                planned("stiffness", 46, args.stiff_strain, wake=False, dt=dt, E=1e8, G=1e8 / 2.7, mode=mode,
-                        label=f"E 1e8 {mode}")
+        for seed in args.seeds:
+            for dt in args.stiff_dts:
+                planned("stiffness", args.stiff_nf, args.stiff_strain, wake=False, dt=dt, seed=seed,
+                        label=seeded("rigid", seed))
+                for mode in args.stiff_modes:
+                    planned("stiffness", args.stiff_nf, args.stiff_strain, wake=False, dt=dt, E=1e8, G=1e8 / 2.7,
+                            mode=mode, seed=seed, label=seeded(f"E 1e8 {mode}", seed))
     write(res, out, cmd, args)
 
 
@@ -238,14 +249,23 @@ def write(res, out, cmd, args):
     if plotted:
         fig.savefig(out / "figures" / f"{args.name}.png", dpi=110)
     strains = sorted({r["strain"] for r in res["rigid"] + res["stiffness"]})
+    runs = res["rigid"] + res["stiffness"]
+    seeds = sorted({r.get("seed", 1) for r in runs})
+    nfs = sorted({r["nf"] for r in runs})
+    relaxed = sorted({r["nf"] for r in runs if r.get("placement") == "relaxation"})
     L = [f"## Chain-method suspensions with interactions (thesis 3.5.2-3.5.4), strain "
          f"{', '.join(f'{x:g}' for x in strains)}", "",
          f"Produced by `{cmd}`. Rigid straight fibres (16 touching beads, a_r 16.9) placed without overlap "
-         "(margin 0.1a), seed 1, simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
+         f"(margin 0.1a; seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}; sequential insertion"
+         + (f", and at NF {', '.join(map(str, relaxed))} insertion in a dilute cell compressed by hard-particle "
+            "Monte Carlo (placement relaxation)" if relaxed else "") + "), simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
          "cutoff 0.2a, eps_gap 1e-3a) solved implicitly with the deviational motion, and the hard core (its moves counted); the wake (single reflection, physical sign, window l) "
          "only at NF 16, for cost. Means over the second half of each run with 5 block errors. Cut from the "
-         "thesis: strain (1000 there), one seed (3 asked by A33), NF <= 46 (placement stalls near NF 60), "
-         "the wake at NF > 16.", "",
+         "thesis: " + ", ".join(c for c in (
+             "strain (1000 there)" if max(strains) < 1000 else "",
+             "one seed (3 asked by A33)" if len(seeds) < 3 else "",
+             "NF 90" if 90 not in nfs else "",
+             "the wake at NF > 16") if c) + ".", "",
          "| run | NF | phi | strain | eta_r (TIF) | +- | thesis fit (4.13) | Psi_1 | Psi_2 | eta_r (particle stress) | "
          "C_i (isotropic LS) | C_i thesis-style (gauge-dependent) | contact events | hard-core moves | wall s |",
          "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -254,29 +274,46 @@ def write(res, out, cmd, args):
                  f"{r['thesis_fit']:.4f} | {r['psi1']:.4f} | {r['psi2']:.4f} | {r['eta_particle']:.4f} | "
                  f"{r['ci']:.2e} | {r['ci_thesis_style']:.2e} | {r['contact_events']} | {r['hard_core_moves']} | "
                  f"{r['wall_s']:.0f} |")
+    for nf in nfs:
+        rows = [r for r in res["rigid"] if r["nf"] == nf and not r["wake"]]
+        if len(rows) > 1:
+            eta = np.array([r["eta_r"] for r in rows])
+            L += ["", f"NF {nf} over {len(rows)} seeds: eta_r (TIF) {eta.mean():.4f} +- "
+                  f"{eta.std(ddof=1) / np.sqrt(len(eta)):.4f} (standard error across seeds); the thesis fit "
+                  f"(4.13) {rows[0]['thesis_fit']:.4f}."]
     if res["stiffness"]:
-        L += ["", "### Stiffness (Figs. 3.18-3.22): NF 46, lubrication, E = 1e8 against rigid, both modes, dt halved", "",
-              "The thesis reports +41 % for soft fibres at NF 46 (eq. 3.37's sigmoid: +39 % for E = 1e8).", "",
-              "| run | dt | strain | eta_r (TIF) | +- | ratio to rigid at the same dt | C_i | hard-core moves |",
+        stiff_nf = res["stiffness"][0]["nf"]
+        L += ["", f"### Stiffness (Figs. 3.18-3.22): NF {stiff_nf}, lubrication, E = 1e8 against rigid, both modes, "
+              "dt halved", "",
+              "The thesis reports +41 % for soft fibres at NF 46 and +65 % at NF 90 (eq. 3.37's sigmoid: +39 % for "
+              "E = 1e8 at NF 46).", "",
+              "| run | dt | strain | eta_r (TIF) | +- | ratio to rigid (same dt and seed) | C_i | hard-core moves |",
               "|---|---:|---:|---:|---:|---:|---:|---:|"]
+
+        def base_of(r):
+            return next(b for b in res["stiffness"] if b["dt"] == r["dt"] and b.get("seed", 1) == r.get("seed", 1)
+                        and b["E"] is None)
+
         for dt in sorted({r["dt"] for r in res["stiffness"]}, reverse=True):
-            rows = [r for r in res["stiffness"] if r["dt"] == dt]
-            base = rows[0]["eta_r"]
-            for r in rows:
+            for r in (r for r in res["stiffness"] if r["dt"] == dt):
                 L.append(f"| {r['label']} | {dt:g} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
-                         f"{r['eta_r'] / base:.3f} | {r['ci']:.2e} | {r.get('hard_core_moves', '')} |")
+                         f"{r['eta_r'] / base_of(r)['eta_r']:.3f} | {r['ci']:.2e} | {r.get('hard_core_moves', '')} |")
         L.append("")
-        for label in sorted({r["label"] for r in res["stiffness"] if r["label"] != "rigid"}):
+        for mode in sorted({r["mode"] for r in res["stiffness"] if r["E"] is not None}):
             parts = []
             for dt in sorted({r["dt"] for r in res["stiffness"]}, reverse=True):
-                rows = {r["label"]: r for r in res["stiffness"] if r["dt"] == dt}
-                if label in rows and "rigid" in rows:
-                    soft, rigid = rows[label], rows["rigid"]
-                    z = (soft["eta_r"] - rigid["eta_r"]) / np.hypot(soft["eta_se"], rigid["eta_se"])
-                    parts.append(f"{100 * (soft['eta_r'] / rigid['eta_r'] - 1):+.1f} % ({z:+.1f} combined standard "
-                                 f"errors) at dt {dt:g}")
-            L.append(f"- {label} against rigid: " + "; ".join(parts) + ".")
-        base_rows = [r for r in res["stiffness"] if r["label"] == "rigid"]
+                soft = [r for r in res["stiffness"] if r["dt"] == dt and r["E"] is not None and r["mode"] == mode]
+                if not soft:
+                    continue
+                pct = np.array([100 * (r["eta_r"] / base_of(r)["eta_r"] - 1) for r in soft])
+                z = [(r["eta_r"] - base_of(r)["eta_r"]) / np.hypot(r["eta_se"], base_of(r)["eta_se"]) for r in soft]
+                if len(soft) == 1:
+                    parts.append(f"{pct[0]:+.1f} % ({z[0]:+.1f} combined standard errors) at dt {dt:g}")
+                else:
+                    parts.append(f"{pct.mean():+.1f} % +- {pct.std(ddof=1) / np.sqrt(len(pct)):.1f} over {len(pct)} "
+                                 f"seeds ({', '.join(f'{p:+.1f}' for p in pct)}) at dt {dt:g}")
+            L.append(f"- E 1e8 {mode} against rigid: " + "; ".join(parts) + ".")
+        base_rows = [r for r in res["stiffness"] if r["E"] is None and r.get("seed", 1) == seeds[0]]
         if len(base_rows) > 1:
             L.append(f"- rigid itself: {base_rows[0]['eta_r']:.4f} at dt {base_rows[0]['dt']:g}, "
                      f"{base_rows[-1]['eta_r']:.4f} at dt {base_rows[-1]['dt']:g} "
@@ -294,10 +331,11 @@ def write(res, out, cmd, args):
           "relative to a neighbour, more than the lubrication range 0.2 a, so pairs step from outside the "
           "range into overlap; the hard core separates them (moves counted) and its displacements enter the "
           "finite-difference velocities (3.32), so the particle-stress viscosity is polluted wherever moves "
-          "are many (it is a diagnostic, A34). (3) The wake's sources are the drag of the undisturbed motion "
-          "(chain_wake_sources.md): with lubrication among them, as this row was first run, the wake fed back "
-          "through touching pairs and the run blew up (12419 contact events and 46911 hard-core moves in "
-          "strain 10).", ""]
+          "are many (it is a diagnostic, A34)." + (
+              " (3) The wake's sources are the drag of the undisturbed motion (chain_wake_sources.md): with "
+              "lubrication among them, as the wake row was first run, the wake fed back through touching pairs and "
+              "the run blew up (12419 contact events and 46911 hard-core moves in strain 10)."
+              if any(r["wake"] for r in res["rigid"]) else ""), ""]
     (out / "validation" / f"{args.name}.md").write_text("\n".join(L) + "\n")
     print("\n".join(L))
 
