@@ -91,6 +91,22 @@ def test_engines_agree_on_every_option(method, flow, cell, inter):
         assert a.lubrication_statistics()["contact_removals"] > 10
 
 
+def test_engines_agree_on_a_cluster_of_touching_fibres():
+    """Ten fibres stacked 0.1 a apart along y, two of them crossed, in one lubrication cluster:
+    the compiled step solves it block-sparse (minimum-degree order), the NumPy engine with SuperLU."""
+    nf = 10
+    com = np.array([[SIDE / 2, 5.0 + 2.1 * k, SIDE / 2] for k in range(nf)])
+    P = np.tile([1.0, 0.0, 0.0], (nf, 1))
+    P[3] = [0.8, 0.0, 0.6]
+    P[7] = [0.6, 0.0, -0.8]
+    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
+    a, b = _pair(([ChainFibre()] * nf, com, P, SimpleShear(), 1.0, 0.01, ChainMethod(), inter, CELL))
+    a.step(40)
+    b.step(40)
+    _agree(a, b, 1e-10)
+    assert a.lubrication_statistics() == b.lubrication_statistics()
+
+
 def test_engines_agree_on_curved_fibres_on_the_cpu_platform():
     """Curved rigid fibres (ch. 4, 30 degrees): the chord is not a body axis."""
     fibres, com, frames = _suspension(nf=8, curvature=30.0)

@@ -122,6 +122,13 @@ class CompiledChainEngine:
         return (np.array(s.getPositions(asNumpy=True)._value, float),
                 np.array(s.getVelocities(asNumpy=True)._value, float))
 
+    @property
+    def orientations(self) -> np.ndarray:
+        """(NF, 3) P of every fibre: the unit chord, first bead to last, as ChainEngine's."""
+        x = self.state()[0].reshape(self.n_fibres, self.n_beads, 3)
+        d = x[:, -1] - x[:, 0]
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
     def set_rate(self, rate):
         if not np.isfinite(rate) or rate == 0:
             raise ParameterError(f"flow rate must be finite and non-zero, got {rate}")

@@ -642,10 +642,137 @@ private:
                 for (int c = 0; c < k; c++)
                     sub[(size_t) r * k + c] = A[(size_t) index[r] * m + index[c]];
             }
-            choleskySolve(sub, rhs, k);
+            if (group.size() <= 4)
+                choleskySolve(sub, rhs, k);
+            else
+                sparseCholeskySolve(sub, rhs, group, pairs);
             for (int r = 0; r < k; r++)
                 b[index[r]] = rhs[r];
         }
+    }
+
+    // The solve of one cluster of g fibres (6 x 6 blocks, A = sub, k = 6 g, rows in the order of
+    // group) as a block-sparse Cholesky factorisation: the fibres eliminated in minimum-degree
+    // order (fewest neighbours in the elimination graph first; ties by position), and only the
+    // blocks of L that the elimination graph fills are computed. A dense cluster of 90 fibres is
+    // 540 x 540; with this order most of its blocks stay zero.
+    void sparseCholeskySolve(const std::vector<double>& A, std::vector<double>& rhs, const std::vector<int>& group,
+                             const std::vector<Pair>& pairs) const {
+        int g = (int) group.size(), k = 6 * g;
+        std::vector<int> local(nf, -1);
+        for (int q = 0; q < g; q++)
+            local[group[q]] = q;
+        std::vector<char> edge((size_t) g * g, 0);
+        for (const Pair& p : pairs) {
+            int u = local[p.i / ne], w = local[p.j / ne];
+            if (u >= 0 && w >= 0 && u != w)
+                edge[(size_t) u * g + w] = edge[(size_t) w * g + u] = 1;
+        }
+        // minimum-degree order, and the pattern it leaves (fills included)
+        std::vector<int> order, position(g, -1);
+        std::vector<char> done(g, 0);
+        for (int step = 0; step < g; step++) {
+            int best = -1, fewest = g + 1;
+            for (int u = 0; u < g; u++) {
+                if (done[u])
+                    continue;
+                int degree = 0;
+                for (int w = 0; w < g; w++)
+                    degree += (!done[w] && edge[(size_t) u * g + w]);
+                if (degree < fewest) {
+                    fewest = degree;
+                    best = u;
+                }
+            }
+            std::vector<int> around;
+            for (int w = 0; w < g; w++)
+                if (!done[w] && edge[(size_t) best * g + w])
+                    around.push_back(w);
+            for (int u : around)
+                for (int w : around)
+                    if (u != w)
+                        edge[(size_t) u * g + w] = 1;
+            done[best] = 1;
+            position[best] = step;
+            order.push_back(best);
+        }
+        // nonzero block columns of each block row of L (in the new order), the diagonal last
+        std::vector<std::vector<int>> columns(g);
+        for (int p = 0; p < g; p++) {
+            for (int q = 0; q < p; q++)
+                if (edge[(size_t) order[p] * g + order[q]])
+                    columns[p].push_back(q);
+            columns[p].push_back(p);
+        }
+        // L, dense storage in the new order; left-looking over the nonzero blocks only
+        std::vector<double> L((size_t) k * k, 0.0);
+        auto at = [&](int i, int j) -> double& { return L[(size_t) i * k + j]; };
+        for (int p = 0; p < g; p++)
+            for (int q : columns[p])
+                for (int a = 0; a < 6; a++)
+                    for (int c = 0; c < 6; c++)
+                        at(6 * p + a, 6 * q + c) = A[(size_t) (6 * order[p] + a) * k + 6 * order[q] + c];
+        std::vector<char> inRow(g, 0);
+        for (int p = 0; p < g; p++) {
+            for (int q : columns[p])
+                inRow[q] = 1;
+            for (int q : columns[p]) {
+                std::vector<int> common;
+                for (int r : columns[q])
+                    if (r < q && inRow[r])
+                        common.push_back(r);
+                for (int a = 0; a < 6; a++) {
+                    int i = 6 * p + a;
+                    for (int c = 0; c < 6 && (q < p || c <= a); c++) {
+                        int j = 6 * q + c;
+                        double s = at(i, j);
+                        for (int r : common)
+                            for (int e = 6 * r; e < 6 * r + 6; e++)
+                                s -= at(i, e) * at(j, e);
+                        for (int e = 6 * q; e < j; e++)
+                            s -= at(i, e) * at(j, e);
+                        if (i == j) {
+                            if (!(s > 0))
+                                throw OpenMMException("FibreChainIntegrator: the lubrication resistance matrix is not "
+                                                      "positive definite");
+                            at(i, j) = std::sqrt(s);
+                        }
+                        else
+                            at(i, j) = s / at(j, j);
+                    }
+                }
+            }
+            for (int q : columns[p])
+                inRow[q] = 0;
+        }
+        std::vector<double> y(k);
+        for (int p = 0; p < g; p++)
+            for (int a = 0; a < 6; a++)
+                y[6 * p + a] = rhs[6 * order[p] + a];
+        for (int p = 0; p < g; p++)          // L y' = y
+            for (int a = 0; a < 6; a++) {
+                int i = 6 * p + a;
+                double s = y[i];
+                for (int q : columns[p])
+                    for (int e = 6 * q; e < std::min(6 * q + 6, i); e++)
+                        s -= at(i, e) * y[e];
+                y[i] = s / at(i, i);
+            }
+        for (int p = g - 1; p >= 0; p--)     // L^T x = y', over the rows below that reach column p
+            for (int a = 5; a >= 0; a--) {
+                int i = 6 * p + a;
+                double s = y[i];
+                for (int e = i + 1; e < 6 * p + 6; e++)
+                    s -= at(e, i) * y[e];
+                for (int r = p + 1; r < g; r++)
+                    if (edge[(size_t) order[r] * g + order[p]])
+                        for (int e = 6 * r; e < 6 * r + 6; e++)
+                            s -= at(e, i) * y[e];
+                y[i] = s / at(i, i);
+            }
+        for (int p = 0; p < g; p++)
+            for (int a = 0; a < 6; a++)
+                rhs[6 * order[p] + a] = y[6 * p + a];
     }
 
     // A x = b for the symmetric positive definite A (m x m, row-major), x written over b.
