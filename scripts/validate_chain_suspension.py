@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 from openmm_fibre.analysis.orientation import orientation_tensors  # noqa: E402
 from openmm_fibre.analysis.rheology import (thesis_viscosity_fit, interaction_coefficient, particle_stress, steady_mean,  # noqa: E402
                                             tif_coefficient, tif_stress, shear_functions, volume_fraction)
+from openmm_fibre.chain.compiled import CompiledChainEngine  # noqa: E402
 from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
 from openmm_fibre.chain.geometry import fibres_from_species  # noqa: E402
 from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
@@ -46,14 +47,18 @@ def thesis_fit_rigid(phi):
     return thesis_viscosity_fit(phi, 0.0)
 
 
-def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent", label="", curvature=0.0):
+def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent", label="", curvature=0.0,
+        engine="numpy"):
     chain = BUILDERS["chain"](n=16, shape="arc", curvature_deg=curvature) if curvature else BUILDERS["chain"](n=16)
     # Insertion as before up to NF 46; beyond it stalls (near NF 60), and the relaxation packs them.
     placement = "insertion" if nf <= 46 else "relaxation"
     ps = random_suspension(chain, CELL.size, count=nf, seed=seed, margin=0.1, placement=placement)
     fibres, com, frames = fibres_from_species(ps, AR, E, G)
     inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
-    e = ChainEngine(fibres, com, frames, SimpleShear(), 1.0, dt, ChainMethod(mode=mode, E=E, G=G), inter, CELL)
+    # rigid fibres may take the compiled step (the same trajectory to round-off); elastic ones are NumPy's
+    engine = "openmm" if engine == "openmm" and E is None else "numpy"
+    make = CompiledChainEngine if engine == "openmm" else ChainEngine
+    e = make(fibres, com, frames, SimpleShear(), 1.0, dt, ChainMethod(mode=mode, E=E, G=G), inter, CELL)
     every = 0.5
     spf = int(round(every / dt))
     n_out = int(round(strain / every))
@@ -89,12 +94,11 @@ def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent",
     m4 = steady_mean(t, a4, window, 5).mean
     ci = interaction_coefficient(m2, m4, K, AR)
     return {"label": label, "curvature": curvature, "nf": nf, "phi": phi, "strain": strain, "dt": dt, "wake": wake, "E": E, "mode": mode,
-            "seed": seed, "placement": placement,
+            "seed": seed, "placement": placement, "engine": engine,
             "window": list(window), "eta_r": eta.mean, "eta_se": eta.stderr, "psi1": psi1.mean, "psi1_se": psi1.stderr,
             "psi2": psi2.mean, "psi2_se": psi2.stderr, "eta_particle": etap.mean, "eta_particle_se": etap.stderr,
             "ci": ci.ci, "ci_thesis_style": ci.thesis_ci, "ci_rank": int(ci.rank),
-            "thesis_fit": float(thesis_fit_rigid(phi)), "contact_events": e.contact_events,
-            "contact_removals": e.contact_removals, "hard_core_moves": e.hard_core_moves, "wall_s": wall, "series": [t.tolist(), sf.viscosity.tolist()]}
+            "thesis_fit": float(thesis_fit_rigid(phi)), **{k: v for k, v in e.lubrication_statistics().items() if k != "solver"}, "wall_s": wall, "series": [t.tolist(), sf.viscosity.tolist()]}
 
 
 def main(argv=None):
@@ -106,6 +110,8 @@ def main(argv=None):
     ap.add_argument("--nf", type=int, nargs="*", default=[5, 16, 31, 46], help="fibre counts of the rigid runs")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1], help="placement seeds of the rigid and stiffness runs")
     ap.add_argument("--stiff-nf", type=int, default=46, help="fibre count of the stiffness runs")
+    ap.add_argument("--engine", choices=("numpy", "openmm"), default="numpy",
+                    help="engine of the rigid runs (elastic fibres always step in NumPy)")
     ap.add_argument("--no-wake-run", action="store_true", help="skip the NF 16 run with the wake")
     ap.add_argument("--stiff-dts", type=float, nargs="+", default=[0.01, 0.005], help="steps of the stiffness runs")
     ap.add_argument("--stiff-modes", nargs="+", default=["thesis", "consistent"], help="joint modes of the stiffness runs")
@@ -150,7 +156,7 @@ def main(argv=None):
                 print(f"  {kw['label']} NF {nf} dt {kw['dt']:g}: kept from {path.name}", file=sys.stderr)
                 res[group].append(r)
                 return
-        res[group].append(run(nf, strain, **kw))
+        res[group].append(run(nf, strain, engine=args.engine, **kw))
         if args.resume:
             save_json(res, path, cmd + " (partial)")
 
@@ -258,7 +264,9 @@ def write(res, out, cmd, args):
          f"Produced by `{cmd}`. Rigid straight fibres (16 touching beads, a_r 16.9) placed without overlap "
          f"(margin 0.1a; seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}; sequential insertion"
          + (f", and at NF {', '.join(map(str, relaxed))} insertion in a dilute cell compressed by hard-particle "
-            "Monte Carlo (placement relaxation)" if relaxed else "") + "), simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
+            "Monte Carlo (placement relaxation)" if relaxed else "") + ")"
+         + ("; the rigid runs on the OpenMM engine (the compiled chain step; elastic fibres on NumPy)"
+            if any(r.get("engine") == "openmm" for r in runs) else "") + ", simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
          "cutoff 0.2a, eps_gap 1e-3a) solved implicitly with the deviational motion, and the hard core (its moves counted); the wake (single reflection, physical sign, window l) "
          "only at NF 16, for cost. Means over the second half of each run with 5 block errors. Cut from the "
          "thesis: " + ", ".join(c for c in (
