@@ -1,9 +1,8 @@
 """Steps per second and cost per strain of the chain method, NumPy engine and compiled OpenMM
 engine side by side in one run (issue 12, acceptance 7), for NF = 16, 46 and 90 rigid fibres of 16
 beads in the thesis's cell (side 33.8), lubrication 0.2 a with the hard core, with and without the
-wake (window l). NF 16 and 46 are random suspensions (seed 1); random placement stalls near NF 60,
-so NF 90 starts from an aligned lattice (fibres along x on a 10 x 9 grid in y-z), which costs the
-same per step. Writes docs/validation/chain_benchmark.md (and .json).
+wake (window l), random suspensions (seed 1; NF 90 by placement "relaxation", as insertion stalls
+near NF 60). Writes docs/validation/chain_benchmark.md (and .json).
 
     python3 scripts/benchmark_chain.py            # about 3 min on one core
 """
@@ -24,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from openmm_fibre.chain.compiled import CompiledChainEngine  # noqa: E402
 from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
-from openmm_fibre.chain.geometry import ChainFibre, fibres_from_species  # noqa: E402
+from openmm_fibre.chain.geometry import fibres_from_species  # noqa: E402
 from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
 from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
 from openmm_fibre.interactions.pairs import Interactions  # noqa: E402
@@ -38,13 +37,10 @@ OUT = Path(__file__).resolve().parents[1] / "docs" / "validation"
 
 
 def start(nf):
-    """(fibres, centres, frames): random at NF <= 46, the aligned lattice at NF 90."""
-    if nf <= 46:
-        ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=nf, seed=1, margin=0.1)
-        return fibres_from_species(ps, 16.9, None, None)
-    ny, nz = 10, -(-nf // 10)
-    grid = [(SIDE / 2, (j + 0.5) * SIDE / ny, (k + 0.5) * SIDE / nz) for j in range(ny) for k in range(nz)][:nf]
-    return [ChainFibre()] * nf, np.array(grid), np.tile([1.0, 0.0, 0.0], (nf, 1))
+    """(fibres, centres, frames) of a random suspension (insertion up to NF 46, then relaxation)."""
+    ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=nf, seed=1, margin=0.1,
+                           placement="insertion" if nf <= 46 else "relaxation")
+    return fibres_from_species(ps, 16.9, None, None)
 
 
 def timed(engine, steps):
@@ -82,8 +78,8 @@ def main(argv=None):
     lines = ["## The chain method's cost per step (issue 12, acceptance 7)", "",
              f"Produced by `{cmd}` on {platform.processor() or platform.machine()}, one process, side by side in "
              "one run. Rigid 16-bead fibres in the cell of side 33.8, d_gamma 0.01, lubrication 0.2 a (implicit) "
-             "with the hard core; the wake with window l and one image layer. NF 16 and 46: random (seed 1); "
-             "NF 90: the aligned lattice (random placement stalls near NF 60). The OpenMM engine is the compiled "
+             "with the hard core; the wake with window l and one image layer. Random suspensions (seed 1; NF 90 "
+             "by placement relaxation, insertion stalling near NF 60). The OpenMM engine is the compiled "
              f"FibreChainIntegrator on the CPU platform ({os.cpu_count()} threads for the wake's sum; the rest of "
              "the step is serial). No GPU platform runs the chain step. Both engines take the same steps from the "
              "same start; the last column is how far apart their bead positions end (largest difference over the "

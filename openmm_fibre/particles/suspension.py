@@ -278,7 +278,6 @@ def random_suspension(species: Species, cell_size, *, count: int | None = None,
             "periodic image; enlarge the cell")
 
     rng = np.random.default_rng(seed)
-    n = len(body)
     # Every subunit of a Species has the one radius a, so the test is d >= 2a + margin for
     # every pair (2 a_max + margin would stay safe, if conservative, for unequal radii).
     gap = 2.0 * a_max + margin

@@ -18,11 +18,12 @@
 // forces (lagged, as the thesis iterates) with the contact rule. Then the bead forces at the new
 // positions: drag relative to the flow, lubrication (3.10) between beads of different fibres and
 // periodic images, and the Oseen wake (3.7-3.8) of the previous step's drag of the undisturbed
-// motion (plus lubrication, on request) from the other fibres and every image (single reflection). Fibres whose centre left a Lees-Edwards cell
-// re-enter it whole. Time is physical; one step covers strainStep strain.
+// motion (plus lubrication, on request) from the other fibres and every image (single
+// reflection). Fibres whose centre left a Lees-Edwards cell re-enter it whole. Time is physical; one step covers strainStep strain.
 //
 // Rigid fibres only (straight or curved, any body offsets): elastic joints run in the NumPy engine.
-// Kernels: Reference and CPU (plugin/reference/ReferenceFibreChainKernel.cpp).
+// Kernels: Reference and CPU (plugin/reference/ReferenceFibreChainKernel.cpp; on CPU the wake's
+// sum is threaded). Clusters of fibres coupled by lubrication are solved one at a time.
 
 #include "openmm/Integrator.h"
 #include "openmm/Kernel.h"
