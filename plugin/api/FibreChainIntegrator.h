@@ -19,7 +19,8 @@
 // positions: drag relative to the flow, lubrication (3.10) between beads of different fibres and
 // periodic images, and the Oseen wake (3.7-3.8) of the previous step's drag of the undisturbed
 // motion (plus lubrication, on request) from the other fibres and every image (single
-// reflection). Fibres whose centre left a Lees-Edwards cell re-enter it whole. Time is physical; one step covers strainStep strain.
+// reflection). Fibres whose centre left a Lees-Edwards cell re-enter it whole. Time is physical;
+// one step covers strainStep strain.
 //
 // Rigid fibres only (straight or curved, any body offsets): elastic joints run in the NumPy engine.
 // Kernels: Reference and CPU (plugin/reference/ReferenceFibreChainKernel.cpp; on CPU the wake's
