@@ -266,9 +266,12 @@ def write(res, out, cmd, args):
          + (f", and at NF {', '.join(map(str, relaxed))} insertion in a dilute cell compressed by hard-particle "
             "Monte Carlo (placement relaxation)" if relaxed else "") + ")"
          + ("; the rigid runs on the OpenMM engine (the compiled chain step; elastic fibres on NumPy)"
-            if any(r.get("engine") == "openmm" for r in runs) else "") + ", simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, "
-         "cutoff 0.2a, eps_gap 1e-3a) solved implicitly with the deviational motion, and the hard core (its moves counted); the wake (single reflection, physical sign, window l) "
-         "only at NF 16, for cost. Means over the second half of each run with 5 block errors. Cut from the "
+            if any(r.get("engine") == "openmm" for r in runs) else "")
+         + ", simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, cutoff 0.2a, eps_gap "
+         "1e-3a) solved implicitly with the deviational motion, and the hard core (its moves counted)"
+         + ("; the wake (single reflection from the drag of the undisturbed motion, physical sign, window l) only "
+            "at NF 16, for cost" if any(r["wake"] for r in runs) else "; no wake")
+         + ". Means over the second half of each run with 5 block errors. Cut from the "
          "thesis: " + ", ".join(c for c in (
              "strain (1000 there)" if max(strains) < 1000 else "",
              "one seed (3 asked by A33)" if len(seeds) < 3 else "",
