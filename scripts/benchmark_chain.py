@@ -65,14 +65,18 @@ def main(argv=None):
             timed(engines["openmm"], 2)
             # the same steps on both, from the same start: the rate, and how far apart they end
             rates = {name: timed(e, steps) for name, e in engines.items()}
+            # the suspension's own sensitivity: the NumPy engine against itself from centres 1e-13 away
+            shifted = ChainEngine(fibres, np.asarray(com) + 1e-13, frames, *run[3:])
+            shifted.step(steps + 2)
             x = {name: e.state()[0] for name, e in engines.items()}
             apart = float(np.abs(x["numpy"] - x["openmm"]).max() / np.abs(x["numpy"]).max())
+            own = float(np.abs(x["numpy"] - shifted.state()[0]).max() / np.abs(x["numpy"]).max())
             row = {"nf": nf, "wake": wake, "steps": steps + 2, **{f"{k}_steps_per_s": v for k, v in rates.items()},
-                   "ratio": rates["openmm"] / rates["numpy"], "apart": apart}
+                   "ratio": rates["openmm"] / rates["numpy"], "apart": apart, "own": own}
             rows.append(row)
             print(f"NF {nf:3d} wake {str(wake):5s}: numpy {rates['numpy']:8.2f} steps/s, openmm (CPU) "
                   f"{rates['openmm']:8.2f} steps/s, x{row['ratio']:.2f}; after {steps + 2} steps positions "
-                  f"{apart:.1e} apart", flush=True)
+                  f"{apart:.1e} apart (NumPy from a start 1e-13 away: {own:.1e})", flush=True)
     cmd = "python3 scripts/benchmark_chain.py" + ("" if argv is None and len(sys.argv) == 1 else
                                                   " " + " ".join(sys.argv[1:] if argv is None else argv))
     lines = ["## The chain method's cost per step (issue 12, acceptance 7)", "",
@@ -82,15 +86,17 @@ def main(argv=None):
              "by placement relaxation, insertion stalling near NF 60). The OpenMM engine is the compiled "
              f"FibreChainIntegrator on the CPU platform ({os.cpu_count()} threads for the wake's sum; the rest of "
              "the step is serial). No GPU platform runs the chain step. Both engines take the same steps from the "
-             "same start; the last column is how far apart their bead positions end (largest difference over the "
-             "largest coordinate). Cost per strain = 100 steps.", "",
+             "same start; 'positions apart' is how far apart their bead positions end (largest difference over the "
+             "largest coordinate), and the last column the same for the NumPy engine against itself started with "
+             "every centre 1e-13 away: where the suspension amplifies round-off (dense contacts, the hard core), "
+             "the two engines part as a perturbed run does. Cost per strain = 100 steps.", "",
              "| NF | wake | NumPy steps/s | OpenMM steps/s | OpenMM / NumPy | NumPy s per strain | OpenMM s per strain "
-             "| steps | positions apart |",
-             "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "| steps | positions apart | NumPy vs NumPy 1e-13 away |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['nf']} | {'yes' if r['wake'] else 'no'} | {r['numpy_steps_per_s']:.2f} | "
                      f"{r['openmm_steps_per_s']:.2f} | {r['ratio']:.2f} | {1 / (DT * r['numpy_steps_per_s']):.2f} | "
-                     f"{1 / (DT * r['openmm_steps_per_s']):.2f} | {r['steps']} | {r['apart']:.1e} |")
+                     f"{1 / (DT * r['openmm_steps_per_s']):.2f} | {r['steps']} | {r['apart']:.1e} | {r['own']:.1e} |")
     full = [r for r in rows if r["nf"] == max(args.nf) and r["wake"]]
     if full:
         lines += ["", f"The thesis's longest run, strain 1000 at NF {full[0]['nf']} with the wake, would take "
