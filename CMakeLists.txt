@@ -34,7 +34,7 @@ target_include_directories(FibrePlugin PUBLIC plugin/api "${OPENMM_INCLUDE}")
 target_link_libraries(FibrePlugin PUBLIC "${OPENMM_LIB}")
 
 add_library(FibrePluginReference SHARED plugin/reference/ReferenceFibreKernels.cpp plugin/reference/ReferenceFibreStokesKernel.cpp
-            plugin/reference/ReferenceFibreChainKernel.cpp)
+            plugin/reference/ReferenceFibreChainKernel.cpp plugin/reference/ChainJoints.cpp)
 target_link_libraries(FibrePluginReference PRIVATE FibrePlugin)
 set(KERNEL_LIBS FibrePluginReference)
 

@@ -55,8 +55,7 @@ def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent",
     ps = random_suspension(chain, CELL.size, count=nf, seed=seed, margin=0.1, placement=placement)
     fibres, com, frames = fibres_from_species(ps, AR, E, G)
     inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
-    # rigid fibres may take the compiled step (the same trajectory to round-off); elastic ones are NumPy's
-    engine = "openmm" if engine == "openmm" and E is None else "numpy"
+    # the compiled step gives the NumPy engine's trajectory to round-off (tests/test_chain_compiled.py)
     make = CompiledChainEngine if engine == "openmm" else ChainEngine
     e = make(fibres, com, frames, SimpleShear(), 1.0, dt, ChainMethod(mode=mode, E=E, G=G), inter, CELL)
     every = 0.5
@@ -111,7 +110,7 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, nargs="+", default=[1], help="placement seeds of the rigid and stiffness runs")
     ap.add_argument("--stiff-nf", type=int, default=46, help="fibre count of the stiffness runs")
     ap.add_argument("--engine", choices=("numpy", "openmm"), default="numpy",
-                    help="engine of the rigid runs (elastic fibres always step in NumPy)")
+                    help="engine of the rigid and stiffness runs")
     ap.add_argument("--no-wake-run", action="store_true", help="skip the NF 16 run with the wake")
     ap.add_argument("--stiff-dts", type=float, nargs="+", default=[0.01, 0.005], help="steps of the stiffness runs")
     ap.add_argument("--stiff-modes", nargs="+", default=["thesis", "consistent"], help="joint modes of the stiffness runs")
@@ -222,6 +221,18 @@ def write_curved(res, out, cmd, name="chain_curved"):
     print("\n".join(L))
 
 
+def engines_used(runs):
+    """Which runs took the OpenMM engine's compiled chain step, as their records say ('' if none)."""
+    def kinds(on):
+        return sorted({"elastic" if r.get("E") is not None else "rigid" for r in runs
+                       if (r.get("engine") == "openmm") == on})
+    on, off = kinds(True), kinds(False)
+    if not on:
+        return ""
+    return (f"; the {' and '.join(on)} runs on the OpenMM engine (the compiled chain step)"
+            + (f", the {' and '.join(off)} on NumPy" if off else ""))
+
+
 def write(res, out, cmd, args):
     import matplotlib
     matplotlib.use("Agg")
@@ -265,8 +276,7 @@ def write(res, out, cmd, args):
          f"(margin 0.1a; seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}; sequential insertion"
          + (f", and at NF {', '.join(map(str, relaxed))} insertion in a dilute cell compressed by hard-particle "
             "Monte Carlo (placement relaxation)" if relaxed else "") + ")"
-         + ("; the rigid runs on the OpenMM engine (the compiled chain step; elastic fibres on NumPy)"
-            if any(r.get("engine") == "openmm" for r in runs) else "")
+         + engines_used(runs)
          + ", simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, cutoff 0.2a, eps_gap "
          "1e-3a) solved implicitly with the deviational motion, and the hard core (its moves counted)"
          + ("; the wake (single reflection from the drag of the undisturbed motion, physical sign, window l) only "

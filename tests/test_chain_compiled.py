@@ -198,11 +198,75 @@ def test_a_checkpoint_resumes_the_compiled_chain_bit_for_bit():
     assert a.strain == b.strain and a.lubrication_statistics() == b.lubrication_statistics()
 
 
+@pytest.mark.parametrize("mode", ["thesis", "consistent"])
+def test_engines_agree_on_elastic_fibres_in_a_suspension(mode):
+    """Elastic fibres (E = 1e8, G = 3.85e7: the softest of the thesis's stiffness grid) in the NF 16
+    cell with lubrication, the hard core, the wake and Lees-Edwards, 200 steps: the joints of
+    both modes (the thesis's lesser-moment rule with the chord carried forward, the consistent
+    implicit step) through both engines, to 1e-9 relative, and the fibres do bend."""
+    E, G = 1e8, 1e8 / 2.6
+    fibres, com, frames = _suspension(seed=2)
+    fibres = [ChainFibre(aspect_ratio=f.aspect_ratio, E=E, G=G) for f in fibres]
+    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
+    a, b = _pair((fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(mode=mode, E=E, G=G), inter, CELL),
+                 platform="CPU")
+    a.step(200)
+    b.step(200)
+    _agree(a, b, 1e-9)
+    assert a.lubrication_statistics() == b.lubrication_statistics()
+    bend = np.abs(a.rho).max()
+    assert bend > 1e-5 and np.abs(a.rho - b.rho).max() < 1e-9 * bend
+    com, frame = b.fibre_states()
+    assert _relative(a.com, com) < 1e-9 and np.abs(a.frame - frame).max() < 1e-9
+
+
+@pytest.mark.parametrize("E, G", [(0.0, 0.0), (1e3, 1e3)], ids=["hinch-thread", "soft"])
+def test_engines_agree_on_a_lone_s_shaped_thread(E, G):
+    """Fig. 3.17's Hinch thread (E = G = 0: the joint solve is singular, minimum norm) and a soft
+    fibre from the same S, straightening in shear to strain 6 (300 steps of 0.02)."""
+    from openmm_fibre.engines.simulation import FibreSimulation
+
+    sp = BUILDERS["chain"](n=16, shape="sine")
+    sims = [FibreSimulation([sp], SimpleShear(), 1.0, 0.02, engine=e, method=ChainMethod(E=E, G=G))
+            for e in ("reference", "openmm")]
+    assert sims[1].engine_name == "openmm"
+    x0 = sims[0].state()[0]
+    for s in sims:
+        s.step(300)
+    x = sims[0].state()[0]
+    assert np.linalg.norm(x[-1] - x[0]) > 1.1 * np.linalg.norm(x0[-1] - x0[0])      # it did straighten
+    assert _relative(x, sims[1].state()[0]) < 1e-9
+    assert np.abs(sims[0].engine.rho - sims[1].engine.rho).max() < 1e-9
+
+
+def test_a_checkpoint_resumes_elastic_fibres_bit_for_bit():
+    """The joint rotations travel in the integrator's checkpoint."""
+    E, G = 1e8, 1e8 / 2.6
+    fibres, com, frames = _suspension(nf=8)
+    fibres = [ChainFibre(aspect_ratio=f.aspect_ratio, E=E, G=G) for f in fibres]
+    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
+    args = (fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(E=E, G=G), inter, CELL)
+    a = CompiledChainEngine(*args)
+    a.step(30)
+    saved = a.checkpoint()
+    a.step(30)
+    b = CompiledChainEngine(*args)
+    b.restore(saved)
+    b.step(30)
+    assert np.array_equal(a.state()[0], b.state()[0]) and np.array_equal(a.rho, b.rho)
+
+
 def test_the_compiled_chain_step_refuses_what_it_does_not_run():
+    import openmm_fibre_plugin as plugin
+
     fibres, com, frames = _suspension(nf=2)
-    elastic = [ChainFibre(E=1e8, G=3.7e7)] * 2
-    with pytest.raises(ParameterError, match=r"\[method\] E, G: elastic chain fibres step in the NumPy engine"):
-        CompiledChainEngine(elastic, com, frames, SimpleShear(), 1.0, 0.01)
+    g = plugin.FibreChainIntegrator(0.01, 1.0, 1.0, 1.0, 16)
+    g.addFibre(16.9, fibres[0].body_offsets().ravel().tolist(), [0.0] * 3, np.eye(3).ravel().tolist())
+    with pytest.raises(Exception, match="3 \\(NE - 2\\) finite joint rotations"):
+        g.setElasticFibre(0, 1.0, 1.0, 2.0, [0.0] * 3)
+    with pytest.raises(ParameterError, match="mode = \"consistent\""):
+        CompiledChainEngine([ChainFibre(E=0.0, G=0.0)] * 2, com, frames, SimpleShear(), 1.0, 0.01,
+                            ChainMethod(mode="thesis", E=0.0, G=0.0))
     with pytest.raises(ParameterError, match="runs on"):
         CompiledChainEngine(fibres, com, frames, SimpleShear(), 1.0, 0.01, platform="OpenCL")
     with pytest.raises(ParameterError, match="wake_sources"):

@@ -240,8 +240,10 @@ def test_rotation_type_load_gives_no_flexure():
     assert np.all(flexure_moments(M_L, M_R, "thesis") == 0.0)
     np.testing.assert_allclose(torque_free_loads(x, F, ZETA), 0.0, atol=1e-12 * 7 * 15)
     k_b, k_t = joint_stiffness(E_VINYLON, G_VINYLON)
+    # zero to the round-off of the loads' moments (1e-11 of |F| L) over the stiffness
     for rule in ("thesis", "torque_free"):
-        np.testing.assert_allclose(quasi_static_rotations(x, F, k_b, k_t, rule), 0.0, atol=1e-22)
+        np.testing.assert_allclose(quasi_static_rotations(x, F, k_b, k_t, rule), 0.0,
+                                   atol=1e-11 * 7 * 15 * 30 / min(k_b, k_t))
 
 
 def test_torque_free_loads_are_self_equilibrated():

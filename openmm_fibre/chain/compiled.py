@@ -9,8 +9,9 @@ reference; this one is the fast path, and the two agree to round-off (tests/test
 A per-degree-of-freedom CustomIntegrator cannot express it: the rates are rigid-body rates, sums
 over a fibre's beads.
 
-Rigid fibres only, straight or curved. Elastic joints (``ChainMethod(E=..., G=...)``) are refused
-here with their reason: the joint solves (:mod:`openmm_fibre.chain.joints`) are not ported.
+Rigid fibres, straight or curved, and elastic ones (``ChainMethod(E=..., G=...)``, straight at
+rest) in both joint modes: the joint solves of :mod:`openmm_fibre.chain.joints` and the rebuild of
+:mod:`openmm_fibre.chain.shape` are ported too (``plugin/reference/ChainJoints.cpp``).
 
 The NumPy engine is built first, for the settings' validation and the fibres' starting frames,
 and then let go.
@@ -56,9 +57,6 @@ class CompiledChainEngine:
         if platform not in PLATFORMS:
             raise ParameterError(f"the chain method's compiled step runs on {PLATFORMS}, not {platform!r}")
         ref = ChainEngine(fibres, centres, frames, flow, viscosity, dt, method, interactions, cell, positions)
-        if any(ref.elastic):
-            raise ParameterError("[method] E, G: elastic chain fibres step in the NumPy engine only ([engine] name = "
-                                 "\"reference\"); the OpenMM engine's compiled chain step moves rigid fibres")
         self.method = m = ref.method
         self.interactions, self.cell = ref.interactions, cell
         self.n_beads, self.n_fibres = ref.n_beads, len(ref.com)
@@ -70,6 +68,10 @@ class CompiledChainEngine:
         for n in range(self.n_fibres):
             g.addFibre(float(ref.aspect[n]), ref.body[n].ravel().tolist(), ref.com[n].tolist(),
                        ref.frame[n].ravel().tolist())
+        for n in np.flatnonzero(ref.elastic):
+            k_b, k_t = ref.stiffness[n]
+            g.setElasticFibre(int(n), float(k_b), float(k_t), float(ref.fibres[n].spacing), ref.rho[n].ravel().tolist())
+        g.setJointMode(1 if m.mode == "thesis" else 0)
         g.setFlowGradient(np.asarray(flow.unit_gradient, float).ravel().tolist())
         g.setRotation(0 if m.rotation == "midpoint" else 1)
         g.setDeviationFromTotal(m.deviation == "total")
@@ -166,12 +168,20 @@ class CompiledChainEngine:
                 "contact_removals": int(g.getStatistic(1)), "hard_core_moves": int(g.getStatistic(2))}
 
     @property
+    def rho(self) -> np.ndarray:
+        """(NF, NE-2, 3) every fibre's joint rotations (lab frame) after the last step; zero for rigid
+        fibres, as ChainEngine.rho."""
+        g = self.integrator
+        return np.array([g.getJointRotations(n) for n in range(self.n_fibres)], float).reshape(
+            self.n_fibres, max(self.n_beads - 2, 0), 3)
+
+    @property
     def floor_hits(self) -> int:
         return int(self.integrator.getStatistic(3))
 
     def checkpoint(self) -> bytes:
         """The Context's checkpoint: bead positions and velocities, and the integrator's fibre
-        frames, centres, forces, wake, counters, strain, shear and rate."""
+        frames, centres, joint rotations, forces, wake, counters, strain, shear and rate."""
         return self.context.createCheckpoint()
 
     def restore(self, data: bytes):

@@ -209,7 +209,8 @@ def torque_free_loads(x, F, drag=1.0):
     loads that a rigid chain with bead drag ``drag`` would translate and rotate away are removed,
     leaving a self-equilibrated set (``sum F' = 0``, ``sum R x F' = 0``). The pseudo-inverse drops
     eigenvalues of ``I_g`` below 1e-12 of its largest: the spin of a straight chain about its axis,
-    about which bead-centre loads have no moment. For a uniform drag the result does not depend on
+    about which bead-centre loads have no moment. The eigenvalues come from the singular values of
+    R, which keep the small ones' relative accuracy. For a uniform drag the result does not depend on
     ``drag``, which cancels.
 
     Parameters
@@ -240,8 +241,17 @@ def _torque_free_loads(x, F, drag):
     """:func:`torque_free_loads` of checked (NF, NE, 3) arrays and (NF,) drag."""
     R = x - x.mean(axis=1, keepdims=True)
     torque = np.cross(R, F).sum(axis=1)
-    gyration = (R * R).sum(axis=(1, 2))[:, None, None] * np.eye(3) - R.swapaxes(1, 2) @ R
-    omega = (np.linalg.pinv(drag[:, None, None] * gyration, rcond=1e-12, hermitian=True) @ torque[:, :, None])[..., 0]
+    # I_g = V diag(lam) V^T with R = U diag(s) V^T and lam_k the sum of the other two s_i^2. Built
+    # from the singular values, the spin eigenvalue of a nearly straight chain (the two small s_i^2)
+    # keeps its relative accuracy; I_g's own eigendecomposition loses it to the cancellation in
+    # |R|^2 - R R (measured: 1e-4 relative at a bend of 5e-5 a, where lam_min / lam_max ~ 1e-12 sits
+    # on the cut-off and the two engines then differed by 1e-6 in the joint angles).
+    _, s, vt = np.linalg.svd(R, full_matrices=False)
+    s2 = s * s
+    lam = drag[:, None] * np.stack([s2[:, 1] + s2[:, 2], s2[:, 0] + s2[:, 2], s2[:, 0] + s2[:, 1]], axis=1)
+    keep = lam > 1e-12 * lam.max(axis=1, keepdims=True)
+    along = np.einsum("fki,fi->fk", vt, torque) / np.where(keep, lam, 1.0)
+    omega = np.einsum("fk,fki->fi", np.where(keep, along, 0.0), vt)
     return F - F.mean(axis=1, keepdims=True) - drag[:, None, None] * np.cross(omega[:, None, :], R)
 
 

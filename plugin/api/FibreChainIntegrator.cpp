@@ -2,6 +2,7 @@
 #include "FibreKernels.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
+#include <algorithm>
 #include <cmath>
 #include <istream>
 #include <ostream>
@@ -36,7 +37,7 @@ const std::vector<Vec3>* beadVectors(const FibreChainIntegrator& integrator, int
 FibreChainIntegrator::FibreChainIntegrator(double strainStep, double rate, double viscosity, double radius, int beadsPerFibre)
     : haveContacts(false), strainStep(strainStep), rate(rate), viscosity(viscosity), radius(radius), strain(0), shear(0),
       lubricationCutoff(0), contactGap(0), coefficient(0), wakeSign(0), beads(beadsPerFibre), rotation(Midpoint),
-      wakeLayers(0), deviationTotal(false), tensorDeviation(false), translate(true), shifted(false), implicit(true),
+      wakeLayers(0), jointMode(Consistent), deviationTotal(false), tensorDeviation(false), translate(true), shifted(false), implicit(true),
       contactRule(true), hardCore(true), wakeLubrication(false) {
     if (!(strainStep > 0) || !std::isfinite(strainStep))
         refuse("the strain step must be finite and > 0");
@@ -70,7 +71,51 @@ int FibreChainIntegrator::addFibre(double aspectRatio, const std::vector<double>
     offsets.insert(offsets.end(), bodyOffsets.begin(), bodyOffsets.end());
     com.insert(com.end(), centre.begin(), centre.end());
     frame.insert(frame.end(), bodyFrame.begin(), bodyFrame.end());
+    elastic.push_back(0);
+    bendingStiffness.push_back(0);
+    torsionStiffness.push_back(0);
+    spacing.push_back(0);
+    joints.insert(joints.end(), 3 * std::max(beads - 2, 0), 0.0);
     return (int) aspect.size() - 1;
+}
+
+void FibreChainIntegrator::setElasticFibre(int n, double kb, double kt, double b, const std::vector<double>& rotations) {
+    if (owner != nullptr)
+        refuse("fibres are made elastic before the Context is made");
+    if (n < 0 || n >= getNumFibres())
+        refuse("fibre index out of range");
+    if (beads < 3)
+        refuse("an elastic fibre needs NE >= 3 (a joint)");
+    if (!(kb >= 0) || !(kt >= 0) || !std::isfinite(kb) || !std::isfinite(kt))
+        refuse("joint stiffness must be finite and >= 0");
+    if (!(b > 0) || !std::isfinite(b))
+        refuse("the connector length must be > 0");
+    if ((int) rotations.size() != 3 * (beads - 2) || !finite(rotations))
+        refuse("an elastic fibre needs 3 (NE - 2) finite joint rotations");
+    elastic[n] = 1;
+    bendingStiffness[n] = kb;
+    torsionStiffness[n] = kt;
+    spacing[n] = b;
+    std::copy(rotations.begin(), rotations.end(), joints.begin() + 3 * (beads - 2) * n);
+}
+
+bool FibreChainIntegrator::isElastic(int n) const {
+    if (n < 0 || n >= getNumFibres())
+        refuse("fibre index out of range");
+    return elastic[n] != 0;
+}
+
+void FibreChainIntegrator::setJointMode(int value) {
+    if (value != Consistent && value != Thesis)
+        refuse("the joint mode is 0 (consistent) or 1 (thesis)");
+    jointMode = value;
+}
+
+std::vector<double> FibreChainIntegrator::getJointRotations(int n) const {
+    if (n < 0 || n >= getNumFibres())
+        refuse("fibre index out of range");
+    int per = 3 * std::max(beads - 2, 0);
+    return std::vector<double>(joints.begin() + per * n, joints.begin() + per * (n + 1));
 }
 
 void FibreChainIntegrator::setFlowGradient(const std::vector<double>& k) {
@@ -171,6 +216,10 @@ void FibreChainIntegrator::initialize(ContextImpl& contextRef) {
         if (gradient[1] == 0)
             refuse("a Lees-Edwards cell needs simple shear (flow along x, gradient along y)");
     }
+    if (jointMode == Thesis)
+        for (int f = 0; f < getNumFibres(); f++)
+            if (elastic[f] && !(bendingStiffness[f] > 0 && torsionStiffness[f] > 0))
+                refuse("the thesis joint mode needs k_b > 0 and k_t > 0 (eq. 3.13 with k = 0 gives infinite angles)");
     size_t n = system.getNumParticles();
     for (std::vector<Vec3>* v : {&forceTotal, &forceInteraction, &forceBare, &wakeVelocity})
         if (v->size() != n)
@@ -201,7 +250,7 @@ void FibreChainIntegrator::step(int steps) {
 // Checkpoints: everything not in the Context (its positions and velocities are the beads'). As
 // the NumPy engine's, a restored run has no contacts recorded for its first step's lagged rule.
 void FibreChainIntegrator::createCheckpoint(std::ostream& stream) const {
-    int version = 1, nf = getNumFibres(), n = (int) forceTotal.size();
+    int version = 2, nf = getNumFibres(), n = (int) forceTotal.size();
     stream.write((char*) &version, sizeof(int));
     stream.write((char*) &nf, sizeof(int));
     stream.write((char*) &n, sizeof(int));
@@ -212,12 +261,13 @@ void FibreChainIntegrator::createCheckpoint(std::ostream& stream) const {
     stream.write((char*) frame.data(), sizeof(double) * frame.size());
     for (const std::vector<Vec3>* v : {&forceTotal, &forceInteraction, &forceBare, &wakeVelocity})
         stream.write((char*) v->data(), sizeof(Vec3) * n);
+    stream.write((char*) joints.data(), sizeof(double) * joints.size());
 }
 
 void FibreChainIntegrator::loadCheckpoint(std::istream& stream) {
     int version, nf, n;
     stream.read((char*) &version, sizeof(int));
-    if (version != 1)
+    if (version != 1 && version != 2)
         refuse("this checkpoint was written by another version of the integrator");
     stream.read((char*) &nf, sizeof(int));
     stream.read((char*) &n, sizeof(int));
@@ -235,6 +285,13 @@ void FibreChainIntegrator::loadCheckpoint(std::istream& stream) {
         v->resize(n);
         stream.read((char*) v->data(), sizeof(Vec3) * n);
     }
+    // Version 1 (rigid fibres only) holds no joint rotations.
+    if (version >= 2)
+        stream.read((char*) joints.data(), sizeof(double) * joints.size());
+    else
+        for (int f = 0; f < nf; f++)
+            if (elastic[f])
+                refuse("this checkpoint was written before elastic fibres were compiled; it holds no joint rotations");
     contacts.clear();
     haveContacts = false;
 }

@@ -22,8 +22,10 @@
 // reflection). Fibres whose centre left a Lees-Edwards cell re-enter it whole. Time is physical;
 // one step covers strainStep strain.
 //
-// Rigid fibres only (straight or curved, any body offsets): elastic joints run in the NumPy engine.
-// Kernels: Reference and CPU (plugin/reference/ReferenceFibreChainKernel.cpp; on CPU the wake's
+// Fibres are rigid (straight or curved, any body offsets) or elastic (straight at rest, joints of
+// stiffness k_b, k_t: setElasticFibre), their beads laid each step in the shape their joints take
+// (ChainJoints.h): the thesis's quasi-static lesser-moment rule with P carried forward as the bent
+// chord, or the consistent implicit joint step (setJointMode). Kernels: Reference and CPU (plugin/reference/ReferenceFibreChainKernel.cpp; on CPU the wake's
 // sum is threaded). Clusters of fibres coupled by lubrication are solved one at a time.
 
 #include "openmm/Integrator.h"
@@ -37,6 +39,7 @@ namespace FibrePlugin {
 class FibreChainIntegrator : public OpenMM::Integrator {
 public:
     enum Rotation { Midpoint = 0, Euler = 1 };
+    enum JointMode { Consistent = 0, Thesis = 1 };
     // strainStep > 0, rate != 0 (the step in time is strainStep / |rate|), viscosity eta > 0,
     // bead radius a > 0 (drag zeta = 6 pi eta a), beadsPerFibre NE >= 2.
     FibreChainIntegrator(double strainStep, double rate, double viscosity, double radius, int beadsPerFibre);
@@ -45,6 +48,19 @@ public:
     // (9, row-major; its columns are the body axes).
     int addFibre(double aspectRatio, const std::vector<double>& offsets, const std::vector<double>& com,
                  const std::vector<double>& frame);
+    // Make fibre n elastic: joint stiffness k_b, k_t (>= 0; both > 0 in the thesis mode), connector
+    // length b (its straight body offsets are b apart) and its joint rotations now, 3 (NE - 2)
+    // numbers in the lab frame (chain.shape.joint_rotations of its beads). Needs NE >= 3.
+    void setElasticFibre(int n, double bendingStiffness, double torsionStiffness, double spacing,
+                         const std::vector<double>& rotations);
+    bool isElastic(int n) const;
+    // Consistent: torque-free loads and an implicit joint step converged in dt, P moved by the
+    // fibre's angular velocity only; Thesis: the static response by the lesser-moment rule (3.21)
+    // to the previous step's total bead forces, P set to the bent chord (A14).
+    void setJointMode(int value);
+    int getJointMode() const { return jointMode; }
+    // Fibre n's joint rotations after the last step, 3 (NE - 2) numbers (zero for a rigid fibre).
+    std::vector<double> getJointRotations(int n) const;
     int getNumFibres() const { return (int) aspect.size(); }
     int getBeadsPerFibre() const { return beads; }
     double getRadius() const { return radius; }
@@ -105,13 +121,15 @@ public:
         OpenMM::Vec3 normal;
     };
     std::vector<double> aspect, offsets, com, frame, gradient;
+    std::vector<int> elastic;                    // per fibre: 1 elastic
+    std::vector<double> bendingStiffness, torsionStiffness, spacing, joints;   // joints: 3 (NE - 2) per fibre
     std::vector<OpenMM::Vec3> forceTotal, forceInteraction, forceBare, wakeVelocity;
     std::vector<Contact> contacts;     // the last step's pairs below the contact gap (lagged rule)
     bool haveContacts;
     double statistics[4];
     double strainStep, rate, viscosity, radius, strain, shear;
     double lubricationCutoff, contactGap, coefficient, wakeSign, window[3], cell[3];
-    int beads, rotation, wakeLayers;
+    int beads, rotation, wakeLayers, jointMode;
     bool deviationTotal, tensorDeviation, translate, shifted, implicit, contactRule, hardCore, wakeLubrication;
 protected:
     void initialize(OpenMM::ContextImpl& context) override;

@@ -181,6 +181,12 @@ public:
     FibreChainIntegrator(double strainStep, double rate, double viscosity, double radius, int beadsPerFibre);
     int addFibre(double aspectRatio, const std::vector<double>& offsets, const std::vector<double>& com,
                  const std::vector<double>& frame);
+    void setElasticFibre(int n, double bendingStiffness, double torsionStiffness, double spacing,
+                         const std::vector<double>& rotations);
+    bool isElastic(int n) const;
+    void setJointMode(int value);
+    int getJointMode() const;
+    std::vector<double> getJointRotations(int n) const;
     int getNumFibres() const;
     int getBeadsPerFibre() const;
     double getRadius() const;

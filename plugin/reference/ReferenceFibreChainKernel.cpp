@@ -4,6 +4,8 @@
 // chain/kinematics.py (Jeffery's rate, eq. 3.31). Rounding to the nearest image follows NumPy
 // (half to even), and every pair loop visits pairs in the NumPy engine's order (i < j), so that
 // the two engines agree to round-off.
+#include "ChainJoints.h"
+#include "ChainMath.h"
 #include "FibreKernels.h"
 #include "openmm/OpenMMException.h"
 #include "openmm/internal/ContextImpl.h"
@@ -19,10 +21,9 @@
 
 using namespace FibrePlugin;
 using namespace OpenMM;
+using namespace FibrePlugin::chain;
 
 namespace {
-
-typedef std::array<double, 9> Mat3;   // row-major
 
 // Eq. 3.31's denominator floor, a fraction of sum |R|^2 (chain.kinematics.GYRATION_FLOOR).
 const double GYRATION_FLOOR = 1e-6;
@@ -32,46 +33,6 @@ const double WINDOW_SLACK = 1e-10;
 const double FROZEN = 1e30;
 // Overlaps shallower than this (in radii) are round-off (chain.resistance.HARD_CORE_TOLERANCE).
 const double HARD_CORE_TOLERANCE = 1e-10;
-
-Vec3 times(const Mat3& m, const Vec3& v) {
-    return Vec3(m[0] * v[0] + m[1] * v[1] + m[2] * v[2], m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
-                m[6] * v[0] + m[7] * v[1] + m[8] * v[2]);
-}
-
-Vec3 transposedTimes(const Mat3& m, const Vec3& v) {
-    return Vec3(m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
-                m[2] * v[0] + m[5] * v[1] + m[8] * v[2]);
-}
-
-Mat3 multiply(const Mat3& a, const Mat3& b) {
-    Mat3 c;
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++)
-            c[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
-    return c;
-}
-
-Mat3 identity() {
-    return {1, 0, 0, 0, 1, 0, 0, 0, 1};
-}
-
-double sinc(double t) {   // sin(t) / t through NumPy's sinc(t / pi)
-    if (t == 0)
-        return 1.0;
-    double y = M_PI * (t / M_PI);
-    return std::sin(y) / y;
-}
-
-// Rodrigues' formula (chain.shape.rotation_matrices).
-Mat3 rotation(const Vec3& rho) {
-    double t = std::sqrt(rho.dot(rho));
-    double s = sinc(t), h = sinc(0.5 * t), c = 0.5 * h * h;
-    Mat3 k = {0, -rho[2], rho[1], rho[2], 0, -rho[0], -rho[1], rho[0], 0};
-    Mat3 k2 = multiply(k, k), out = identity();
-    for (int i = 0; i < 9; i++)
-        out[i] += s * k[i] + c * k2[i];
-    return out;
-}
 
 // exp(A) by scaling and squaring of its Taylor series (a 3 x 3 velocity gradient times dt).
 Mat3 exponential(const Mat3& a) {
@@ -97,44 +58,6 @@ Mat3 exponential(const Mat3& a) {
     for (int s = 0; s < squarings; s++)
         sum = multiply(sum, sum);
     return sum;
-}
-
-// Eigen-decomposition of a symmetric 3 x 3 matrix by cyclic Jacobi rotations: values, and vectors
-// as the columns of vec.
-void symmetricEigen(Mat3 a, double values[3], Mat3& vec) {
-    vec = identity();
-    for (int sweep = 0; sweep < 50; sweep++) {
-        double off = a[1] * a[1] + a[2] * a[2] + a[5] * a[5];
-        double scale = a[0] * a[0] + a[4] * a[4] + a[8] * a[8];
-        if (off <= 1e-34 * scale || off == 0)
-            break;
-        for (int p = 0; p < 2; p++)
-            for (int q = p + 1; q < 3; q++) {
-                double apq = a[3 * p + q];
-                if (apq == 0)
-                    continue;
-                double theta = (a[3 * q + q] - a[3 * p + p]) / (2 * apq);
-                double t = (theta >= 0 ? 1.0 : -1.0) / (std::abs(theta) + std::sqrt(theta * theta + 1));
-                double c = 1 / std::sqrt(t * t + 1), s = t * c;
-                for (int k = 0; k < 3; k++) {   // a <- a J
-                    double akp = a[3 * k + p], akq = a[3 * k + q];
-                    a[3 * k + p] = c * akp - s * akq;
-                    a[3 * k + q] = s * akp + c * akq;
-                }
-                for (int k = 0; k < 3; k++) {   // a <- J^T a
-                    double apk = a[3 * p + k], aqk = a[3 * q + k];
-                    a[3 * p + k] = c * apk - s * aqk;
-                    a[3 * q + k] = s * apk + c * aqk;
-                }
-                for (int k = 0; k < 3; k++) {
-                    double vkp = vec[3 * k + p], vkq = vec[3 * k + q];
-                    vec[3 * k + p] = c * vkp - s * vkq;
-                    vec[3 * k + q] = s * vkp + c * vkq;
-                }
-            }
-    }
-    for (int k = 0; k < 3; k++)
-        values[k] = a[4 * k];
 }
 
 // Python's float modulo (the sign of the divisor), for PeriodicCell.tilt.
@@ -249,6 +172,8 @@ public:
             for (int i = f * ne; i < (f + 1) * ne; i++)
                 x[i] = com[f] + times(frame, Vec3(g.offsets[3 * i], g.offsets[3 * i + 1], g.offsets[3 * i + 2]));
         }
+        // ... elastic fibres in the shape their joints take.
+        deform(g, x, turn, K, dt, com);
         if (g.hardCore && lubrication)
             g.statistics[2] += hardCore(g, x, com);
         // 4. velocities (3.32), and the flow where the beads were over the step.
@@ -294,6 +219,52 @@ public:
     }
 
 private:
+    // The elastic fibres' beads after the step (ChainEngine._deform). Thesis: the static response
+    // of the straight chain on the new P to the previous step's total bead forces, rebuilt from the
+    // middle connector with the centre kept, and P becomes the bent chord (A14). Consistent: the
+    // previous shape turned with the fibre, then one implicit joint step under the loads it meets
+    // moving rigidly over the step (drag relative to the flow plus the interaction forces).
+    void deform(FibreChainIntegrator& g, std::vector<Vec3>& x, const std::vector<Mat3>& turn, const Mat3& K,
+                double dt, const std::vector<Vec3>& com) const {
+        int nj = ne - 2, m = nj / 2;
+        std::vector<Vec3> rho(std::max(nj, 0)), pre(ne), loads(ne), bent(ne);
+        for (int f = 0; f < nf; f++) {
+            if (!g.elastic[f])
+                continue;
+            double kb = g.bendingStiffness[f], kt = g.torsionStiffness[f], b = g.spacing[f];
+            double* stored = &g.joints[3 * nj * f];
+            Vec3* xf = &x[f * ne];
+            if (g.jointMode == FibreChainIntegrator::Thesis) {
+                quasiStaticRotations(xf, &g.forceTotal[f * ne], ne, kb, kt, rho.data());
+                chainFromRotations(xf[m + 1] - xf[m], rho.data(), ne, b, com[f], bent.data());
+                Vec3 chord = bent[ne - 1] - bent[0];
+                chord = chord / std::sqrt(chord.dot(chord));
+                Mat3 frame, r;
+                std::copy(g.frame.begin() + 9 * f, g.frame.begin() + 9 * f + 9, frame.begin());
+                rotationBetween(Vec3(frame[0], frame[3], frame[6]), chord, r.data());
+                frame = multiply(r, frame);
+                std::copy(frame.begin(), frame.end(), g.frame.begin() + 9 * f);
+            }
+            else {
+                const Vec3* xo = &xOld[f * ne];
+                for (int j = 0; j < nj; j++)
+                    rho[j] = times(turn[f], Vec3(stored[3 * j], stored[3 * j + 1], stored[3 * j + 2]));
+                Vec3 dMid = times(turn[f], xo[m + 1] - xo[m]);
+                chainFromRotations(dMid, rho.data(), ne, b, com[f], pre.data());
+                for (int mu = 0; mu < ne; mu++)
+                    loads[mu] = ((pre[mu] - xo[mu]) / dt - times(K, (xo[mu] + pre[mu]) * 0.5)) * (-zeta) +
+                                g.forceInteraction[f * ne + mu];
+                implicitJointStep(pre.data(), rho.data(), loads.data(), ne, kb, kt, zeta, dt);
+                chainFromRotations(dMid, rho.data(), ne, b, com[f], bent.data());
+            }
+            for (int mu = 0; mu < ne; mu++)
+                xf[mu] = bent[mu];
+            for (int j = 0; j < nj; j++)
+                for (int k = 0; k < 3; k++)
+                    stored[3 * j + k] = rho[j][k];
+        }
+    }
+
     static double tilt(const FibreChainIntegrator& g, double s) {
         double lx = g.cell[0], ly = g.cell[1];
         return pythonMod(s * ly + 0.5 * lx, lx) - 0.5 * lx;
