@@ -125,6 +125,7 @@ def main(argv=None):
     ap.add_argument("--resume", action="store_true",
                     help="keep the runs already in docs/validation/NAME.json that match a planned run (same label, NF, "
                          "strain, dt, mode, wake), and save the JSON after each new run, so an interrupted sweep goes on")
+    ap.add_argument("--jobs", type=int, default=1, help="runs at once, one process each (each keeps its own order)")
     ap.add_argument("--out", default=str(ROOT / "docs"))
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -146,6 +147,8 @@ def main(argv=None):
     done = json.loads(path.read_text()) if args.resume and path.exists() else {}
     res = {"rigid": [], "stiffness": []}
 
+    pending = []   # (group, slot, nf, strain, kw) of the runs not kept from the JSON
+
     def planned(group, nf, strain, **kw):
         kw.setdefault("dt", 0.01)
         kw.setdefault("mode", "consistent")
@@ -155,9 +158,8 @@ def main(argv=None):
                 print(f"  {kw['label']} NF {nf} dt {kw['dt']:g}: kept from {path.name}", file=sys.stderr)
                 res[group].append(r)
                 return
-        res[group].append(run(nf, strain, engine=args.engine, **kw))
-        if args.resume:
-            save_json(res, path, cmd + " (partial)")
+        res[group].append(None)
+        pending.append((group, len(res[group]) - 1, nf, strain, dict(kw, engine=args.engine)))
 
     if not args.no_wake_run:
         planned("rigid", 16, args.wake_strain, wake=True, label="rigid, lubrication + wake")
@@ -175,7 +177,39 @@ def main(argv=None):
                 for mode in args.stiff_modes:
                     planned("stiffness", args.stiff_nf, args.stiff_strain, wake=False, dt=dt, E=1e8, G=1e8 / 2.7,
                             mode=mode, seed=seed, label=seeded(f"E 1e8 {mode}", seed))
+    # The runs are independent: --jobs of them at once, the JSON saved after each (with --resume).
+    with _pool(args.jobs) as pool:
+        for (group, slot, *_), r in zip(pending, pool.imap(_run_spec, [p[2:] for p in pending])):
+            res[group][slot] = r
+            if args.resume:
+                save_json({k: [x for x in v if x is not None] for k, v in res.items()}, path, cmd + " (partial)")
     write(res, out, cmd, args)
+
+
+def _run_spec(spec):
+    nf, strain, kw = spec
+    return run(nf, strain, **kw)
+
+
+class _Serial:
+    """A stand-in for a process pool of one: the runs in this process, in order."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def imap(self, f, items):
+        return map(f, items)
+
+
+def _pool(jobs):
+    if jobs <= 1:
+        return _Serial()
+    import multiprocessing
+
+    return multiprocessing.get_context("spawn").Pool(jobs)
 
 
 def save_json(res, path, cmd):
