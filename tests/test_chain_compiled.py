@@ -77,8 +77,10 @@ def test_engines_agree_on_a_16_fibre_suspension_with_lubrication_and_the_wake_ov
         "free-space-extension-wake", "free-space-lone-jeffery"])
 def test_engines_agree_on_every_option(method, flow, cell, inter):
     """The options of ChainMethod and Interactions, each through both engines (60 steps; at
-    NF 24, seed 3, the lagged case meets contacts and the contact rule removes components)."""
-    fibres, com, frames = _suspension(nf=24, seed=3)
+    NF 24, seed 4, the lagged case meets contacts and the contact rule removes components; at
+    seed 3 it meets a near-contact at step 54 where the lagged force amplifies round-off, and the
+    NumPy engine against itself from a start 1e-14 away parts by 2e-7 by step 60)."""
+    fibres, com, frames = _suspension(nf=24, seed=4)
     interactions = None if inter is None else Interactions(**inter)
     a, b = _pair((fibres, com, frames, flow, 1.0, 0.01, ChainMethod(**method), interactions, cell))
     a.step(60)
@@ -287,3 +289,23 @@ def test_fibre_simulation_routes_the_chain_method_to_the_compiled_step():
     with pytest.raises(CapabilityError, match="chain-compiled-step"):
         FibreSimulation(ps, SimpleShear(), 1.0, 0.01, engine="openmm", cell=CELL, method=ChainMethod(),
                         integrator="custom")
+
+
+@pytest.mark.parametrize("engine", [ChainEngine, CompiledChainEngine], ids=["numpy", "openmm"])
+def test_lees_edwards_suspension_is_invariant_under_a_shift_in_y(engine):
+    """Symmetry (independent of either engine): simple shear in a Lees-Edwards lattice looks the
+    same from any height, so moving every fibre up by a third or half of the cell (wrapped) moves
+    where pairs cross the boundary and changes nothing else. NF 16, lubrication and the hard core,
+    200 steps: the orientations agree to round-off. With the lattice of the step's start between
+    the new positions (images 0.34 a off along x) they parted by 2e-2."""
+    fibres, com, frames = _suspension(seed=2)
+    runs = []
+    for c in (0.0, SIDE / 3, SIDE / 2):
+        shifted = com + [0.0, c, 0.0]
+        shifted[:, 1] %= SIDE
+        e = engine(fibres, shifted, frames, SimpleShear(), 1.0, 0.01, ChainMethod(), Interactions(lubrication=True), CELL)
+        e.step(200)
+        runs.append((e.orientations, e.lubrication_statistics()))
+    assert runs[0][1]["contact_events"] > 100 and runs[0][1]["hard_core_moves"] > 50
+    for P, stats in runs[1:]:
+        assert np.abs(P - runs[0][0]).max() < 1e-10 and stats == runs[0][1]

@@ -377,6 +377,11 @@ class ChainEngine:
         x_new = self._overlay()
         if any(self.elastic):
             x_new = self._deform(x_old, x_new, turn, K, dt)
+        # The lattice of the step's end: the hard core, lubrication and the wake below act between the
+        # new positions (before, they met the images of the step's start, displaced by rate dt L_y
+        # along x across the Lees-Edwards boundary: 0.34 a at the thesis's step, beyond the 0.2 a
+        # lubrication range, so pairs across it were missed or met phantom overlaps).
+        self.shear += self.rate * dt
         if self.method.hard_core and self.interactions is not None and self.interactions.lubrication:
             from openmm_fibre.chain.resistance import hard_core
 
@@ -397,7 +402,6 @@ class ChainEngine:
             per_fibre + np.reshape(w_dev, (-1, 1, 3) if np.ndim(w_dev) else ()), R_new)
         self._forces(v_flow + v_dev, v_dev)
         self.strain += self.strain_step
-        self.shear += self.rate * dt
         # 6. re-entry.
         if self.cell is not None:
             self._reenter()

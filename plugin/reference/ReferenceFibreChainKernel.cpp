@@ -174,6 +174,9 @@ public:
         }
         // ... elastic fibres in the shape their joints take.
         deform(g, x, turn, K, dt, com);
+        // The lattice of the step's end for everything between the new positions (ChainEngine._step).
+        shear = g.shear + rate * dt;
+        delta = periodic ? tilt(g, shear) : 0.0;
         if (g.hardCore && lubrication)
             g.statistics[2] += hardCore(g, x, com);
         // 4. velocities (3.32), and the flow where the beads were over the step.
@@ -185,7 +188,7 @@ public:
             vDev[i] = drift[f] + wDev[f].cross(x[i] - com[f]);
             vUndisturbed[i] = times(K, at) + vDev[i];
         }
-        // 5. forces at the new positions (the shear of the step's start, as the NumPy engine).
+        // 5. forces at the new positions.
         std::vector<Vec3> fLub(n), wake(n);
         g.contacts.clear();
         g.haveContacts = false;
