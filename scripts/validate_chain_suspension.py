@@ -138,7 +138,8 @@ def main(argv=None):
         write(res, out, res.get("command", "(see the JSON)"), args)
         return
     if args.curved:
-        res = [run(46, args.strain, wake=False, curvature=t, label=f"{t:g} deg") for t in args.curvatures]
+        res = [run(46, args.strain, wake=False, curvature=t, label=f"{t:g} deg", engine=args.engine)
+               for t in args.curvatures]
         write_curved(res, out, "python3 scripts/validate_chain_suspension.py " + " ".join(argv or sys.argv[1:]),
                      args.curved_name)
         return
@@ -232,7 +233,8 @@ def write_curved(res, out, cmd, name="chain_curved"):
     L = [title, "",
          f"Produced by `{cmd}`. NF 46 (phi 0.0798) rigid arcs of 16 touching beads, total curvature theta_fibre "
          "spread equally over the 14 joints in one plane (A31), P the chord, TIF-PTG on P (4.9), lubrication "
-         "solved implicitly, hard core, no wake; second-half means with 5 block errors, one seed.", "",
+         "solved implicitly, hard core, no wake" + engines_used(res) + "; second-half means with 5 block errors, "
+         "one seed.", "",
          "| theta_fibre (deg) | strain | eta_r (TIF) | +- | <Px^2 Py^2> implied | thesis fit (4.12) | run / fit | "
          "C_i | hard-core moves |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in res:
