@@ -143,8 +143,15 @@ RULES: tuple[Rule, ...] = (
          "mode is a minimum over pairs, which the OpenCL and CUDA force kernels cannot return)",
          lambda c: c.resolve_cutoff and c.on_gpu_platform, "resolve_cutoff on OpenCL or CUDA"),
     Rule("cell-needs-shear", "[cell]",
-         "a periodic cell needs simple shear (flow along x, gradient along y: Lees-Edwards boundaries)",
-         lambda c: c.cell and c.flow != "shear", "a periodic cell with a flow other than simple shear"),
+         "a periodic cell needs simple shear (flow along x, gradient along y: Lees-Edwards boundaries); the chain "
+         "method's NumPy engine also runs a diagonal extension in a cell deforming with the flow",
+         lambda c: c.cell and c.flow != "shear" and not (c.method == "chain" and c.flow == "linear"),
+         "a periodic cell with a flow other than simple shear (subunit method)"),
+    Rule("chain-deforming-cell-numpy", "[engine] name",
+         "the chain method's cell deforming with an extension (A21) runs on the NumPy engine (engine reference); "
+         "the compiled chain step has the Lees-Edwards cell only",
+         lambda c: c.method == "chain" and c.cell and c.flow == "linear" and c.engine == "openmm",
+         "the chain method in a deforming cell on the OpenMM engine"),
     Rule("inertial-cell-custom-gpu", "[engine] integrator",
          "inertial schemes in a periodic cell on OpenCL and CUDA need the compiled integrator (integrator auto or "
          "compiled): the CustomIntegrator there sees positions OpenMM wraps into the cell without the Lees-Edwards "
@@ -223,8 +230,12 @@ def check_openmm_choice(combination: Combination, integrator: str = "auto") -> C
     chosen = combination.replace(integrator="compiled" if integrator == "compiled" else "custom")
     if integrator == "auto" and refusals(chosen):
         compiled = combination.replace(integrator="compiled")
-        if not refusals(compiled):
+        other = refusals(compiled)
+        if not other:
             return compiled
+        # neither integrator offers it: quote a reason that holds for both
+        common = [r for r in refusals(chosen) if r in other]
+        raise CapabilityError((common or refusals(chosen))[0].message())
     return check(chosen)
 
 

@@ -352,7 +352,7 @@ def run_scenario(scenario: Scenario, output, *, engine=None, platform=None, resu
     sizes = np.array([max(2.0 * p.radius, np.ptp(p.positions, axis=0).max()) for p in particles])
     observe = FrameObservables(particles, sim.layout, scenario.viscosity, flow=scenario.flow, cell=scenario.cell,
                                aspect_ratio=None if scenario.method is None else scenario.method.aspect_ratio)
-    box = (lambda: scenario.cell.box_vectors(sim.engine.shear)) if scenario.cell is not None else (lambda: None)
+    box = sim.box_vectors
     frame = resume_frame or 0
     ended = None
     try:

@@ -31,10 +31,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from openmm_fibre.capabilities import flow_kind
 from openmm_fibre.chain.geometry import ChainFibre, frames_on_axes
 from openmm_fibre.chain.kinematics import (DEVIATION_SOLVES, cross, deviational_angular_velocity,
                                            jeffery_angular_velocity, rotation_matrices)
-from openmm_fibre.errors import ParameterError
+from openmm_fibre.errors import CellError, ParameterError
+from openmm_fibre.flows.cell import MAX_REACH_FRACTION
 from openmm_fibre.particles.layout import stokes_drag
 
 __all__ = ["ChainEngine", "ChainMethod", "MODES", "ROTATIONS", "DEVIATIONS", "WAKE_SOURCES"]
@@ -164,7 +166,10 @@ class ChainEngine:
         ``wake_window`` as the half-width of a cubic window); between beads of different fibres
         and every periodic image (the fibre's own images included).
     cell : PeriodicCell, optional
-        Lees-Edwards cell (simple shear only).
+        The periodic cell: Lees-Edwards under simple shear; under a diagonal (extensional) flow a
+        cell that deforms with the fluid, edges L_i exp(K_ii gamma) (A21), until it is too thin for
+        the interactions' reach (uniaxial extension in the thesis's cell with lubrication at
+        0.2 a: strain 2 ln(0.4 L / 2.2 a) = 3.6).
     positions : (NF, NE, 3) array, optional
         Start elastic fibres from these bead positions (equal spacing b, e.g. the S-shaped Hinch
         thread) instead of their rest shape; their joint rotations are read from them.
@@ -210,6 +215,17 @@ class ChainEngine:
                                  'implicit solve balances the interaction forces only)')
         self.cell = cell
         self.shear = 0.0
+        # Extension in a cell: the cell deforms with the flow (A21).
+        self.deforming = cell is not None and flow_kind(flow) != "shear"
+        if self.deforming:
+            k_hat = np.asarray(flow.unit_gradient, float)
+            if np.any(k_hat != np.diag(np.diagonal(k_hat))):
+                raise ParameterError("a chain method cell needs simple shear (a Lees-Edwards cell) or a diagonal "
+                                     f"extension (a cell deforming with the flow), got the gradient {k_hat.tolist()}")
+            self._stretch = np.diagonal(k_hat).copy()
+            # lubrication and the hard core need a unique nearest image within 2a + cutoff
+            lub = self.interactions is not None and self.interactions.lubrication
+            self._reach = 2 * self.radius + self.interactions.cutoff if lub else 0.0
         self.aspect = np.array([f.aspect_ratio for f in self.fibres])
         self.body = np.stack([f.body_offsets() for f in self.fibres])        # (NF, NE, 3)
         frames = np.array(frames, float)
@@ -268,6 +284,39 @@ class ChainEngine:
             self.frame[n] = _rotation_between(self.frame[n, :, 0], chord) @ self.frame[n]
 
     # -- geometry -------------------------------------------------------------
+    def lattice(self):
+        """(cell, shear) of the periodic lattice now: the Lees-Edwards cell and its signed shear, or
+        the deforming cell's edges L_i exp(K_ii gamma) unsheared (gamma = the strain so far)."""
+        if not self.deforming:
+            return self.cell, self.shear
+        cell = self.cell.stretched(self._stretch, self.shear)
+        if self._reach > MAX_REACH_FRACTION * min(cell.size):
+            raise CellError(f"the cell deforming with the extension is {min(cell.size):.4g} across at strain "
+                            f"{abs(self.shear):.4g}, too thin for the interactions' reach {self._reach:.4g} "
+                            f"(at most {MAX_REACH_FRACTION} of an edge): this cell runs to strain "
+                            f"{self.strain_limit:.4g}; use a larger cell or a shorter run (A21)")
+        return cell, 0.0
+
+    @property
+    def strain_limit(self) -> float:
+        """The strain |gamma| at which a deforming cell's thinnest edge reaches the interactions'
+        reach / MAX_REACH_FRACTION (inf for a Lees-Edwards cell, no interactions, or no edge
+        shrinking at the present sign of the rate)."""
+        if not self.deforming:
+            return np.inf
+        return self.cell.stretch_limit(np.sign(self.rate) * self._stretch, self._reach)
+
+    def box_vectors(self):
+        """The periodic lattice's box vectors now (None without a cell)."""
+        if self.cell is None:
+            return None
+        cell, shear = self.lattice()
+        return cell.box_vectors(shear)
+
+    def _image_gradient(self):
+        """K for the images' velocity jump in a deforming cell (None: Lees-Edwards)."""
+        return self._gradient() if self.deforming else None
+
     def _gradient(self) -> np.ndarray:
         return self.flow.unit_gradient * self.rate
 
@@ -332,6 +381,14 @@ class ChainEngine:
         key = (self.rate, dt)
         if getattr(self, "_prop_key", None) != key:
             self._prop_key, self._prop = key, expm(K * dt)
+            # The flow "where the beads were over the step" (K at the midpoint or the end) misses the
+            # mean flow (P - I) x_old / dt along a fluid path by O(K^3 dt^2) x: a bead carried by the
+            # flow would feel a drag growing with its distance from the origin (in extension 0.1 per
+            # bead at x = 680, the deforming cell's length at strain 3), and a suspension would not
+            # look the same from every origin. The correction C x_old makes affine motion drag-free;
+            # it vanishes where K^2 = 0 (simple shear: the midpoint rule is exact there).
+            M = self._prop if self.method.rotation == "euler" else 0.5 * (np.eye(3) + self._prop)
+            self._affine_fix = None if not np.any(K @ K) else (self._prop - np.eye(3)) / dt - K @ M
         return self._prop
 
     def step(self, n=1):
@@ -385,12 +442,14 @@ class ChainEngine:
         if self.method.hard_core and self.interactions is not None and self.interactions.lubrication:
             from openmm_fibre.chain.resistance import hard_core
 
-            x_new, self.com, moves = hard_core(x_new, self.com, self.radius, self.cell, self.shear)
+            x_new, self.com, moves = hard_core(x_new, self.com, self.radius, *self.lattice())
             self.hard_core_moves += moves
         # 4. velocities (3.32), and the flow where the beads were over the step.
         v = (x_new - x_old) / dt
         at = x_new if self.method.rotation == "euler" else 0.5 * (x_old + x_new)
         v_flow = at @ K.T
+        if self._affine_fix is not None:
+            v_flow = v_flow + x_old @ self._affine_fix.T
         # 5. forces. The wake's sources are the bare forces of the fibres' undisturbed motion (affine
         # translation, Jeffery rotation, deformation): a single reflection. With the deviational
         # velocities in them, the wake a fibre answers feeds back into the wake it sends (gain
@@ -420,10 +479,12 @@ class ChainEngine:
         v0 = (self.com @ K.T)[:, None, :] + cross(np.broadcast_to(wJ[:, None, :], R.shape), R)
         wake = np.zeros_like(x) if self.wake_v is None else self.drag * self.wake_v
         inter = self.interactions
+        cell, shear = self.lattice()
         U, W, self._f_lub_solved = implicit_deviation(
             x, self.com, v0, wake, self.drag, radius=self.radius, viscosity=self.viscosity, cutoff=inter.cutoff,
-            eps_gap=inter.contact_gap, coefficient=self.method.lubrication_coefficient, cell=self.cell,
-            shear=self.shear, rate=self.rate, translate=self.method.translate_deviation, form=inter.form)
+            eps_gap=inter.contact_gap, coefficient=self.method.lubrication_coefficient, cell=cell,
+            shear=shear, rate=self.rate, translate=self.method.translate_deviation, form=inter.form,
+            gradient=self._image_gradient())
         return (U if self.method.translate_deviation else 0.0), W
 
     def _deform(self, x_old, x_new, turn, K, dt):
@@ -476,16 +537,17 @@ class ChainEngine:
         if inter is not None:
             from openmm_fibre.chain import hydro
 
+            cell, shear = self.lattice()
             if inter.wake:
                 window = None if not np.isfinite(inter.wake_window) else inter.wake_window
-                wake = hydro.wake_velocity(self.x, self.f_bare, self.radius, self.viscosity, cell=self.cell,
-                                           shear=self.shear, layers=inter.wake_layers, window=window,
+                wake = hydro.wake_velocity(self.x, self.f_bare, self.radius, self.viscosity, cell=cell,
+                                           shear=shear, layers=inter.wake_layers, window=window,
                                            sign=inter.wake_sign)
             if inter.lubrication:
                 f_lub, contacts = hydro.lubrication_forces(
                     self.x, self.v, self.radius, self.viscosity, cutoff=inter.cutoff, eps_gap=inter.contact_gap,
-                    coefficient=self.method.lubrication_coefficient, cell=self.cell, shear=self.shear,
-                    rate=self.rate)
+                    coefficient=self.method.lubrication_coefficient, cell=cell, shear=shear,
+                    rate=self.rate, gradient=self._image_gradient())
                 self._contacts = contacts
                 self.contact_events += len(contacts)
                 if self._f_lub_solved is not None:
@@ -507,10 +569,12 @@ class ChainEngine:
         return w_dev, drift
 
     def _reenter(self):
-        """Shift fibres whose centre left the cell by a lattice vector, whole (L955); across y the
-        Lees-Edwards image also moves at -rate L_y along x."""
-        a, b, c = self.cell.box_vectors(self.shear)
-        lx, ly, lz = self.cell.size
+        """Shift fibres whose centre left the cell by a lattice vector s, whole (L955); the image
+        moves at v + K s: across y of a Lees-Edwards cell -rate L_y along x, in a deforming cell
+        K s along every axis."""
+        cell, shear = self.lattice()
+        a, b, c = cell.box_vectors(shear)
+        lx, ly, lz = cell.size
         ny = np.floor(self.com[:, 1] / ly)
         shift = -ny[:, None] * b
         nz = np.floor(self.com[:, 2] / lz)
@@ -521,4 +585,7 @@ class ChainEngine:
             return
         self.com = self.com + shift
         self.x = self.x + shift[:, None, :]
-        self.v[:, :, 0] -= (ny * self.rate * ly)[:, None]
+        if self.deforming:
+            self.v = self.v + (shift @ self._gradient().T)[:, None, :]
+        else:
+            self.v[:, :, 0] -= (ny * self.rate * ly)[:, None]

@@ -582,6 +582,17 @@ class Contacts:
         return cls(z, z, z, z, np.zeros((0, 3)), np.zeros(0), np.inf)
 
 
+def image_velocity(xf, i, j, d, rate, gradient=None):
+    """(P, 3) velocity of the image j' = j + s relative to j, s = (x_i - x_j) - d: K s in a cell
+    deforming with the flow (``gradient`` K), else the Lees-Edwards rate s_y along x."""
+    s = (xf[i] - xf[j]) - d
+    if gradient is not None:
+        return s @ np.asarray(gradient, float).T
+    out = np.zeros_like(s)
+    out[:, 0] = rate * s[:, 1]
+    return out
+
+
 def bead_pairs(xf, ne, a, cutoff, cell, shear, self_images=True):
     """(i, j, d, gap) for bead pairs with gap <= cutoff: d = r_i - r_j', j' the nearest image of
     j; pairs of one fibre only where j' is an image (``self_images``)."""
@@ -600,7 +611,7 @@ def bead_pairs(xf, ne, a, cutoff, cell, shear, self_images=True):
 
 
 def lubrication_forces(x, v, radius=1.0, viscosity=1.0, *, cutoff=0.2, eps_gap=1e-3, coefficient=3 * np.pi,
-                       cell=None, shear=0.0, rate=0.0, self_images=True):
+                       cell=None, shear=0.0, rate=0.0, self_images=True, gradient=None):
     """Squeeze-film lubrication between beads of different fibres (eq. 3.10) and the contacts.
 
     For beads nu (fibre n) and mu (fibre m != n, or the partner's periodic image) at centre
@@ -611,7 +622,8 @@ def lubrication_forces(x, v, radius=1.0, viscosity=1.0, *, cutoff=0.2, eps_gap=1
     and -F_nu on mu, for eps_gap <= h - 2a <= cutoff (L722-732); zero otherwise and between beads
     of one fibre in the reference cell (A19). It repels approaching beads and holds separating
     ones. In a Lees-Edwards cell the image mu' displaced by k layers along y moves at
-    v_mu + k rate L_y e_x. Pairs with h - 2a < eps_gap are returned as :class:`Contacts`.
+    v_mu + k rate L_y e_x; in a cell deforming with the flow (``gradient``) the image displaced by
+    s moves at v_mu + K s. Pairs with h - 2a < eps_gap are returned as :class:`Contacts`.
 
     Parameters
     ----------
@@ -637,6 +649,9 @@ def lubrication_forces(x, v, radius=1.0, viscosity=1.0, *, cutoff=0.2, eps_gap=1
         Also pair a fibre with its own periodic images (default True: a copy of the fibre is
         another body; this matters only for fibres spanning nearly a cell, e.g. b = l/NE
         aligned with an axis, where the end beads sit 2.11 a from the image's first bead).
+    gradient : (3, 3) array, optional
+        The velocity gradient K (absolute) of a cell that deforms with the flow (extension,
+        A21); its images' velocity jump is K s. None: the Lees-Edwards jump of ``rate``.
 
     Returns
     -------
@@ -666,9 +681,7 @@ def lubrication_forces(x, v, radius=1.0, viscosity=1.0, *, cutoff=0.2, eps_gap=1
     rhat = d / h[:, None]
     rel = vf[i] - vf[j]
     if cell is not None:
-        # image j' = j + shift; a layer up in y moves at +rate L_y along x
-        shift_y = (xf[i, 1] - xf[j, 1]) - d[:, 1]
-        rel[:, 0] -= rate * shift_y
+        rel -= image_velocity(xf, i, j, d, rate, gradient)
     active = (gap >= eps_gap) & (gap <= cutoff)
     c = np.where(active, coefficient * eta * a * a / np.where(active, gap, 1.0), 0.0)
     f = -(c * np.einsum("pk,pk->p", rhat, rel))[:, None] * rhat

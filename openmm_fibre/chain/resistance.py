@@ -27,21 +27,14 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from openmm_fibre.chain.hydro import bead_pairs
+from openmm_fibre.chain.hydro import bead_pairs, image_velocity
 from openmm_fibre.chain.kinematics import GYRATION_FLOOR, cross, gyration_tensors
 
 __all__ = ["implicit_deviation", "hard_core"]
 
 
-def _image_velocity_shift(xf, i, j, d, cell, rate):
-    """x-velocity of image j' relative to j (Lees-Edwards: k layers up move at +k rate L_y)."""
-    if cell is None:
-        return np.zeros(len(i))
-    return rate * ((xf[i, 1] - xf[j, 1]) - d[:, 1])
-
-
 def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutoff, eps_gap, coefficient,
-                       cell=None, shear=0.0, rate=0.0, translate=True, form="thesis"):
+                       cell=None, shear=0.0, rate=0.0, translate=True, form="thesis", gradient=None):
     """Deviational velocities (U (NF, 3), W (NF, 3)) and the lubrication force on each bead
     (NF, NE, 3) at bead velocities v0 + U + W x R, solved together (module docstring).
 
@@ -56,6 +49,8 @@ def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutof
     form : {"thesis", "shifted"}
         c / gap up to the cutoff and 0 beyond (eq. 3.10: a jump at the cutoff, which makes every
         step across it first order), or c (1 / gap - 1 / cutoff), continuous there.
+    gradient : (3, 3) array, optional
+        K of a cell deforming with the flow (its images move at K s); None: Lees-Edwards.
     """
     nf, ne, _ = x.shape
     xf = x.reshape(-1, 3)
@@ -88,7 +83,8 @@ def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutof
                                                      - (1.0 / cutoff if form == "shifted" else 0.0))
         vf = v0.reshape(-1, 3)
         rel0 = vf[i] - vf[j]
-        rel0[:, 0] -= _image_velocity_shift(xf, i, j, d, cell, rate)
+        if cell is not None:
+            rel0 -= image_velocity(xf, i, j, d, rate, gradient)
         s0 = np.einsum("pk,pk->p", nh, rel0)
         # g: s = s0 + g.q over the two fibres' deviational velocities.
         fi, fj = fibre[i], fibre[j]

@@ -265,7 +265,20 @@ class FibreSimulation:
             return 0, np.inf
         x = self.state()[0] if positions is None else positions
         return contact_statistics(x, self.layout.particle_of, self.layout.radius, self.interactions,
-                                  self.cell, self.engine.shear)
+                                  *self.lattice())
+
+    def lattice(self):
+        """(cell, shear) of the periodic lattice now: the Lees-Edwards cell and its signed shear,
+        or the chain method's cell deformed by an extension (unsheared); (None, 0) without a cell."""
+        if self.cell is None:
+            return None, 0.0
+        own = getattr(self.engine, "lattice", None)
+        return own() if own is not None else (self.cell, self.engine.shear)
+
+    def box_vectors(self):
+        """The periodic lattice's box vectors now (None without a cell)."""
+        cell, shear = self.lattice()
+        return None if cell is None else cell.box_vectors(shear)
 
     def run_to(self, strain):
         """Step until the given strain is reached (to the nearest step)."""

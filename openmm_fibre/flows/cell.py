@@ -69,6 +69,23 @@ class PeriodicCell:
         lx, ly, lz = self.size
         return np.array([[lx, 0.0, 0.0], [self.tilt(shear), ly, 0.0], [0.0, 0.0, lz]])
 
+    def stretched(self, rates, strain: float) -> "PeriodicCell":
+        """This cell carried by a diagonal (extensional) flow: edges L_i exp(rates_i strain), rates
+        the diagonal of the unit velocity gradient (the lattice deforms affinely with the fluid, so a
+        lattice vector's image moves at K times it; a traceless gradient keeps the volume)."""
+        return PeriodicCell(tuple(np.asarray(self.size) * np.exp(np.asarray(rates, float) * float(strain))))
+
+    def stretch_limit(self, rates, reach: float) -> float:
+        """The strain at which :meth:`stretched` (positive strain) narrows an edge to
+        reach / MAX_REACH_FRACTION, the least an interaction of that reach needs (inf where no edge
+        shrinks or nothing reaches)."""
+        k = np.asarray(rates, float)
+        size = np.asarray(self.size, float)
+        shrink = k < 0
+        if reach <= 0 or not np.any(shrink):
+            return np.inf
+        return float(np.min(np.log(MAX_REACH_FRACTION * size[shrink] / reach) / -k[shrink]))
+
     def minimum_image(self, d, shear: float) -> np.ndarray:
         """Displacements d (..., 3) replaced by their nearest lattice image (exact for
         |d| below half the narrowest width)."""

@@ -125,6 +125,17 @@ public:
             propagator = exponential(kdt);
             cachedRate = rate;
             cachedDt = dt;
+            // The flow where the beads were over the step misses the mean flow along a fluid path by
+            // O(K^3 dt^2) x; the correction makes affine motion drag-free (ChainEngine._propagator).
+            // It is zero where K^2 = 0 (simple shear).
+            Mat3 M = propagator, KK = multiply(K, K);
+            if (g.rotation != FibreChainIntegrator::Euler)
+                for (int k = 0; k < 9; k++)
+                    M[k] = 0.5 * ((k % 4 == 0 ? 1.0 : 0.0) + propagator[k]);
+            Mat3 KM = multiply(K, M);
+            affineFix = std::any_of(KK.begin(), KK.end(), [](double v) { return v != 0.0; });
+            for (int k = 0; k < 9; k++)
+                fix[k] = (propagator[k] - (k % 4 == 0 ? 1.0 : 0.0)) / dt - KM[k];
         }
         for (int f = 0; f < nf; f++)
             comNew[f] = times(propagator, com[f]);
@@ -186,7 +197,10 @@ public:
             v[i] = (x[i] - xOld[i]) / dt;
             Vec3 at = g.rotation == FibreChainIntegrator::Euler ? x[i] : (xOld[i] + x[i]) * 0.5;
             vDev[i] = drift[f] + wDev[f].cross(x[i] - com[f]);
-            vUndisturbed[i] = times(K, at) + vDev[i];
+            Vec3 flow = times(K, at);
+            if (affineFix)
+                flow += times(fix, xOld[i]);
+            vUndisturbed[i] = flow + vDev[i];
         }
         // 5. forces at the new positions.
         std::vector<Vec3> fLub(n), wake(n);
@@ -929,7 +943,8 @@ private:
     std::unique_ptr<ThreadPool> pool;
     double a, eta, zeta, shear, rate, delta, cachedRate, cachedDt;
     bool periodic;
-    Mat3 propagator;
+    Mat3 propagator, fix;
+    bool affineFix = false;
     std::vector<Vec3> xOld;
 };
 
