@@ -239,7 +239,7 @@ def write_docs(res, out, cmd, args):
                  f"{r['eta_E'] / r['batchelor']:.3f} | {r['min_abs_px']:.8f} |")
     L += ["", "TIF-PTG lies above Batchelor at every phi, by 5 % at NF 1 and a factor 3 at NF 90: the thesis's "
           "\"somewhat overestimated\" (C3) holds qualitatively; the ratio grows with phi because TIF's f diverges "
-          "at phi = G = 0.31. With interactions the extension runs need a deforming cell (A21), not built yet.", "",
+          "at phi = G = 0.31. With interactions, in a cell deforming with the flow (A21): the next section.", "",
           "### Figs. 3.15-3.16: a lone elastic fibre's orbit drift, both joint modes (AC12)", "",
           "Free space, started at C = 1/3, d ln C / d gamma over one orbit (C of eq. 2.4).", "",
           "| E | mode | d_gamma | C start | C after 1 orbit | d ln C / d gamma | largest joint angle (rad) |",
