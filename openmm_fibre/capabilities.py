@@ -144,14 +144,9 @@ RULES: tuple[Rule, ...] = (
          lambda c: c.resolve_cutoff and c.on_gpu_platform, "resolve_cutoff on OpenCL or CUDA"),
     Rule("cell-needs-shear", "[cell]",
          "a periodic cell needs simple shear (flow along x, gradient along y: Lees-Edwards boundaries); the chain "
-         "method's NumPy engine also runs a diagonal extension in a cell deforming with the flow",
+         "method also runs a diagonal extension in a cell deforming with the flow",
          lambda c: c.cell and c.flow != "shear" and not (c.method == "chain" and c.flow == "linear"),
          "a periodic cell with a flow other than simple shear (subunit method)"),
-    Rule("chain-deforming-cell-numpy", "[engine] name",
-         "the chain method's cell deforming with an extension (A21) runs on the NumPy engine (engine reference); "
-         "the compiled chain step has the Lees-Edwards cell only",
-         lambda c: c.method == "chain" and c.cell and c.flow == "linear" and c.engine == "openmm",
-         "the chain method in a deforming cell on the OpenMM engine"),
     Rule("inertial-cell-custom-gpu", "[engine] integrator",
          "inertial schemes in a periodic cell on OpenCL and CUDA need the compiled integrator (integrator auto or "
          "compiled): the CustomIntegrator there sees positions OpenMM wraps into the cell without the Lees-Edwards "

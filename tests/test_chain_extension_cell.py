@@ -11,7 +11,7 @@ import pytest
 
 from openmm_fibre.chain.engine import ChainEngine, ChainMethod
 from openmm_fibre.chain.geometry import ChainFibre, fibres_from_species
-from openmm_fibre.errors import CapabilityError, CellError, ScenarioError
+from openmm_fibre.errors import CellError, ScenarioError
 from openmm_fibre.flows.cell import PeriodicCell
 from openmm_fibre.flows.linear import PlanarExtension, SimpleShear, UniaxialExtension, flow_from_gradient
 from openmm_fibre.interactions.pairs import Interactions
@@ -48,6 +48,36 @@ def test_deforming_cell_suspension_is_invariant_under_a_shift(flow):
     assert runs[1][1] == runs[0][1]
 
 
+def _compiled(*args):
+    pytest.importorskip("openmm_fibre_plugin")
+    from openmm_fibre.chain.compiled import CompiledChainEngine
+
+    return CompiledChainEngine(*args)
+
+
+@pytest.mark.parametrize("flow, wake, window", [(UniaxialExtension(1.0), True, np.inf),
+                                                (PlanarExtension(-1.0), False, np.inf),
+                                                (UniaxialExtension(1.0), True, 20.0)],
+                         ids=["uniaxial-wake", "planar-compression", "uniaxial-fixed-window"])
+def test_engines_agree_in_the_deforming_cell(flow, wake, window):
+    """A second engine: the compiled step (a port) against the NumPy engine, NF 16 with
+    lubrication, the hard core and (where asked) the wake, whose default window follows the
+    cell's edges; 150 steps, with re-entries through every face. Measured: positions 2e-12 (3e-14
+    without the wake), the fluid's forces 4e-10."""
+    fibres, com, frames = _suspension(16, 3)
+    args = (fibres, com, frames, flow, 1.0, 0.01, ChainMethod(),
+            Interactions(lubrication=True, wake=wake, wake_window=window), CELL)
+    a, b = ChainEngine(*args), _compiled(*args)
+    for _ in range(3):
+        a.step(50)
+        b.step(50)
+        xa, xb = a.state()[0], b.state()[0]
+        assert np.abs(xa - xb).max() < 1e-10 * np.abs(xa).max()
+    assert a.lubrication_statistics()["contact_events"] == b.lubrication_statistics()["contact_events"] > 0
+    assert np.allclose(a.lattice()[0].size, b.lattice()[0].size, rtol=1e-14)
+    assert np.abs(a.fluid_forces() - b.fluid_forces()).max() < 1e-8 * np.abs(a.fluid_forces()).max()
+
+
 def test_deforming_cell_keeps_every_fibre_inside_and_stops_at_its_strain_limit():
     """The cell's edges are L exp(K_ii gamma) (volume kept: the gradient is traceless); every
     centre stays inside after re-entry; the limit for lubrication's reach 2a + 0.2 a in uniaxial
@@ -67,6 +97,14 @@ def test_deforming_cell_keeps_every_fibre_inside_and_stops_at_its_strain_limit()
     assert np.allclose(box, np.diag(cell.size))
     with pytest.raises(CellError, match="runs to strain 3.631"):
         e.step(5)
+    # refused before the step moved anything, and so on the compiled engine
+    assert e.strain == pytest.approx(3.6) and np.all(np.isfinite(e.state()[0]))
+    c = _compiled(fibres, com, frames, UniaxialExtension(1.0), 1.0, 0.05, ChainMethod(), Interactions(lubrication=True),
+                  CELL)
+    with pytest.raises(CellError, match="runs to strain 3.631"):
+        c.step(80)
+    assert c.strain == pytest.approx(3.6)
+    assert np.abs(c.state()[0] - e.state()[0]).max() < 1e-9 * np.abs(e.state()[0]).max()
 
 
 @pytest.mark.parametrize("engine", ["numpy", "openmm"])
@@ -92,7 +130,7 @@ def test_a_fibre_carried_by_the_flow_feels_no_drag_far_from_the_origin(engine):
     assert np.abs(e.fluid_forces()).max() < 1e-11 * scale
 
 
-def test_the_deforming_cell_is_offered_on_the_numpy_engine_only_and_refuses_what_it_cannot_hold():
+def test_the_scenario_refuses_what_the_deforming_cell_cannot_hold():
     scenario = """
 [fluid]
 viscosity = 1.0
@@ -116,10 +154,8 @@ n = 16
 count = 5
 seed = 1
 """
-    sc = parse_scenario(scenario.format(strain=3.5, engine="reference"))
-    assert sc.cell is not None
-    with pytest.raises(ScenarioError, match="chain-deforming-cell-numpy"):
-        parse_scenario(scenario.format(strain=3.5, engine="openmm"))
+    for engine in ("reference", "openmm"):
+        assert parse_scenario(scenario.format(strain=3.5, engine=engine)).cell is not None
     with pytest.raises(ScenarioError, match=r"too thin for the lubrication reach 2\.2 at strain 3\.631"):
         parse_scenario(scenario.format(strain=4.0, engine="reference"))
     # the subunit method keeps its Lees-Edwards-only rule
@@ -132,9 +168,3 @@ seed = 1
     with pytest.raises(Exception, match="diagonal"):
         ChainEngine(fibres, com, frames, shear_like, 1.0, 0.01, ChainMethod(), Interactions(lubrication=True), CELL)
     assert ChainEngine(fibres, com, frames, SimpleShear(), 1.0, 0.01, cell=CELL).strain_limit == np.inf
-    with pytest.raises(CapabilityError):
-        from openmm_fibre.engines.simulation import FibreSimulation
-
-        ps = random_suspension(BUILDERS["chain"](n=16), (SIDE,) * 3, count=2, seed=1, margin=0.1)
-        FibreSimulation(ps, UniaxialExtension(1.0), 1.0, 0.01, engine="openmm", cell=CELL, method=ChainMethod(),
-                        interactions=Interactions(lubrication=True))

@@ -88,7 +88,11 @@ class CompiledChainEngine:
                 window = [float(s) for s in cell.size] if cell is not None else [np.inf] * 3
             g.setWake(1.0 if inter.wake_sign == "physical" else -1.0, int(inter.wake_layers), *window)
             g.setWakeSourcesIncludeLubrication(m.wake_sources == "drag+lubrication")
-        if cell is not None:
+        self._lattice = ref._lattice
+        if cell is not None and ref.deforming:
+            g.setDeformingCell(*(float(s) for s in cell.size),
+                               inter is not None and inter.wake and not np.isfinite(inter.wake_window))
+        elif cell is not None:
             g.setLeesEdwardsCell(*(float(s) for s in cell.size))
         system = mm.System()
         for _ in range(self.n_fibres * self.n_beads):
@@ -113,10 +117,38 @@ class CompiledChainEngine:
         return self.integrator.getShear()
 
     def step(self, n=1):
+        n = int(n)
+        room = n
+        limit = self._lattice.limit(self.rate)
+        if np.isfinite(limit):
+            # the steps the deforming cell has room for; the one after them is refused before it moves
+            room = max(0, min(n, int(np.floor((limit - abs(self.shear)) / self.integrator.getStrainStep() * (1 + 1e-12)))))
         try:
-            self.integrator.step(int(n))
+            if room:
+                self.integrator.step(room)
         except Exception as error:   # an OpenMMException from the kernel (coincident beads, a singular solve)
             raise ParameterError(f"the chain step failed at strain {self.strain:.6g}: {error}") from None
+        if room < n:
+            self._lattice.check(self.shear + np.sign(self.rate) * self.integrator.getStrainStep(), self.rate)
+
+    @property
+    def deforming(self) -> bool:
+        return self._lattice.deforming
+
+    def lattice(self):
+        """(cell, shear) of the periodic lattice now (:meth:`ChainLattice.at`)."""
+        return self._lattice.at(self.shear)
+
+    @property
+    def strain_limit(self) -> float:
+        return self._lattice.limit(self.rate)
+
+    def box_vectors(self):
+        """The periodic lattice's box vectors now (None without a cell)."""
+        if self.cell is None:
+            return None
+        cell, shear = self.lattice()
+        return cell.box_vectors(shear)
 
     def state(self):
         """(positions, velocities) of every bead, (NF * NE, 3), fibres whole."""

@@ -39,7 +39,7 @@ from openmm_fibre.errors import CellError, ParameterError
 from openmm_fibre.flows.cell import MAX_REACH_FRACTION
 from openmm_fibre.particles.layout import stokes_drag
 
-__all__ = ["ChainEngine", "ChainMethod", "MODES", "ROTATIONS", "DEVIATIONS", "WAKE_SOURCES"]
+__all__ = ["ChainEngine", "ChainLattice", "ChainMethod", "MODES", "ROTATIONS", "DEVIATIONS", "WAKE_SOURCES"]
 
 MODES = ("consistent", "thesis")
 LUBRICATION_SOLVES = ("implicit", "lagged")
@@ -143,6 +143,56 @@ def _rotations_between(a, b) -> np.ndarray:
     return out
 
 
+class ChainLattice:
+    """The periodic lattice of a chain run, shared by both engines.
+
+    Simple shear: the Lees-Edwards cell at its signed shear. A diagonal (extensional) gradient:
+    the cell deforms with the fluid (A21), edges L_i exp(K_ii gamma) with gamma the signed shear
+    (the integral of rate dt), unsheared, its images moving at K s; it holds while lubrication's
+    reach 2a + cutoff stays within MAX_REACH_FRACTION of every edge (the nearest image unique).
+    """
+
+    def __init__(self, cell, flow, interactions, radius):
+        self.cell = cell
+        self.deforming = cell is not None and flow_kind(flow) != "shear"
+        self.stretch = None
+        self.reach = 0.0
+        if self.deforming:
+            k_hat = np.asarray(flow.unit_gradient, float)
+            if np.any(k_hat != np.diag(np.diagonal(k_hat))):
+                raise ParameterError("a chain method cell needs simple shear (a Lees-Edwards cell) or a diagonal "
+                                     f"extension (a cell deforming with the flow), got the gradient {k_hat.tolist()}")
+            self.stretch = np.diagonal(k_hat).copy()
+            if interactions is not None and interactions.lubrication:
+                self.reach = 2 * radius + interactions.cutoff
+
+    def at(self, shear):
+        """(cell, shear) of the lattice at signed shear ``shear``: the Lees-Edwards cell and the
+        shear, or the deformed cell and 0."""
+        if not self.deforming:
+            return self.cell, shear
+        return self.cell.stretched(self.stretch, shear), 0.0
+
+    def limit(self, rate) -> float:
+        """The |gamma| at which the deforming cell's thinnest edge reaches reach /
+        MAX_REACH_FRACTION at the sign of ``rate`` (inf: Lees-Edwards, no lubrication, or no edge
+        shrinking)."""
+        if not self.deforming:
+            return np.inf
+        return self.cell.stretch_limit(np.sign(rate) * self.stretch, self.reach)
+
+    def check(self, shear, rate):
+        """Refuse a step that would end at ``shear`` in a cell too thin for the reach."""
+        if not self.deforming or self.reach == 0:
+            return
+        cell = self.cell.stretched(self.stretch, shear)
+        if self.reach > MAX_REACH_FRACTION * min(cell.size):
+            raise CellError(f"the cell deforming with the extension would be {min(cell.size):.4g} across at strain "
+                            f"{abs(shear):.4g}, too thin for lubrication's reach {self.reach:.4g} (at most "
+                            f"{MAX_REACH_FRACTION} of an edge): this cell runs to strain {self.limit(rate):.4g}; "
+                            "use a larger cell or a shorter run (A21)")
+
+
 class ChainEngine:
     """NumPy engine of the chain-of-spheres method; an :class:`~openmm_fibre.engines.base.Engine`.
 
@@ -216,16 +266,8 @@ class ChainEngine:
         self.cell = cell
         self.shear = 0.0
         # Extension in a cell: the cell deforms with the flow (A21).
-        self.deforming = cell is not None and flow_kind(flow) != "shear"
-        if self.deforming:
-            k_hat = np.asarray(flow.unit_gradient, float)
-            if np.any(k_hat != np.diag(np.diagonal(k_hat))):
-                raise ParameterError("a chain method cell needs simple shear (a Lees-Edwards cell) or a diagonal "
-                                     f"extension (a cell deforming with the flow), got the gradient {k_hat.tolist()}")
-            self._stretch = np.diagonal(k_hat).copy()
-            # lubrication and the hard core need a unique nearest image within 2a + cutoff
-            lub = self.interactions is not None and self.interactions.lubrication
-            self._reach = 2 * self.radius + self.interactions.cutoff if lub else 0.0
+        self._lattice = ChainLattice(cell, flow, self.interactions, self.radius)
+        self.deforming = self._lattice.deforming
         self.aspect = np.array([f.aspect_ratio for f in self.fibres])
         self.body = np.stack([f.body_offsets() for f in self.fibres])        # (NF, NE, 3)
         frames = np.array(frames, float)
@@ -285,26 +327,13 @@ class ChainEngine:
 
     # -- geometry -------------------------------------------------------------
     def lattice(self):
-        """(cell, shear) of the periodic lattice now: the Lees-Edwards cell and its signed shear, or
-        the deforming cell's edges L_i exp(K_ii gamma) unsheared (gamma = the strain so far)."""
-        if not self.deforming:
-            return self.cell, self.shear
-        cell = self.cell.stretched(self._stretch, self.shear)
-        if self._reach > MAX_REACH_FRACTION * min(cell.size):
-            raise CellError(f"the cell deforming with the extension is {min(cell.size):.4g} across at strain "
-                            f"{abs(self.shear):.4g}, too thin for the interactions' reach {self._reach:.4g} "
-                            f"(at most {MAX_REACH_FRACTION} of an edge): this cell runs to strain "
-                            f"{self.strain_limit:.4g}; use a larger cell or a shorter run (A21)")
-        return cell, 0.0
+        """(cell, shear) of the periodic lattice now (:meth:`ChainLattice.at`)."""
+        return self._lattice.at(self.shear)
 
     @property
     def strain_limit(self) -> float:
-        """The strain |gamma| at which a deforming cell's thinnest edge reaches the interactions'
-        reach / MAX_REACH_FRACTION (inf for a Lees-Edwards cell, no interactions, or no edge
-        shrinking at the present sign of the rate)."""
-        if not self.deforming:
-            return np.inf
-        return self.cell.stretch_limit(np.sign(self.rate) * self._stretch, self._reach)
+        """The strain |gamma| a deforming cell allows (:meth:`ChainLattice.limit`)."""
+        return self._lattice.limit(self.rate)
 
     def box_vectors(self):
         """The periodic lattice's box vectors now (None without a cell)."""
@@ -400,6 +429,7 @@ class ChainEngine:
 
     def _step(self):
         dt = self.strain_step / abs(self.rate)
+        self._lattice.check(self.shear + self.rate * dt, self.rate)   # before anything moves
         self._f_lub_solved = None
         K = self._gradient()
         x_old = self.x

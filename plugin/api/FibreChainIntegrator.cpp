@@ -38,7 +38,7 @@ FibreChainIntegrator::FibreChainIntegrator(double strainStep, double rate, doubl
     : haveContacts(false), strainStep(strainStep), rate(rate), viscosity(viscosity), radius(radius), strain(0), shear(0),
       lubricationCutoff(0), contactGap(0), coefficient(0), wakeSign(0), beads(beadsPerFibre), rotation(Midpoint),
       wakeLayers(0), jointMode(Consistent), deviationTotal(false), tensorDeviation(false), translate(true), shifted(false), implicit(true),
-      contactRule(true), hardCore(true), wakeLubrication(false) {
+      contactRule(true), hardCore(true), wakeLubrication(false), deforming(false), windowFollowsCell(false) {
     if (!(strainStep > 0) || !std::isfinite(strainStep))
         refuse("the strain step must be finite and > 0");
     if (!(rate != 0) || !std::isfinite(rate))
@@ -165,9 +165,20 @@ void FibreChainIntegrator::setWake(double sign, int layers, double wx, double wy
 void FibreChainIntegrator::setLeesEdwardsCell(double lx, double ly, double lz) {
     if (!(lx > 0 && ly > 0 && lz > 0) || !std::isfinite(lx * ly * lz))
         refuse("a Lees-Edwards cell needs three positive edges");
+    deforming = false;
     cell[0] = lx;
     cell[1] = ly;
     cell[2] = lz;
+}
+
+void FibreChainIntegrator::setDeformingCell(double lx, double ly, double lz, bool followCell) {
+    if (!(lx > 0 && ly > 0 && lz > 0) || !std::isfinite(lx * ly * lz))
+        refuse("a deforming cell needs three positive edges");
+    cell[0] = lx;
+    cell[1] = ly;
+    cell[2] = lz;
+    deforming = true;
+    windowFollowsCell = followCell;
 }
 
 void FibreChainIntegrator::setRate(double value) {
@@ -216,6 +227,10 @@ void FibreChainIntegrator::initialize(ContextImpl& contextRef) {
         if (gradient[1] == 0)
             refuse("a Lees-Edwards cell needs simple shear (flow along x, gradient along y)");
     }
+    if (usesDeformingCell())
+        for (int k = 0; k < 9; k++)
+            if (k % 4 != 0 && gradient[k] != 0)
+                refuse("a deforming cell needs a diagonal (extensional) gradient");
     if (jointMode == Thesis)
         for (int f = 0; f < getNumFibres(); f++)
             if (elastic[f] && !(bendingStiffness[f] > 0 && torsionStiffness[f] > 0))

@@ -97,7 +97,13 @@ public:
     bool getWakeSourcesIncludeLubrication() const { return wakeLubrication; }
     // A Lees-Edwards cell of edges lx, ly, lz (simple shear: flow along x, gradient along y).
     void setLeesEdwardsCell(double lx, double ly, double lz);
-    bool usesLeesEdwardsCell() const { return cell[0] > 0; }
+    bool usesLeesEdwardsCell() const { return cell[0] > 0 && !deforming; }
+    // A cell of edges lx, ly, lz that deforms with a diagonal (extensional) gradient instead: edges
+    // L_i exp(K_ii shear), images moving at K s (ChainEngine's deforming cell, spec A21). With
+    // windowFollowsCell the wake's window half-widths are the edges of the moment.
+    void setDeformingCell(double lx, double ly, double lz, bool windowFollowsCell);
+    bool usesDeformingCell() const { return cell[0] > 0 && deforming; }
+    bool usesCell() const { return cell[0] > 0; }
     // State (also in checkpoints).
     double getRate() const { return rate; }
     void setRate(double value);
@@ -131,6 +137,7 @@ public:
     double lubricationCutoff, contactGap, coefficient, wakeSign, window[3], cell[3];
     int beads, rotation, wakeLayers, jointMode;
     bool deviationTotal, tensorDeviation, translate, shifted, implicit, contactRule, hardCore, wakeLubrication;
+    bool deforming, windowFollowsCell;
 protected:
     void initialize(OpenMM::ContextImpl& context) override;
     void cleanup() override;

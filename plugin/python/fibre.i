@@ -209,6 +209,8 @@ public:
     bool getWakeSourcesIncludeLubrication() const;
     void setLeesEdwardsCell(double lx, double ly, double lz);
     bool usesLeesEdwardsCell() const;
+    void setDeformingCell(double lx, double ly, double lz, bool windowFollowsCell);
+    bool usesDeformingCell() const;
     double getRate() const;
     void setRate(double value);
     double getStrainStep() const;

@@ -93,14 +93,16 @@ public:
         std::vector<Vec3>& x = *data->positions;
         std::vector<Vec3>& v = *data->velocities;
         int n = nf * ne;
-        periodic = g.usesLeesEdwardsCell();
+        periodic = g.usesCell();
+        deforming = g.usesDeformingCell();
         shear = g.shear;
         rate = g.rate;
-        delta = periodic ? tilt(g, shear) : 0.0;
         double dt = g.strainStep / std::abs(rate);
         Mat3 K;
         for (int k = 0; k < 9; k++)
             K[k] = g.gradient[k] * rate;
+        gradientNow = K;
+        setLattice(g, shear);
         bool lubrication = g.usesLubrication(), interacting = lubrication || g.usesWake();
         bool solved = lubrication && g.implicit;
         const std::vector<Vec3>& F = g.deviationTotal ? g.forceTotal : g.forceInteraction;
@@ -187,7 +189,7 @@ public:
         deform(g, x, turn, K, dt, com);
         // The lattice of the step's end for everything between the new positions (ChainEngine._step).
         shear = g.shear + rate * dt;
-        delta = periodic ? tilt(g, shear) : 0.0;
+        setLattice(g, shear);
         if (g.hardCore && lubrication)
             g.statistics[2] += hardCore(g, x, com);
         // 4. velocities (3.32), and the flow where the beads were over the step.
@@ -282,6 +284,24 @@ private:
         }
     }
 
+    // The lattice at shear s (ChainEngine.lattice): the Lees-Edwards cell and its tilt, or the
+    // deforming cell's edges L_i exp(K_ii s) untilted, with the wake's window following them where
+    // asked; refused once too thin for lubrication's reach (PeriodicCell.check_reach's 0.4).
+    void setLattice(const FibreChainIntegrator& g, double s) {
+        for (int k = 0; k < 3; k++) {
+            box[k] = deforming ? g.cell[k] * std::exp(g.gradient[4 * k] * s) : g.cell[k];
+            windowNow[k] = deforming && g.windowFollowsCell ? box[k] : g.window[k];
+        }
+        delta = periodic && !deforming ? tilt(g, s) : 0.0;
+        if (deforming && g.usesLubrication()) {
+            double reach = 2 * a + g.lubricationCutoff, thinnest = std::min(box[0], std::min(box[1], box[2]));
+            if (reach > 0.4 * thinnest)
+                throw OpenMMException("FibreChainIntegrator: the cell deforming with the extension is " +
+                                      std::to_string(thinnest) + " across at shear " + std::to_string(s) +
+                                      ", too thin for lubrication's reach " + std::to_string(reach));
+        }
+    }
+
     static double tilt(const FibreChainIntegrator& g, double s) {
         double lx = g.cell[0], ly = g.cell[1];
         return pythonMod(s * ly + 0.5 * lx, lx) - 0.5 * lx;
@@ -349,11 +369,11 @@ private:
     Vec3 minimumImage(Vec3 d, const FibreChainIntegrator& g) const {
         if (!periodic)
             return d;
-        d[2] -= nearest(d[2], g.cell[2]) * g.cell[2];
-        double ny = nearest(d[1], g.cell[1]);
+        d[2] -= nearest(d[2], box[2]) * box[2];
+        double ny = nearest(d[1], box[1]);
         d[0] -= ny * delta;
-        d[1] -= ny * g.cell[1];
-        d[0] -= nearest(d[0], g.cell[0]) * g.cell[0];
+        d[1] -= ny * box[1];
+        d[0] -= nearest(d[0], box[0]) * box[0];
         return d;
     }
 
@@ -393,7 +413,7 @@ private:
         if (i / ne == j / ne) {
             if (!periodic)
                 return;
-            double tolerance = 1e-9 * std::min(g.cell[0], std::min(g.cell[1], g.cell[2]));
+            double tolerance = 1e-9 * std::min(box[0], std::min(box[1], box[2]));
             Vec3 e = d - raw;
             if (!(std::abs(e[0]) > tolerance || std::abs(e[1]) > tolerance || std::abs(e[2]) > tolerance))
                 return;
@@ -411,11 +431,11 @@ private:
                   std::vector<std::pair<int, int>>& out) const {
         if (!periodic)
             return false;
-        double t = delta / g.cell[1];
+        double t = delta / box[1];
         double range = reach * std::sqrt(1 + std::abs(t) + t * t) * (1 + 1e-12);
         int cells[3];
         for (int k = 0; k < 3; k++) {
-            cells[k] = (int) std::floor(g.cell[k] / range);
+            cells[k] = (int) std::floor(box[k] / range);
             if (cells[k] < 3)
                 return false;
         }
@@ -426,8 +446,8 @@ private:
             double s[3] = {x[i][0] - t * x[i][1], x[i][1], x[i][2]};
             int c[3];
             for (int k = 0; k < 3; k++) {
-                double u = s[k] - g.cell[k] * std::floor(s[k] / g.cell[k]);
-                c[k] = std::min(cells[k] - 1, std::max(0, (int) (u / g.cell[k] * cells[k])));
+                double u = s[k] - box[k] * std::floor(s[k] / box[k]);
+                c[k] = std::min(cells[k] - 1, std::max(0, (int) (u / box[k] * cells[k])));
             }
             home[i] = (c[0] * cells[1] + c[1]) * cells[2] + c[2];
             bins[home[i]].push_back(i);
@@ -447,9 +467,13 @@ private:
         return true;
     }
 
-    // The x velocity of the image j' relative to j (Lees-Edwards layers move at +rate L_y each).
-    double imageShift(const std::vector<Vec3>& x, const Pair& p) const {
-        return periodic ? rate * ((x[p.i][1] - x[p.j][1]) - p.d[1]) : 0.0;
+    // The velocity of the image j' = j + s relative to j, s = (x_i - x_j) - d: Lees-Edwards layers
+    // move at +rate L_y along x each, a deforming cell's images at K s (chain.hydro.image_velocity).
+    Vec3 imageVelocity(const std::vector<Vec3>& x, const Pair& p) const {
+        if (!periodic)
+            return Vec3();
+        Vec3 s = (x[p.i] - x[p.j]) - p.d;
+        return deforming ? times(gradientNow, s) : Vec3(rate * s[1], 0.0, 0.0);
     }
 
     // The lagged squeeze force of eq. 3.10 and the contacts (chain.hydro.lubrication_forces).
@@ -461,7 +485,7 @@ private:
             double h = std::sqrt(p.d.dot(p.d));
             Vec3 rhat = p.d / h;
             Vec3 rel = v[p.i] - v[p.j];
-            rel[0] -= imageShift(x, p);
+            rel -= imageVelocity(x, p);
             if (p.gap >= g.contactGap && p.gap <= g.lubricationCutoff) {
                 double c = g.coefficient * eta * a * a / p.gap;
                 Vec3 force = rhat * (-c * rhat.dot(rel));
@@ -553,7 +577,7 @@ private:
             Vec3 nh = q.d / h;
             double c = g.coefficient * eta * a * a * (1.0 / std::max(q.gap, g.contactGap) - shift);
             Vec3 rel = v0[q.i] - v0[q.j];
-            rel[0] -= imageShift(x, q);
+            rel -= imageVelocity(x, q);
             cs[p] = c;
             s0[p] = nh.dot(rel);
             Vec3 ri = R[q.i].cross(nh), rj = R[q.j].cross(nh);
@@ -839,9 +863,9 @@ private:
     void wakeVelocity(const FibreChainIntegrator& g, const std::vector<Vec3>& x, const std::vector<Vec3>& q,
                       std::vector<Vec3>& out) const {
         int n = (int) x.size(), layers = periodic ? g.wakeLayers : 0;
-        double hx = g.window[0] * (1 + WINDOW_SLACK), hy = g.window[1] * (1 + WINDOW_SLACK),
-               hz = g.window[2] * (1 + WINDOW_SLACK);
-        double lx = g.cell[0], ly = g.cell[1], lz = g.cell[2];
+        double hx = windowNow[0] * (1 + WINDOW_SLACK), hy = windowNow[1] * (1 + WINDOW_SLACK),
+               hz = windowNow[2] * (1 + WINDOW_SLACK);
+        double lx = box[0], ly = box[1], lz = box[2];
         double scale = -g.wakeSign / (8 * M_PI * eta);
         std::atomic<bool> coincident(false);
         auto rows = [&](int first, int last) {
@@ -920,10 +944,10 @@ private:
         hi = std::min(layers, (int) std::ceil((h - u) / length) + 1);
     }
 
-    // Fibres whose centre left the cell shift by a lattice vector, whole; across y the image
-    // also moves at -rate L_y along x.
+    // Fibres whose centre left the cell shift by a lattice vector s, whole; the image moves at
+    // v + K s: across y of a Lees-Edwards cell -rate L_y along x, in a deforming cell K s.
     void reenter(const FibreChainIntegrator& g, std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<Vec3>& com) const {
-        double lx = g.cell[0], ly = g.cell[1], lz = g.cell[2], t = tilt(g, g.shear);
+        double lx = box[0], ly = box[1], lz = box[2], t = deforming ? 0.0 : tilt(g, g.shear);
         for (int f = 0; f < nf; f++) {
             double ny = std::floor(com[f][1] / ly), nz = std::floor(com[f][2] / lz);
             Vec3 shift(-ny * t, -ny * ly, -nz * lz);
@@ -932,9 +956,13 @@ private:
             if (shift[0] == 0 && shift[1] == 0 && shift[2] == 0)
                 continue;
             com[f] += shift;
+            Vec3 jump = times(gradientNow, shift);
             for (int b = 0; b < ne; b++) {
                 x[f * ne + b] += shift;
-                v[f * ne + b][0] -= ny * rate * ly;
+                if (deforming)
+                    v[f * ne + b] += jump;
+                else
+                    v[f * ne + b][0] -= ny * rate * ly;
             }
         }
     }
@@ -942,7 +970,9 @@ private:
     int nf, ne, threads;
     std::unique_ptr<ThreadPool> pool;
     double a, eta, zeta, shear, rate, delta, cachedRate, cachedDt;
-    bool periodic;
+    bool periodic, deforming;
+    double box[3], windowNow[3];
+    Mat3 gradientNow;
     Mat3 propagator, fix;
     bool affineFix = false;
     std::vector<Vec3> xOld;
