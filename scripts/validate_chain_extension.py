@@ -47,6 +47,7 @@ AR = 16.9
 SIDE = 33.8
 CELL = PeriodicCell((SIDE,) * 3)
 DHAT = np.diag([1.0, -0.5, -0.5])
+LOST = 0.1   # a run whose beads overlap deeper than this (in a) is not judged
 
 
 def eta_extension(P, f):
@@ -149,13 +150,20 @@ def write(runs, out, cmd, args):
                          f"no interactions ({(r['eta_E'] - b['eta_E']) / se:+.1f} combined standard errors)" if se > 0
                          else f"NF {r['nf']}: {100 * (r['eta_E'] / b['eta_E'] - 1):+.2f} % against no interactions")
     inter = [r for r in rows if r["interactions"] != "none"]
-    held = [r for r in inter if 1.0 <= r["eta_E"] / r["batchelor"] <= r["aligned"] / r["batchelor"]]
-    missed = [r for r in inter if r not in held]
+    lost = [r for r in inter if r["worst_overlap"] > LOST]
+    kept = [r for r in inter if r not in lost]
+    held = [r for r in kept if 1.0 <= r["eta_E"] / r["batchelor"] <= r["aligned"] / r["batchelor"]]
+    missed = [r for r in kept if r not in held]
     def names(rs, ratio=False):
         return ", ".join(f"NF {r['nf']} ({r['interactions']}" + (f": {r['eta_E'] / r['batchelor']:.3f})" if ratio else ")")
                          for r in rs)
 
     verdict = f"it holds for {names(held) or 'no row'}" + (f" and fails for {names(missed, True)}" if missed else "")
+    if lost:
+        verdict += ("; not judged: " + ", ".join("NF {} ({}, overlaps to {:.2f} a)".format(r["nf"], r["interactions"],
+                                                                                        r["worst_overlap"]) for r in lost)
+                    + f", where the hard core lost the fibres (beads of different fibres overlapping by more than {LOST} a "
+                    "within the run: chain_hard_core.md), so those runs are not a suspension's")
     L += ["", "Measured: " + "; ".join(notes) + ".", "",
           "Reading. AC4 asks that with interactions eta_E / Batchelor lie between 1 and the aligned ratio "
           f"(3 + 2 f) / Batchelor: {verdict}. TIF-PTG's eta_E depends on the orientations alone, and extension aligns "
@@ -227,7 +235,15 @@ def main(argv=None):
     ap.add_argument("--dt", type=float, default=0.01)
     ap.add_argument("--wake-nf", type=int, nargs="*", default=[16], help="NF values also run with the wake")
     ap.add_argument("--name", default="chain_extension")
+    ap.add_argument("--rewrite", action="store_true", help="write the section and plot again from the saved JSON")
     args = ap.parse_args(argv)
+    docs = ROOT / "docs" / "validation"
+    if args.rewrite:
+        saved = json.loads((docs / f"{args.name}.json").read_text())
+        plot(saved["runs"], ROOT / "docs" / "figures" / f"{args.name}.png")
+        write(saved["runs"], docs / f"{args.name}.md", saved["command"], args)
+        print((docs / f"{args.name}.md").read_text())
+        return
     cmd = "python3 scripts/validate_chain_extension.py" + ("" if argv is None and len(sys.argv) == 1 else
                                                             " " + " ".join(sys.argv[1:] if argv is None else argv))
     runs = []
@@ -239,7 +255,6 @@ def main(argv=None):
                 runs.append(r)
                 print(f"  NF {nf} seed {seed} {r['interactions']}: eta_E {r['eta_E']:.4f} (3 + 2 f {r['aligned']:.4f}), "
                       f"{r['hard_core_moves']} hard-core moves, {r['wall_s']:.0f} s", flush=True)
-    docs = ROOT / "docs" / "validation"
     (docs / f"{args.name}.json").write_text(json.dumps({"command": cmd, "runs": runs}, indent=1))
     plot(runs, ROOT / "docs" / "figures" / f"{args.name}.png")
     write(runs, docs / f"{args.name}.md", cmd, args)

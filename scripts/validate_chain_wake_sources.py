@@ -64,8 +64,9 @@ def main():
               "pair 2a apart: eq. 3.10 is already the near field of that pair, and far away its Oseen field cancels "
               "to a force dipole, so counting it again as two Stokeslets double counts the interaction it represents. "
               "The default sources are the drag of each bead's undisturbed motion; the spec's reading stays as "
-              "[method] wake_sources = \"drag+lubrication\". The NF 16 wake row of chain_suspension.md was run with "
-              "it (its 46911 hard-core moves in strain 10 are this blow-up) and is superseded."]
+              "[method] wake_sources = \"drag+lubrication\". The NF 16 wake row of chain_suspension.md takes the "
+              "default (its first run, with lubrication among the sources, blew up: 46911 hard-core moves in strain "
+              "10)."]
     (OUT / "chain_wake_sources.md").write_text("\n".join(lines) + "\n")
     (OUT / "chain_wake_sources.json").write_text(json.dumps(rows, indent=1) + "\n")
     print("\n".join(lines))
