@@ -32,6 +32,7 @@ from openmm_fibre.analysis.rheology import (thesis_viscosity_fit, interaction_co
 from openmm_fibre.chain.compiled import CompiledChainEngine  # noqa: E402
 from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
 from openmm_fibre.chain.geometry import fibres_from_species  # noqa: E402
+from openmm_fibre.chain.hydro import bead_pairs  # noqa: E402
 from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
 from openmm_fibre.flows.linear import SimpleShear  # noqa: E402
 from openmm_fibre.interactions.pairs import Interactions  # noqa: E402
@@ -64,6 +65,7 @@ def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent",
     offsets = np.arange(nf + 1) * 16
     phi = volume_fraction(nf, 16, 1.0, SIDE)
     rec = {"strain": [], "P": [], "tau_p": []}
+    deepest = 0.0   # the deepest overlap between beads of different fibres at the samples (chain_hard_core.md)
     t0 = time.perf_counter()
     for k in range(n_out + 1):
         if k:
@@ -72,6 +74,8 @@ def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent",
         rec["strain"].append(e.strain)
         rec["P"].append(e.orientations.copy())
         rec["tau_p"].append(particle_stress(x, e.fluid_forces(), offsets, CELL.volume).stresslet)
+        gap = bead_pairs(x, 16, 1.0, 0.0, *e.lattice())[3]
+        deepest = max(deepest, float(-gap.min()) if len(gap) and gap.min() < 0 else 0.0)
         if k % max(1, n_out // 10) == 0:
             el = time.perf_counter() - t0
             print(f"  {label} NF {nf}: strain {e.strain:.1f}/{strain} ({el:.0f} s)", file=sys.stderr, flush=True)
@@ -97,7 +101,7 @@ def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent",
             "window": list(window), "eta_r": eta.mean, "eta_se": eta.stderr, "psi1": psi1.mean, "psi1_se": psi1.stderr,
             "psi2": psi2.mean, "psi2_se": psi2.stderr, "eta_particle": etap.mean, "eta_particle_se": etap.stderr,
             "ci": ci.ci, "ci_thesis_style": ci.thesis_ci, "ci_rank": int(ci.rank),
-            "thesis_fit": float(thesis_fit_rigid(phi)), **{k: v for k, v in e.lubrication_statistics().items() if k != "solver"}, "wall_s": wall, "series": [t.tolist(), sf.viscosity.tolist()]}
+            "thesis_fit": float(thesis_fit_rigid(phi)), "deepest_overlap": deepest, **{k: v for k, v in e.lubrication_statistics().items() if k != "solver"}, "wall_s": wall, "series": [t.tolist(), sf.viscosity.tolist()]}
 
 
 def main(argv=None):
@@ -257,6 +261,11 @@ def write_curved(res, out, cmd, name="chain_curved"):
     print("\n".join(L))
 
 
+def overlap(r):
+    """The run's deepest bead overlap in a, or "not measured" (runs before it was recorded)."""
+    return f"{r['deepest_overlap']:.3f}" if "deepest_overlap" in r else "not measured"
+
+
 def engines_used(runs):
     """Which runs took the OpenMM engine's compiled chain step, as their records say ('' if none)."""
     def kinds(on):
@@ -324,13 +333,14 @@ def write(res, out, cmd, args):
              "NF 90" if 90 not in nfs else "",
              "the wake at NF > 16") if c) + ".", "",
          "| run | NF | phi | strain | eta_r (TIF) | +- | thesis fit (4.13) | Psi_1 | Psi_2 | eta_r (particle stress) | "
-         "C_i (isotropic LS) | C_i thesis-style (gauge-dependent) | contact events | hard-core moves | wall s |",
-         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+         "C_i (isotropic LS) | C_i thesis-style (gauge-dependent) | contact events | hard-core moves | deepest overlap (a) | "
+         "wall s |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in res["rigid"]:
         L.append(f"| {r['label']} | {r['nf']} | {r['phi']:.4f} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
                  f"{r['thesis_fit']:.4f} | {r['psi1']:.4f} | {r['psi2']:.4f} | {r['eta_particle']:.4f} | "
                  f"{r['ci']:.2e} | {r['ci_thesis_style']:.2e} | {r['contact_events']} | {r['hard_core_moves']} | "
-                 f"{r['wall_s']:.0f} |")
+                 f"{overlap(r)} | {r['wall_s']:.0f} |")
     for nf in nfs:
         rows = [r for r in res["rigid"] if r["nf"] == nf and not r["wake"]]
         if len(rows) > 1:
@@ -344,8 +354,9 @@ def write(res, out, cmd, args):
               "dt halved", "",
               "The thesis reports +41 % for soft fibres at NF 46 and +65 % at NF 90 (eq. 3.37's sigmoid: +39 % for "
               "E = 1e8 at NF 46).", "",
-              "| run | dt | strain | eta_r (TIF) | +- | ratio to rigid (same dt and seed) | C_i | hard-core moves |",
-              "|---|---:|---:|---:|---:|---:|---:|---:|"]
+              "| run | dt | strain | eta_r (TIF) | +- | ratio to rigid (same dt and seed) | C_i | hard-core moves | "
+              "deepest overlap (a) |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
 
         def base_of(r):
             return next(b for b in res["stiffness"] if b["dt"] == r["dt"] and b.get("seed", 1) == r.get("seed", 1)
@@ -354,7 +365,7 @@ def write(res, out, cmd, args):
         for dt in sorted({r["dt"] for r in res["stiffness"]}, reverse=True):
             for r in (r for r in res["stiffness"] if r["dt"] == dt):
                 L.append(f"| {r['label']} | {dt:g} | {r['strain']:g} | {r['eta_r']:.4f} | {r['eta_se']:.4f} | "
-                         f"{r['eta_r'] / base_of(r)['eta_r']:.3f} | {r['ci']:.2e} | {r.get('hard_core_moves', '')} |")
+                         f"{r['eta_r'] / base_of(r)['eta_r']:.3f} | {r['ci']:.2e} | {r.get('hard_core_moves', '')} | {overlap(r)} |")
         L.append("")
         for mode in sorted({r["mode"] for r in res["stiffness"] if r["E"] is not None}):
             parts = []
