@@ -1,10 +1,10 @@
 """Steps per second and cost per strain of the chain method, NumPy engine and compiled OpenMM
-engine side by side in one run (issue 12, acceptance 7), for NF = 16, 46 and 90 rigid fibres of 16
+engine side by side in one run (issue 12, acceptance 7), for NF = 16, 46 and 90 rigid and elastic fibres of 16
 beads in the thesis's cell (side 33.8), lubrication 0.2 a with the hard core, with and without the
 wake (window l), random suspensions (seed 1; NF 90 by placement "relaxation", as insertion stalls
-near NF 60). Writes docs/validation/chain_benchmark.md (and .json).
+near NF 60). Writes docs/validation/chain_benchmark.md (and .json) and the chain section of docs/PERFORMANCE.md.
 
-    python3 scripts/benchmark_chain.py            # about 3 min on one core
+    python3 scripts/benchmark_chain.py            # about 6 min on one core
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _sections import write_section  # noqa: E402
 from openmm_fibre.chain.compiled import CompiledChainEngine  # noqa: E402
 from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
 from openmm_fibre.chain.geometry import fibres_from_species  # noqa: E402
@@ -36,11 +38,17 @@ DT = 0.01
 OUT = Path(__file__).resolve().parents[1] / "docs" / "validation"
 
 
-def start(nf):
-    """(fibres, centres, frames) of a random suspension (insertion up to NF 46, then relaxation)."""
+def start(nf, E=None):
+    """(fibres, centres, frames) of a random suspension (insertion up to NF 46, then relaxation);
+    elastic fibres with E (and G = E / 2.7, as the stiffness runs) where given."""
     ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=nf, seed=1, margin=0.1,
                            placement="insertion" if nf <= 46 else "relaxation")
-    return fibres_from_species(ps, 16.9, None, None)
+    return fibres_from_species(ps, 16.9, E, None if E is None else E / 2.7)
+
+
+# (label, wake, E, joint mode) of each measured case
+CASES = [("rigid", False, None, "consistent"), ("rigid", True, None, "consistent"),
+         ("E 1e8 consistent", False, 1e8, "consistent"), ("E 1e8 thesis", False, 1e8, "thesis")]
 
 
 def timed(engine, steps):
@@ -49,17 +57,61 @@ def timed(engine, steps):
     return steps / (time.perf_counter() - t)
 
 
+def write(rows, cmd, nfs):
+    """chain_benchmark.md and .json, and docs/PERFORMANCE.md's chain section, from the measured rows."""
+    lines = ["## The chain method's cost per step (issue 12, acceptance 7)", "",
+             f"Produced by `{cmd}` on {platform.processor() or platform.machine()}, one process, side by side in "
+             "one run. 16-bead fibres in the cell of side 33.8, rigid or elastic (E = 1e8, G = E / 2.7, both joint "
+             "modes), d_gamma 0.01, lubrication 0.2 a (implicit) with the hard core; the wake with window l and one "
+             "image layer. Random suspensions (seed 1; NF 90 "
+             "by placement relaxation, insertion stalling near NF 60). The OpenMM engine is the compiled "
+             f"FibreChainIntegrator on the CPU platform ({os.cpu_count()} threads for the wake's sum; the rest of "
+             "the step is serial). No GPU platform runs the chain step. Both engines take the same steps from the "
+             "same start; 'positions apart' is how far apart their bead positions end (largest difference over the "
+             "largest coordinate), and the last column the same for the NumPy engine against itself started with "
+             "every centre 1e-13 away: where the suspension amplifies round-off (dense contacts, the hard core), "
+             "the two engines part as a perturbed run does. Cost per strain = 100 steps.", "",
+             "| NF | fibres | wake | NumPy steps/s | OpenMM steps/s | OpenMM / NumPy | NumPy s per strain | OpenMM s per strain "
+             "| steps | positions apart | NumPy vs NumPy 1e-13 away |",
+             "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['nf']} | {r['fibres']} | {'yes' if r['wake'] else 'no'} | {r['numpy_steps_per_s']:.2f} | "
+                     f"{r['openmm_steps_per_s']:.2f} | {r['ratio']:.2f} | {1 / (DT * r['numpy_steps_per_s']):.2f} | "
+                     f"{1 / (DT * r['openmm_steps_per_s']):.2f} | {r['steps']} | {r['apart']:.1e} | {r['own']:.1e} |")
+    full = [r for r in rows if r["nf"] == max(nfs) and r["wake"] and r["fibres"] == "rigid"]
+    if full:
+        lines += ["", f"The thesis's longest run, strain 1000 at NF {full[0]['nf']} with the wake, would take "
+                  f"{1000 / (DT * full[0]['openmm_steps_per_s']) / 3600:.1f} h on the OpenMM engine and "
+                  f"{1000 / (DT * full[0]['numpy_steps_per_s']) / 3600:.1f} h on the NumPy engine ({os.cpu_count()} cores)."]
+    (OUT / "chain_benchmark.md").write_text("\n".join(lines) + "\n")
+    # docs/PERFORMANCE.md's chain section: the same table, and how the compiled step spends its time
+    perf = ["## Chain method", ""] + lines[2:] + [
+        "", "The OpenMM engine finds bead pairs with a cell list in the Lees-Edwards cell's sheared coordinates "
+        "(the deforming cell's own edges in extension) and solves the implicit lubrication per connected cluster "
+        "of fibres (block-sparse Cholesky in minimum-degree order for clusters of more than 4; at NF 90 the "
+        "clusters percolate); elastic fibres add one implicit joint step per fibre. With the wake on, the "
+        "O((NF NE)^2) Oseen sum over the image cells dominates both engines."]
+    write_section(OUT.parent / "PERFORMANCE.md", "chain", "\n".join(perf))
+    (OUT / "chain_benchmark.json").write_text(json.dumps({"command": cmd, "rows": rows}, indent=1) + "\n")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--nf", type=int, nargs="+", default=[16, 46, 90])
     p.add_argument("--seconds", type=float, default=6.0, help="rough time per measurement")
+    p.add_argument("--rewrite", action="store_true", help="write the docs again from the saved JSON")
     args = p.parse_args(argv)
+    if args.rewrite:
+        saved = json.loads((OUT / "chain_benchmark.json").read_text())
+        write(saved["rows"], saved["command"], sorted({r["nf"] for r in saved["rows"]}))
+        return
     rows = []
     for nf in args.nf:
-        fibres, com, frames = start(nf)
-        for wake in (False, True):
+        for label, wake, E, mode in CASES:
+            fibres, com, frames = start(nf, E)
             inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
-            run = (fibres, com, frames, SimpleShear(), 1.0, DT, ChainMethod(), inter, CELL)
+            method = ChainMethod(mode=mode, E=E, G=None if E is None else E / 2.7)
+            run = (fibres, com, frames, SimpleShear(), 1.0, DT, method, inter, CELL)
             engines = {"numpy": ChainEngine(*run), "openmm": CompiledChainEngine(*run, platform="CPU")}
             steps = max(2, int(timed(engines["numpy"], 2) * args.seconds))
             timed(engines["openmm"], 2)
@@ -71,39 +123,15 @@ def main(argv=None):
             x = {name: e.state()[0] for name, e in engines.items()}
             apart = float(np.abs(x["numpy"] - x["openmm"]).max() / np.abs(x["numpy"]).max())
             own = float(np.abs(x["numpy"] - shifted.state()[0]).max() / np.abs(x["numpy"]).max())
-            row = {"nf": nf, "wake": wake, "steps": steps + 2, **{f"{k}_steps_per_s": v for k, v in rates.items()},
+            row = {"nf": nf, "fibres": label, "wake": wake, "steps": steps + 2, **{f"{k}_steps_per_s": v for k, v in rates.items()},
                    "ratio": rates["openmm"] / rates["numpy"], "apart": apart, "own": own}
             rows.append(row)
-            print(f"NF {nf:3d} wake {str(wake):5s}: numpy {rates['numpy']:8.2f} steps/s, openmm (CPU) "
+            print(f"NF {nf:3d} {label:16s} wake {str(wake):5s}: numpy {rates['numpy']:8.2f} steps/s, openmm (CPU) "
                   f"{rates['openmm']:8.2f} steps/s, x{row['ratio']:.2f}; after {steps + 2} steps positions "
                   f"{apart:.1e} apart (NumPy from a start 1e-13 away: {own:.1e})", flush=True)
     cmd = "python3 scripts/benchmark_chain.py" + ("" if argv is None and len(sys.argv) == 1 else
                                                   " " + " ".join(sys.argv[1:] if argv is None else argv))
-    lines = ["## The chain method's cost per step (issue 12, acceptance 7)", "",
-             f"Produced by `{cmd}` on {platform.processor() or platform.machine()}, one process, side by side in "
-             "one run. Rigid 16-bead fibres in the cell of side 33.8, d_gamma 0.01, lubrication 0.2 a (implicit) "
-             "with the hard core; the wake with window l and one image layer. Random suspensions (seed 1; NF 90 "
-             "by placement relaxation, insertion stalling near NF 60). The OpenMM engine is the compiled "
-             f"FibreChainIntegrator on the CPU platform ({os.cpu_count()} threads for the wake's sum; the rest of "
-             "the step is serial). No GPU platform runs the chain step. Both engines take the same steps from the "
-             "same start; 'positions apart' is how far apart their bead positions end (largest difference over the "
-             "largest coordinate), and the last column the same for the NumPy engine against itself started with "
-             "every centre 1e-13 away: where the suspension amplifies round-off (dense contacts, the hard core), "
-             "the two engines part as a perturbed run does. Cost per strain = 100 steps.", "",
-             "| NF | wake | NumPy steps/s | OpenMM steps/s | OpenMM / NumPy | NumPy s per strain | OpenMM s per strain "
-             "| steps | positions apart | NumPy vs NumPy 1e-13 away |",
-             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(f"| {r['nf']} | {'yes' if r['wake'] else 'no'} | {r['numpy_steps_per_s']:.2f} | "
-                     f"{r['openmm_steps_per_s']:.2f} | {r['ratio']:.2f} | {1 / (DT * r['numpy_steps_per_s']):.2f} | "
-                     f"{1 / (DT * r['openmm_steps_per_s']):.2f} | {r['steps']} | {r['apart']:.1e} | {r['own']:.1e} |")
-    full = [r for r in rows if r["nf"] == max(args.nf) and r["wake"]]
-    if full:
-        lines += ["", f"The thesis's longest run, strain 1000 at NF {full[0]['nf']} with the wake, would take "
-                  f"{1000 / (DT * full[0]['openmm_steps_per_s']) / 3600:.1f} h on the OpenMM engine and "
-                  f"{1000 / (DT * full[0]['numpy_steps_per_s']) / 3600:.1f} h on the NumPy engine ({os.cpu_count()} cores)."]
-    (OUT / "chain_benchmark.md").write_text("\n".join(lines) + "\n")
-    (OUT / "chain_benchmark.json").write_text(json.dumps({"command": cmd, "rows": rows}, indent=1) + "\n")
+    write(rows, cmd, args.nf)
     print(f"wrote {OUT / 'chain_benchmark.md'}")
 
 

@@ -36,7 +36,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from _sections import write_section  # noqa: E402
 
 from openmm_fibre.analysis.orientation import orbit_constant  # noqa: E402
 from openmm_fibre.analysis.rheology import (thesis_viscosity_fit, batchelor_extensional_viscosity, steady_mean, tif_coefficient,  # noqa: E402
@@ -255,16 +254,8 @@ def write_docs(res, out, cmd, args):
           "spec's errata predicted; the periodic-images case (the thesis's set-up) is left for the next stop.", ""]
     (out / "validation" / "chain.md").write_text("\n".join(L) + "\n")
 
-    P = ["## Chain method (NumPy engine)", "", f"Produced by `{cmd}` on this machine (2 cores, shared). "
-         "Rigid fibres of 16 beads in the cell of side 33.8 with lubrication (eq. 3.10, cutoff 0.2a); the wake "
-         "sums every bead of the other fibres and the 26 image cells within the window l.", "",
-         "| NF | wake | steps/s | s per strain (d_gamma 0.01) | s per 1000 strain |", "|---:|---|---:|---:|---:|"]
-    for r in res["timing"]:
-        P.append(f"| {r['nf']} | {'yes' if r['wake'] else 'no'} | {r['steps_per_s']:.1f} | {r['s_per_strain']:.2f} | "
-                 f"{1000 * r['s_per_strain'] / 3600:.2f} h |")
-    P += ["", "The OpenMM engine does not run the chain method yet (capability `chain-numpy-engine`), so there is "
-          "no second platform to compare; the wake's O((NF NE)^2 x 27) sum dominates with the wake on."]
-    write_section(out / "PERFORMANCE.md", "chain", "\n".join(P))
+    # The cost per step is measured side by side with the OpenMM engine by scripts/benchmark_chain.py,
+    # which writes the chain section of docs/PERFORMANCE.md; the timings here stay in chain.json.
     print((out / "validation" / "chain.md").read_text())
 
 
