@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from openmm_fibre.chain.engine import ChainEngine
+from openmm_fibre.chain.engine import ChainEngine, LatticeViews
 from openmm_fibre.errors import ParameterError
 
 __all__ = ["CompiledChainEngine", "PLATFORMS"]
@@ -32,7 +32,7 @@ PLATFORMS = ("Reference", "CPU")
 _TOTAL, _INTERACTION, _BARE, _WAKE = range(4)
 
 
-class CompiledChainEngine:
+class CompiledChainEngine(LatticeViews):
     """OpenMM engine of the chain-of-spheres method; an :class:`~openmm_fibre.engines.base.Engine`.
 
     Parameters are those of :class:`~openmm_fibre.chain.engine.ChainEngine`, plus
@@ -130,25 +130,6 @@ class CompiledChainEngine:
             raise ParameterError(f"the chain step failed at strain {self.strain:.6g}: {error}") from None
         if room < n:
             self._lattice.check(self.shear + np.sign(self.rate) * self.integrator.getStrainStep(), self.rate)
-
-    @property
-    def deforming(self) -> bool:
-        return self._lattice.deforming
-
-    def lattice(self):
-        """(cell, shear) of the periodic lattice now (:meth:`ChainLattice.at`)."""
-        return self._lattice.at(self.shear)
-
-    @property
-    def strain_limit(self) -> float:
-        return self._lattice.limit(self.rate)
-
-    def box_vectors(self):
-        """The periodic lattice's box vectors now (None without a cell)."""
-        if self.cell is None:
-            return None
-        cell, shear = self.lattice()
-        return cell.box_vectors(shear)
 
     def state(self):
         """(positions, velocities) of every bead, (NF * NE, 3), fibres whole."""

@@ -39,7 +39,7 @@ from openmm_fibre.errors import CellError, ParameterError
 from openmm_fibre.flows.cell import MAX_REACH_FRACTION
 from openmm_fibre.particles.layout import stokes_drag
 
-__all__ = ["ChainEngine", "ChainLattice", "ChainMethod", "MODES", "ROTATIONS", "DEVIATIONS", "WAKE_SOURCES"]
+__all__ = ["ChainEngine", "ChainLattice", "LatticeViews", "ChainMethod", "MODES", "ROTATIONS", "DEVIATIONS", "WAKE_SOURCES"]
 
 MODES = ("consistent", "thesis")
 LUBRICATION_SOLVES = ("implicit", "lagged")
@@ -193,7 +193,33 @@ class ChainLattice:
                             "use a larger cell or a shorter run (A21)")
 
 
-class ChainEngine:
+class LatticeViews:
+    """The periodic lattice as both chain engines show it (their ``_lattice``, a
+    :class:`ChainLattice`, with their ``shear``, ``rate`` and ``cell``)."""
+
+    @property
+    def deforming(self) -> bool:
+        """True in a cell that deforms with an extension."""
+        return self._lattice.deforming
+
+    def lattice(self):
+        """(cell, shear) of the periodic lattice now (:meth:`ChainLattice.at`)."""
+        return self._lattice.at(self.shear)
+
+    @property
+    def strain_limit(self) -> float:
+        """The strain |gamma| a deforming cell allows (:meth:`ChainLattice.limit`)."""
+        return self._lattice.limit(self.rate)
+
+    def box_vectors(self):
+        """The periodic lattice's box vectors now (None without a cell)."""
+        if self.cell is None:
+            return None
+        cell, shear = self.lattice()
+        return cell.box_vectors(shear)
+
+
+class ChainEngine(LatticeViews):
     """NumPy engine of the chain-of-spheres method; an :class:`~openmm_fibre.engines.base.Engine`.
 
     Parameters
@@ -267,7 +293,6 @@ class ChainEngine:
         self.shear = 0.0
         # Extension in a cell: the cell deforms with the flow (A21).
         self._lattice = ChainLattice(cell, flow, self.interactions, self.radius)
-        self.deforming = self._lattice.deforming
         self.aspect = np.array([f.aspect_ratio for f in self.fibres])
         self.body = np.stack([f.body_offsets() for f in self.fibres])        # (NF, NE, 3)
         frames = np.array(frames, float)
@@ -326,22 +351,6 @@ class ChainEngine:
             self.frame[n] = _rotation_between(self.frame[n, :, 0], chord) @ self.frame[n]
 
     # -- geometry -------------------------------------------------------------
-    def lattice(self):
-        """(cell, shear) of the periodic lattice now (:meth:`ChainLattice.at`)."""
-        return self._lattice.at(self.shear)
-
-    @property
-    def strain_limit(self) -> float:
-        """The strain |gamma| a deforming cell allows (:meth:`ChainLattice.limit`)."""
-        return self._lattice.limit(self.rate)
-
-    def box_vectors(self):
-        """The periodic lattice's box vectors now (None without a cell)."""
-        if self.cell is None:
-            return None
-        cell, shear = self.lattice()
-        return cell.box_vectors(shear)
-
     def _image_gradient(self):
         """K for the images' velocity jump in a deforming cell (None: Lees-Edwards)."""
         return self._gradient() if self.deforming else None
