@@ -66,18 +66,22 @@ def write(rows, cmd, nfs):
              "image layer. Random suspensions (seed 1; NF 90 "
              "by placement relaxation, insertion stalling near NF 60). The OpenMM engine is the compiled "
              f"FibreChainIntegrator on the CPU platform ({os.cpu_count()} threads for the wake's sum; the rest of "
-             "the step is serial). No GPU platform runs the chain step. Both engines take the same steps from the "
+             "the step is serial) and, where measured, on the Reference platform (the same kernel, one thread; its "
+             "positions end where the CPU platform's do, last column). No GPU platform runs the chain step: OpenCL "
+             "(here PoCL on the CPU) and CUDA are refused by name (capability chain-reference-cpu). Both engines take the same steps from the "
              "same start; 'positions apart' is how far apart their bead positions end (largest difference over the "
              "largest coordinate), and the last column the same for the NumPy engine against itself started with "
              "every centre 1e-13 away: where the suspension amplifies round-off (dense contacts, the hard core), "
              "the two engines part as a perturbed run does. Cost per strain = 100 steps.", "",
              "| NF | fibres | wake | NumPy steps/s | OpenMM steps/s | OpenMM / NumPy | NumPy s per strain | OpenMM s per strain "
-             "| steps | positions apart | NumPy vs NumPy 1e-13 away |",
-             "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| steps | positions apart | NumPy vs NumPy 1e-13 away | OpenMM Reference steps/s | Reference vs CPU apart |",
+             "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['nf']} | {r['fibres']} | {'yes' if r['wake'] else 'no'} | {r['numpy_steps_per_s']:.2f} | "
                      f"{r['openmm_steps_per_s']:.2f} | {r['ratio']:.2f} | {1 / (DT * r['numpy_steps_per_s']):.2f} | "
-                     f"{1 / (DT * r['openmm_steps_per_s']):.2f} | {r['steps']} | {r['apart']:.1e} | {r['own']:.1e} |")
+                     f"{1 / (DT * r['openmm_steps_per_s']):.2f} | {r['steps']} | {r['apart']:.1e} | {r['own']:.1e} | "
+                     + (f"{r['reference_steps_per_s']:.2f} | {r['reference_apart']:.1e} |" if "reference_steps_per_s" in r
+                        else "not measured | |"))
     full = [r for r in rows if r["nf"] == max(nfs) and r["wake"] and r["fibres"] == "rigid"]
     if full:
         lines += ["", f"The thesis's longest run, strain 1000 at NF {full[0]['nf']} with the wake, would take "
@@ -112,9 +116,11 @@ def main(argv=None):
             inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
             method = ChainMethod(mode=mode, E=E, G=None if E is None else E / 2.7)
             run = (fibres, com, frames, SimpleShear(), 1.0, DT, method, inter, CELL)
-            engines = {"numpy": ChainEngine(*run), "openmm": CompiledChainEngine(*run, platform="CPU")}
+            engines = {"numpy": ChainEngine(*run), "openmm": CompiledChainEngine(*run, platform="CPU"),
+                       "reference": CompiledChainEngine(*run, platform="Reference")}
             steps = max(2, int(timed(engines["numpy"], 2) * args.seconds))
             timed(engines["openmm"], 2)
+            timed(engines["reference"], 2)
             # the same steps on both, from the same start: the rate, and how far apart they end
             rates = {name: timed(e, steps) for name, e in engines.items()}
             # the suspension's own sensitivity: the NumPy engine against itself from centres 1e-13 away
@@ -124,10 +130,11 @@ def main(argv=None):
             apart = float(np.abs(x["numpy"] - x["openmm"]).max() / np.abs(x["numpy"]).max())
             own = float(np.abs(x["numpy"] - shifted.state()[0]).max() / np.abs(x["numpy"]).max())
             row = {"nf": nf, "fibres": label, "wake": wake, "steps": steps + 2, **{f"{k}_steps_per_s": v for k, v in rates.items()},
-                   "ratio": rates["openmm"] / rates["numpy"], "apart": apart, "own": own}
+                   "ratio": rates["openmm"] / rates["numpy"], "apart": apart, "own": own,
+                   "reference_apart": float(np.abs(x["reference"] - x["openmm"]).max() / np.abs(x["numpy"]).max())}
             rows.append(row)
             print(f"NF {nf:3d} {label:16s} wake {str(wake):5s}: numpy {rates['numpy']:8.2f} steps/s, openmm (CPU) "
-                  f"{rates['openmm']:8.2f} steps/s, x{row['ratio']:.2f}; after {steps + 2} steps positions "
+                  f"{rates['openmm']:8.2f} steps/s, x{row['ratio']:.2f}, (Reference) {rates['reference']:8.2f}; after {steps + 2} steps positions "
                   f"{apart:.1e} apart (NumPy from a start 1e-13 away: {own:.1e})", flush=True)
     cmd = "python3 scripts/benchmark_chain.py" + ("" if argv is None and len(sys.argv) == 1 else
                                                   " " + " ".join(sys.argv[1:] if argv is None else argv))

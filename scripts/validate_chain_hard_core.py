@@ -5,7 +5,7 @@ where beads of different fibres overlap: each fibre by half its deepest overlap 
 normal, up to three sweeps a step. This measures the deepest overlap left after the step (bead
 pairs with centre distance below 2a, nearest images), sampled every 0.1 strain, in the thesis's
 cell (side 33.8) under simple shear at d_gamma 0.01 with lubrication (cutoff 0.2 a, implicit) on the
-compiled engine, NF 16, 31, 46 and 90 (NF 90 placed by relaxation), seed 1; and, at NF 90, the same
+compiled engine, NF 16, 31, 46, 64 and 90 (above 46 placed by relaxation), seed 1; and, at NF 90, the same
 with 50 sweeps on the NumPy engine (the only one whose sweeps can be changed), to show whether more
 passes of the same rule would separate them.
 
@@ -73,9 +73,21 @@ def run(nf, strain, engine="openmm", sweeps=3, seed=1):
             "series": [gam, deepest.tolist()]}
 
 
+def held_text(shear, tolerance=0.05):
+    """Which volume fractions the hard core holds apart (deepest overlap within ``tolerance`` a)."""
+    held = [r for r in shear.values() if r["deepest"] <= tolerance]
+    lost = [r for r in shear.values() if r["deepest"] > tolerance]
+    text = (f"Up to NF {max(r['nf'] for r in held)} (phi {max(r['phi'] for r in held):.3f}) the hard core holds the "
+            f"fibres apart to {max(r['deepest'] for r in held):.3f} a" if held else "The hard core holds no NF apart")
+    if lost:
+        text += (f"; at NF {', '.join(str(r['nf']) for r in lost)} (phi from {min(r['phi'] for r in lost):.3f}) it "
+                 "does not")
+    return text
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--nf", type=int, nargs="+", default=[16, 31, 46, 90])
+    ap.add_argument("--nf", type=int, nargs="+", default=[16, 31, 46, 64, 90])
     ap.add_argument("--strain", type=float, default=20.0)
     ap.add_argument("--sweeps-strain", type=float, default=4.0, help="strain of the NF 90 sweeps comparison")
     args = ap.parse_args(argv)
@@ -105,8 +117,8 @@ def main(argv=None):
     shear = {r["nf"]: r for r in runs if r["engine"] == "openmm"}
     three, fifty = [r for r in runs if r["engine"] == "numpy"]
     L += ["", "Reading. " + "; ".join(f"NF {nf}: deepest {r['deepest']:.3f} a" for nf, r in shear.items()) + ". "
-          "Where the fibres are few the hard core holds them apart to a few hundredths of a; at NF 90 (phi 0.156) "
-          "it does not: beads of different fibres stay overlapped by tenths of a radius while the suspension shears, "
+          + held_text(shear) + ": beads of different fibres stay overlapped by tenths of a radius while the suspension "
+          "shears, "
           f"and 50 sweeps of the same rule leave {fifty['deepest']:.3f} a at strain {fifty['strain']:g} against "
           f"{three['deepest']:.3f} a with three (at {fifty['hard_core_moves'] / max(three['hard_core_moves'], 1):.0f} "
           "times the moves): moving each fibre by its deepest overlap, whole and without turning it, pushes it into "

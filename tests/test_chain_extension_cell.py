@@ -33,9 +33,10 @@ def test_deforming_cell_suspension_is_invariant_under_a_shift(flow):
     """Symmetry: a lattice carried by a linear flow has no special origin, so moving every fibre
     by c (wrapped) changes where pairs cross the boundaries and nothing else. NF 16, lubrication,
     the hard core and the wake, 150 steps (strain 1.5, the cell 16 a across in uniaxial): the
-    orientations agree to round-off. Measured: 2e-14 (uniaxial); with the Lees-Edwards jump in
-    place of the images' K s the runs part by 1.2; without the affine correction of the flow
-    over the step (a drag K^3 dt^2 x / 12 growing with x) by 3e-6 within 25 steps."""
+    orientations agree to round-off. Measured: 1.8e-13 (uniaxial), 1.3e-13 (planar); with the
+    Lees-Edwards jump in place of the images' K s the runs parted by 1.2 (250 steps), without the
+    affine correction of the flow over the step (a drag K^3 dt^2 x / 12 growing with x) by 3e-6
+    within 25 steps."""
     fibres, com, frames = _suspension(16, 2)
     runs = []
     for c in ([0.0, 0.0, 0.0], [SIDE / 3, SIDE / 2, SIDE / 5]):
