@@ -10,7 +10,7 @@ from pathlib import Path
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 ORDER = ["rods", "plate", "hinch", "couette", "y4", "diverging", "wake", "reversibility", "suspension", "chain",
-         "chain_extension", "chain_hinch", "chain_wake", "chain_wake_sources", "chain_suspension", "chain_hard_core", "chain_stiffness_long", "chain_nf90", "chain_nf90_long", "chain_nf90_stiffness", "chain_curved", "chain_curved_continuity", "chain_drift", "chain_benchmark", "rheology_subunit"]
+         "chain_extension", "chain_extension_large", "chain_hinch", "chain_wake", "chain_wake_sources", "chain_suspension", "chain_hard_core", "chain_stiffness_long", "chain_nf90", "chain_nf90_long", "chain_nf90_stiffness", "chain_curved", "chain_curved_continuity", "chain_drift", "chain_benchmark", "rheology_subunit"]
 
 HEADER = """# Validation against the thesis
 

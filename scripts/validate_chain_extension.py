@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from openmm_fibre.analysis.rheology import batchelor_extensional_viscosity, tif_coefficient, volume_fraction  # noqa: E402
+from openmm_fibre.chain.compiled import CompiledChainEngine  # noqa: E402
 from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
 from openmm_fibre.chain.geometry import fibres_from_species  # noqa: E402
 from openmm_fibre.chain.hydro import bead_pairs  # noqa: E402
@@ -56,14 +57,18 @@ def eta_extension(P, f):
     return 3 + 2 * f * np.mean(pdp * (P[:, 0] ** 2 - 0.5 * (P[:, 1] ** 2 + P[:, 2] ** 2)))
 
 
-def run(nf, seed, strain, window, dt, interacting, wake=False, probe=0.0):
+def run(nf, seed, strain, window, dt, interacting, wake=False, probe=0.0, scale=1, engine="numpy"):
     """One run to ``strain`` (its eta_E series and end state), continued to ``probe`` where that
     is larger only to measure the overlaps beyond it."""
+    # the thesis's phi for NF fibres in its cell, in a cell ``scale`` times its side (scale^3 NF fibres)
     placement = "insertion" if nf <= 46 else "relaxation"
-    ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=nf, seed=seed, margin=0.1, placement=placement)
+    cell = PeriodicCell((SIDE * scale,) * 3)
+    ps = random_suspension(BUILDERS["chain"](n=16), cell.size, count=nf * scale ** 3, seed=seed, margin=0.1,
+                           placement=placement)
     fibres, com, frames = fibres_from_species(ps, AR, None, None)
     inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE) if interacting else None
-    e = ChainEngine(fibres, com, frames, UniaxialExtension(1.0), 1.0, dt, ChainMethod(), inter, CELL)
+    make = CompiledChainEngine if engine == "openmm" else ChainEngine
+    e = make(fibres, com, frames, UniaxialExtension(1.0), 1.0, dt, ChainMethod(), inter, cell)
     phi = volume_fraction(nf, 16, 1.0, SIDE)
     f = tif_coefficient(phi, AR)
     every = max(1, int(round(0.1 / dt)))
@@ -71,7 +76,7 @@ def run(nf, seed, strain, window, dt, interacting, wake=False, probe=0.0):
 
     def deepest_overlap():
         cell, shear = e.lattice()
-        gap = bead_pairs(e.x.reshape(-1, 3), 16, 1.0, 0.0, cell, shear)[3]
+        gap = bead_pairs(e.state()[0], 16, 1.0, 0.0, cell, shear)[3]
         return float(-gap.min()) if len(gap) and gap.min() < 0 else 0.0
 
     gam, eta, worst, beyond = [0.0], [eta_extension(e.orientations, f)], 0.0, 0.0
@@ -81,7 +86,8 @@ def run(nf, seed, strain, window, dt, interacting, wake=False, probe=0.0):
         eta.append(eta_extension(e.orientations, f))
         worst = max(worst, deepest_overlap()) if interacting else 0.0
     P, cell_end = e.orientations, list(e.lattice()[0].size)
-    counts = (e.contact_events, e.hard_core_moves)
+    stats = e.lubrication_statistics() or {"contact_events": 0, "hard_core_moves": 0}
+    counts = (stats["contact_events"], stats["hard_core_moves"])
     wall = time.perf_counter() - t0
     while interacting and e.strain < probe - 1e-9:
         e.step(every)
@@ -89,6 +95,7 @@ def run(nf, seed, strain, window, dt, interacting, wake=False, probe=0.0):
     gam, eta = np.array(gam), np.array(eta)
     sel = (gam >= window[0] - 1e-9) & (gam <= window[1] + 1e-9)
     return {"nf": nf, "seed": seed, "phi": phi, "strain": strain, "dt": dt, "placement": placement,
+            "scale": scale, "fibres": nf * scale ** 3, "engine": engine,
             "interactions": ("lubrication + wake" if wake else "lubrication") if interacting else "none",
             "window": list(window), "eta_E": float(eta[sel].mean()), "eta_E_end": float(eta[-1]),
             "aligned": float(3 + 2 * f), "batchelor": float(batchelor_extensional_viscosity(phi, AR)),
@@ -121,13 +128,20 @@ def summarise(runs):
 
 def write(runs, out, cmd, args):
     rows = summarise(runs)
-    L = ["## Fig. 3.14 with interactions: uniaxial extension in a deforming cell (A21, AC4)", "",
-         f"Produced by `{cmd}`. Rigid straight fibres of 16 touching beads (a_r 16.9) at random in the thesis's cell "
-         f"(side 33.8; insertion up to NF 46, relaxation beyond), uniaxial extension K = diag(1, -1/2, -1/2) at "
+    scale, engine = runs[0].get("scale", 1), runs[0].get("engine", "numpy")
+    side = SIDE * scale
+    where = ("the thesis's cell (side 33.8" if scale == 1 else
+             f"a cell {scale} times the thesis's side ({side:.1f}), with {scale ** 3} times NF fibres for the thesis's "
+             f"phi (NF {', '.join(str(r['nf'] * scale ** 3) for r in rows if r['interactions'] == 'none')} here")
+    L = ["## Fig. 3.14 with interactions: uniaxial extension in a deforming cell (A21, AC4)"
+         + ("" if scale == 1 else f", {scale} times the thesis's cell"), "",
+         f"Produced by `{cmd}`. Rigid straight fibres of 16 touching beads (a_r 16.9) at random in {where}; "
+         "insertion up to the thesis's NF 46, relaxation beyond), uniaxial extension K = diag(1, -1/2, -1/2) at "
          f"d_gamma {args.dt}, the cell deforming with the flow (edges L exp(K_ii gamma): "
          f"{runs[-1]['cell_end'][0]:.0f} x {runs[-1]['cell_end'][1]:.2f} x {runs[-1]['cell_end'][2]:.2f} at strain "
-         f"{args.strain}), lubrication (3.10, cutoff 0.2 a) solved implicitly with the hard core, the NumPy engine; "
-         f"the cell is too thin for lubrication's reach beyond strain {2 * np.log(0.4 * SIDE / 2.2):.2f}. eta_E / eta_s "
+         f"{args.strain}), lubrication (3.10, cutoff 0.2 a) solved implicitly with the hard core, "
+         f"{'the NumPy engine' if engine == 'numpy' else 'the OpenMM engine (the compiled chain step)'}; the cell is "
+         f"too thin for lubrication's reach beyond strain {2 * np.log(0.4 * side / 2.2):.2f}. NF is the thesis's (its phi). eta_E / eta_s "
          f"is TIF-PTG's, averaged over strain {args.window[0]}-{args.window[1]} and then over seeds "
          f"({', '.join(map(str, args.seeds))}; +- the standard error over seeds). Rows without interactions are the "
          "same seeds in the same cell.", "",
@@ -164,26 +178,32 @@ def write(runs, out, cmd, args):
                                                                                         r["worst_overlap"]) for r in lost)
                     + f", where the hard core lost the fibres (beads of different fibres overlapping by more than {LOST} a "
                     "within the run: chain_hard_core.md), so those runs are not a suspension's")
+    free = [r["eta_E"] / r["aligned"] for r in rows if r["interactions"] == "none"]
+    alignment = (f"Without interactions the window's eta_E is {min(free):.3f}-{max(free):.3f} of 3 + 2 f"
+                 + (": the window is not yet aligned (the fibres that started nearly across the stretching axis)."
+                    if min(free) < 0.99 else ", aligned to within 1 %.")) if free else ""
+    probed_lost = any(r["overlap_beyond"] > LOST for r in rows if r["interactions"] == "lubrication")
     L += ["", "Measured: " + "; ".join(notes) + ".", "",
           "Reading. AC4 asks that with interactions eta_E / Batchelor lie between 1 and the aligned ratio "
           f"(3 + 2 f) / Batchelor: {verdict}. TIF-PTG's eta_E depends on the orientations alone, and extension aligns "
           "every fibre whatever lubrication does, so at this strain the interactions can only slow the alignment or "
           "speed it, and lubrication alone barely does either; the stress the lubrication forces themselves carry is "
-          "not in TIF-PTG's estimate, which is the thesis's (its Fig. 3.14). The window is not yet aligned (the rows "
-          "without interactions sit below 3 + 2 f by the fibres that started nearly across the stretching axis). "
-          "Beyond strain 3 the cell is under 7.5 a across while a fibre that started nearly across the stretching axis "
-          "still spans 20-30 a of it: the images of the aligned fibres pinch it from every side, the hard core's pushes "
-          "(each fibre moved by its deepest overlap, three sweeps) cannot separate them all, and the overlaps grow (the "
-          "last column); these runs stop at 3 for that reason. "
-          "With the wake the run is no suspension's: as the cell thins the wake's window and its 3 x 3 x 3 image lattice "
-          "follow the cell's edges, the wake of each fibre's close transverse images turns the fibres, the hard core's "
-          "moves enter the next step's velocities and so the wake's sources, and the suspension jams (tens of thousands "
-          "of hard-core moves, fibres held across the axis); a wake in a deforming cell needs a lattice sum that does "
-          "not depend on the cell's shape (Ewald, A20's later option). "
+          "not in TIF-PTG's estimate, which is the thesis's (its Fig. 3.14). " + alignment + " "
+          + (f"Beyond strain {args.strain:g} the cell is under {min(runs[-1]['cell_end'][1:]):.1f} a across while a "
+             "fibre that started nearly across the stretching axis can still span more than that: the images of the "
+             "aligned fibres pinch it from every side, the hard core's pushes (each fibre moved by its deepest overlap, "
+             "three sweeps) cannot separate them all, and the overlaps grow (the last column); these runs stop at "
+             f"{args.strain:g} for that reason. " if probed_lost else "")
+          + ("With the wake the run is no suspension's: as the cell thins the wake's window and its 3 x 3 x 3 image "
+             "lattice follow the cell's edges, the wake of each fibre's close transverse images turns the fibres, the "
+             "hard core's moves enter the next step's velocities and so the wake's sources, and the suspension jams "
+             "(tens of thousands of hard-core moves, fibres held across the axis); a wake in a deforming cell needs a "
+             "lattice sum that does not depend on the cell's shape (Ewald, A20's later option). "
+             if any(r["interactions"] == "lubrication + wake" for r in rows) else "") +
           "The thesis ran to strain 100-200 in a cube with re-entry, which collapses the suspension onto the "
           "stretching axis (A21); a deforming cell of the thesis's size cannot reach that strain. The thesis's \"somewhat overestimated\" against Batchelor is the gap between 3 + 2 f and "
           "Batchelor, which lubrication leaves as it is.", "",
-          "![extension](../figures/chain_extension.png)", ""]
+          f"![extension](../figures/{out.stem}.png)", ""]
     out.write_text("\n".join(L))
 
 
@@ -235,6 +255,9 @@ def main(argv=None):
     ap.add_argument("--dt", type=float, default=0.01)
     ap.add_argument("--wake-nf", type=int, nargs="*", default=[16], help="NF values also run with the wake")
     ap.add_argument("--name", default="chain_extension")
+    ap.add_argument("--scale", type=int, default=1,
+                    help="cell side in thesis cells (scale^3 times the fibres, the same phi): a larger cell runs further")
+    ap.add_argument("--engine", choices=["numpy", "openmm"], default="numpy")
     ap.add_argument("--rewrite", action="store_true", help="write the section and plot again from the saved JSON")
     args = ap.parse_args(argv)
     docs = ROOT / "docs" / "validation"
@@ -251,7 +274,8 @@ def main(argv=None):
         for seed in args.seeds:
             kinds = [(False, False), (True, False)] + ([(True, True)] if nf in args.wake_nf else [])
             for interacting, wake in kinds:
-                r = run(nf, seed, args.strain, args.window, args.dt, interacting, wake, args.probe if interacting else 0.0)
+                r = run(nf, seed, args.strain, args.window, args.dt, interacting, wake, args.probe if interacting else 0.0,
+                        args.scale, args.engine)
                 runs.append(r)
                 print(f"  NF {nf} seed {seed} {r['interactions']}: eta_E {r['eta_E']:.4f} (3 + 2 f {r['aligned']:.4f}), "
                       f"{r['hard_core_moves']} hard-core moves, {r['wall_s']:.0f} s", flush=True)
