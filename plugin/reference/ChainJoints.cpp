@@ -202,40 +202,6 @@ void rebuildJacobian(const Vec3& dMid, const Vec3* rho, int ne, double b, std::v
                     jac[(size_t) (3 * mu + i) * cols + 3 * j + l] = dy[mu * nj + j][3 * i + l];
 }
 
-// A x = b for symmetric positive definite A (n x n, row-major); false if it is not.
-bool cholesky(std::vector<double> A, std::vector<double>& b, int n) {
-    for (int j = 0; j < n; j++) {
-        double* rj = &A[(size_t) j * n];
-        double d = rj[j];
-        for (int k = 0; k < j; k++)
-            d -= rj[k] * rj[k];
-        if (!(d > 0))
-            return false;
-        d = std::sqrt(d);
-        rj[j] = d;
-        for (int i = j + 1; i < n; i++) {
-            double* ri = &A[(size_t) i * n];
-            double s = ri[j];
-            for (int k = 0; k < j; k++)
-                s -= ri[k] * rj[k];
-            ri[j] = s / d;
-        }
-    }
-    for (int i = 0; i < n; i++) {
-        double s = b[i];
-        for (int k = 0; k < i; k++)
-            s -= A[(size_t) i * n + k] * b[k];
-        b[i] = s / A[(size_t) i * n + i];
-    }
-    for (int i = n - 1; i >= 0; i--) {
-        double s = b[i];
-        for (int k = i + 1; k < n; k++)
-            s -= A[(size_t) k * n + i] * b[k];
-        b[i] = s / A[(size_t) i * n + i];
-    }
-    return true;
-}
-
 // The minimum-norm least-squares solution of the symmetric A x = b (cyclic Jacobi), dropping
 // eigenvalues below 1e-12 of the largest in magnitude: for a symmetric matrix these are its
 // singular values, so this is lstsq(A, b, rcond=1e-12).
@@ -376,8 +342,8 @@ void implicitJointStep(const Vec3* x, Vec3* rho, const Vec3* F, int ne, double k
     // |J|_F^2: below a condition number of 1e3 Cholesky is exact; softer fibres take the
     // minimum-norm solve (chain.joints._implicit_joint_step).
     double bound = std::max(kb, kt) + (zeta / dt) * frobenius;
-    std::vector<double> step = rhs;
-    if (!(1e3 * std::min(kb, kt) > bound && cholesky(lhs, step, n))) {
+    std::vector<double> step = rhs, factor = lhs;
+    if (!(1e3 * std::min(kb, kt) > bound && cholesky(factor, step, n))) {
         step = rhs;
         minimumNormSolve(lhs, step, n);
     }

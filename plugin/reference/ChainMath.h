@@ -8,6 +8,7 @@
 #include "openmm/Vec3.h"
 #include <array>
 #include <cmath>
+#include <vector>
 
 namespace FibrePlugin {
 namespace chain {
@@ -101,6 +102,41 @@ inline Mat3 transpose(const Mat3& m) {
 // [v]_x, the cross-product matrix (chain.shape._skew).
 inline Mat3 skew(const Vec3& v) {
     return {0, -v[2], v[1], v[2], 0, -v[0], -v[1], v[0], 0};
+}
+
+// A x = b for symmetric positive definite A (n x n, row-major), factorised in place and x written
+// over b; false (A and b then partly overwritten) if A is not positive definite.
+inline bool cholesky(std::vector<double>& A, std::vector<double>& b, int n) {
+    for (int j = 0; j < n; j++) {
+        double* rj = &A[(size_t) j * n];
+        double d = rj[j];
+        for (int k = 0; k < j; k++)
+            d -= rj[k] * rj[k];
+        if (!(d > 0))
+            return false;
+        d = std::sqrt(d);
+        rj[j] = d;
+        for (int i = j + 1; i < n; i++) {
+            double* ri = &A[(size_t) i * n];
+            double s = ri[j];
+            for (int k = 0; k < j; k++)
+                s -= ri[k] * rj[k];
+            ri[j] = s / d;
+        }
+    }
+    for (int i = 0; i < n; i++) {
+        double s = b[i];
+        for (int k = 0; k < i; k++)
+            s -= A[(size_t) i * n + k] * b[k];
+        b[i] = s / A[(size_t) i * n + i];
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double s = b[i];
+        for (int k = i + 1; k < n; k++)
+            s -= A[(size_t) k * n + i] * b[k];
+        b[i] = s / A[(size_t) i * n + i];
+    }
+    return true;
 }
 
 } // namespace chain

@@ -654,8 +654,10 @@ private:
                 for (int c = 0; c < k; c++)
                     sub[(size_t) r * k + c] = A[(size_t) index[r] * m + index[c]];
             }
-            if (group.size() <= 4)
-                choleskySolve(sub, rhs, k);
+            if (group.size() <= 4) {
+                if (!cholesky(sub, rhs, k))
+                    throw OpenMMException("FibreChainIntegrator: the lubrication resistance matrix is not positive definite");
+            }
             else
                 sparseCholeskySolve(sub, rhs, group, pairs);
             for (int r = 0; r < k; r++)
@@ -785,39 +787,6 @@ private:
         for (int p = 0; p < g; p++)
             for (int a = 0; a < 6; a++)
                 rhs[6 * order[p] + a] = y[6 * p + a];
-    }
-
-    // A x = b for the symmetric positive definite A (m x m, row-major), x written over b.
-    static void choleskySolve(std::vector<double>& A, std::vector<double>& b, int m) {
-        for (int j = 0; j < m; j++) {
-            double* rj = &A[(size_t) j * m];
-            double d = rj[j];
-            for (int k = 0; k < j; k++)
-                d -= rj[k] * rj[k];
-            if (!(d > 0))
-                throw OpenMMException("FibreChainIntegrator: the lubrication resistance matrix is not positive definite");
-            d = std::sqrt(d);
-            rj[j] = d;
-            for (int i = j + 1; i < m; i++) {
-                double* ri = &A[(size_t) i * m];
-                double s = ri[j];
-                for (int k = 0; k < j; k++)
-                    s -= ri[k] * rj[k];
-                ri[j] = s / d;
-            }
-        }
-        for (int i = 0; i < m; i++) {
-            double s = b[i];
-            for (int k = 0; k < i; k++)
-                s -= A[(size_t) i * m + k] * b[k];
-            b[i] = s / A[(size_t) i * m + i];
-        }
-        for (int i = m - 1; i >= 0; i--) {
-            double s = b[i];
-            for (int k = i + 1; k < m; k++)
-                s -= A[(size_t) k * m + i] * b[k];
-            b[i] = s / A[(size_t) i * m + i];
-        }
     }
 
     // Move overlapping fibres apart, whole (chain.resistance.hard_core); returns the moves.
