@@ -184,11 +184,8 @@ def test_wake_sources_with_lubrication_feed_back_and_blow_up():
     assert peak["drag+lubrication"] > 100 * peak["drag"]
 
 
-def test_a_checkpoint_resumes_the_compiled_chain_bit_for_bit():
-    """Context checkpoint: positions, velocities, frames, centres, forces, wake and counters."""
-    fibres, com, frames = _suspension(nf=8)
-    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
-    args = (fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(), inter, CELL)
+def _resumed(args):
+    """(a, b): a run 60 steps straight, b restored from a's checkpoint at step 30 and run 30 more."""
     a = CompiledChainEngine(*args)
     a.step(30)
     saved = a.checkpoint()
@@ -196,6 +193,14 @@ def test_a_checkpoint_resumes_the_compiled_chain_bit_for_bit():
     b = CompiledChainEngine(*args)
     b.restore(saved)
     b.step(30)
+    return a, b
+
+
+def test_a_checkpoint_resumes_the_compiled_chain_bit_for_bit():
+    """Context checkpoint: positions, velocities, frames, centres, forces, wake and counters."""
+    fibres, com, frames = _suspension(nf=8)
+    inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
+    a, b = _resumed((fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(), inter, CELL))
     assert np.array_equal(a.state()[0], b.state()[0]) and np.array_equal(a.fluid_forces(), b.fluid_forces())
     assert a.strain == b.strain and a.lubrication_statistics() == b.lubrication_statistics()
 
@@ -247,14 +252,7 @@ def test_a_checkpoint_resumes_elastic_fibres_bit_for_bit():
     fibres, com, frames = _suspension(nf=8)
     fibres = [ChainFibre(aspect_ratio=f.aspect_ratio, E=E, G=G) for f in fibres]
     inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
-    args = (fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(E=E, G=G), inter, CELL)
-    a = CompiledChainEngine(*args)
-    a.step(30)
-    saved = a.checkpoint()
-    a.step(30)
-    b = CompiledChainEngine(*args)
-    b.restore(saved)
-    b.step(30)
+    a, b = _resumed((fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(E=E, G=G), inter, CELL))
     assert np.array_equal(a.state()[0], b.state()[0]) and np.array_equal(a.rho, b.rho)
 
 
