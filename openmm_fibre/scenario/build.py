@@ -260,18 +260,17 @@ def build_scenario(model: ScenarioModel, text: str = "", source: str = "<string>
             raise ScenarioError(f"{src}: {e}") from None
     if model.method.kind == "chain" and cell is not None and capabilities.flow_kind(flow) == "linear":
         # the cell deforms with the extension (A21): a diagonal gradient, wide enough for the whole run
-        k_hat = np.asarray(flow.unit_gradient, float)
-        if np.any(k_hat != np.diag(np.diagonal(k_hat))):
-            raise ScenarioError(f"{src}: [flow] the chain method's cell needs simple shear (Lees-Edwards) or a diagonal "
-                                f"extension (a cell deforming with the flow), got the gradient {k_hat.tolist()}")
-        if interactions is not None and interactions.lubrication:
-            rates = np.sign(getattr(flow, "rate", 1.0) or 1.0) * np.diagonal(k_hat)
-            reach = 2 * max(p.radius for p in particles) + interactions.cutoff
-            limit = cell.stretch_limit(rates, reach)
-            if it.strain > limit:
-                raise ScenarioError(f"{src}: [integrator] strain = {it.strain:g}: the cell deforming with the extension "
-                                    f"becomes too thin for the lubrication reach {reach:.4g} at strain {limit:.4g} (A21); "
-                                    "ask for less strain or a larger cell")
+        from openmm_fibre.chain.engine import ChainLattice
+
+        try:
+            lattice = ChainLattice(cell, flow, interactions, max(p.radius for p in particles))
+        except InputError as e:
+            raise ScenarioError(f"{src}: [flow] {e}") from None
+        limit = lattice.limit(getattr(flow, "rate", 1.0) or 1.0)
+        if it.strain > limit:
+            raise ScenarioError(f"{src}: [integrator] strain = {it.strain:g}: the cell deforming with the extension "
+                                f"becomes too thin for the lubrication reach {lattice.reach:.4g} at strain {limit:.4g} "
+                                "(A21); ask for less strain or a larger cell")
 
     ft = model.flow
     return Scenario(viscosity=model.fluid.viscosity, flow=flow, scheme=scheme, dt=it.dt, strain=it.strain,
