@@ -49,7 +49,7 @@ def thesis_fit_rigid(phi):
 
 
 def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent", label="", curvature=0.0,
-        engine="numpy"):
+        engine="numpy", hard_core_solve="contacts"):
     chain = BUILDERS["chain"](n=16, shape="arc", curvature_deg=curvature) if curvature else BUILDERS["chain"](n=16)
     # Insertion as before up to NF 46; beyond it stalls (near NF 60), and the relaxation packs them.
     placement = "insertion" if nf <= 46 else "relaxation"
@@ -58,7 +58,7 @@ def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent",
     inter = Interactions(lubrication=True, wake=wake, wake_window=SIDE)
     # the compiled step gives the NumPy engine's trajectory to round-off (tests/test_chain_compiled.py)
     make = CompiledChainEngine if engine == "openmm" else ChainEngine
-    e = make(fibres, com, frames, SimpleShear(), 1.0, dt, ChainMethod(mode=mode, E=E, G=G), inter, CELL)
+    e = make(fibres, com, frames, SimpleShear(), 1.0, dt, ChainMethod(mode=mode, E=E, G=G, hard_core_solve=hard_core_solve), inter, CELL)
     every = 0.5
     spf = int(round(every / dt))
     n_out = int(round(strain / every))
@@ -97,7 +97,7 @@ def run(nf, strain, *, wake, seed=1, dt=0.01, E=None, G=None, mode="consistent",
     m4 = steady_mean(t, a4, window, 5).mean
     ci = interaction_coefficient(m2, m4, K, AR)
     return {"label": label, "curvature": curvature, "nf": nf, "phi": phi, "strain": strain, "dt": dt, "wake": wake, "E": E, "mode": mode,
-            "seed": seed, "placement": placement, "engine": engine,
+            "seed": seed, "placement": placement, "engine": engine, "hard_core_solve": hard_core_solve,
             "window": list(window), "eta_r": eta.mean, "eta_se": eta.stderr, "psi1": psi1.mean, "psi1_se": psi1.stderr,
             "psi2": psi2.mean, "psi2_se": psi2.stderr, "eta_particle": etap.mean, "eta_particle_se": etap.stderr,
             "ci": ci.ci, "ci_thesis_style": ci.thesis_ci, "ci_rank": int(ci.rank),

@@ -13,6 +13,7 @@ pytest.importorskip("openmm_fibre_plugin")
 from openmm_fibre.chain.compiled import CompiledChainEngine  # noqa: E402
 from openmm_fibre.chain.engine import ChainEngine, ChainMethod  # noqa: E402
 from openmm_fibre.chain.geometry import ChainFibre, fibres_from_species  # noqa: E402
+from openmm_fibre.chain.hydro import bead_pairs  # noqa: E402
 from openmm_fibre.errors import CapabilityError, ParameterError  # noqa: E402
 from openmm_fibre.flows.cell import PeriodicCell  # noqa: E402
 from openmm_fibre.flows.linear import PlanarExtension, SimpleShear, UniaxialExtension  # noqa: E402
@@ -163,12 +164,14 @@ def test_wake_sources_with_lubrication_feed_back_and_blow_up():
     """The reading of spec A4 with lubrication in the wake's sources: in the thesis's cell the
     implicit lubrication cancels what the wake imposes between touching fibres, and that force
     is the next step's source (gain ~ zeta Omega between touching chains, ~3): the wake grows
-    step by step, alternating. With the drag of the undisturbed motion only it stays bounded."""
+    step by step, alternating. With the drag of the undisturbed motion only it stays bounded.
+    The push hard core, as docs/validation/chain_wake_sources.md was measured (the contact solve
+    caps the growth lower, near 60 times, by strain 2)."""
     fibres, com, frames = _suspension(seed=2)
     inter = Interactions(lubrication=True, wake=True, wake_window=SIDE)
     peak = {}
     for sources in ("drag", "drag+lubrication"):
-        args = (fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(wake_sources=sources), inter, CELL)
+        args = (fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(wake_sources=sources, hard_core_solve="push"), inter, CELL)
         e = CompiledChainEngine(*args)
         if sources == "drag+lubrication":   # both engines read the option alike before the growth
             ref = ChainEngine(*args)
@@ -307,3 +310,22 @@ def test_lees_edwards_suspension_is_invariant_under_a_shift_in_y(engine):
     assert runs[0][1]["contact_events"] > 100 and runs[0][1]["hard_core_moves"] > 50
     for P, stats in runs[1:]:
         assert np.abs(P - runs[0][0]).max() < 1e-10 and stats == runs[0][1]
+
+
+@pytest.mark.parametrize("E", [None, 1e5])
+def test_engines_agree_through_the_contact_hard_core(E):
+    """The contact solve (every overlap at once, fibres translated and turned, chain.resistance.
+    contact_displacements by nnls; the compiled step by the active set on the contact forces) at
+    NF 46 (phi 0.080) in shear, rigid and elastic (the turns carried into the joint rotations):
+    both engines count the same overlaps and agree to 1e-8 relative over 150 steps, and leave no
+    pair overlapping beyond 1e-6 a."""
+    ps = random_suspension(BUILDERS["chain"](n=16), CELL.size, count=46, seed=2, margin=0.1)
+    fibres, com, frames = fibres_from_species(ps, 16.9, E, None)
+    a, b = _pair((fibres, com, frames, SimpleShear(), 1.0, 0.01, ChainMethod(E=E), Interactions(lubrication=True), CELL))
+    a.step(150)
+    b.step(150)
+    _agree(a, b, 1e-8)
+    sa, sb = a.lubrication_statistics(), b.lubrication_statistics()
+    assert sa["hard_core_moves"] == sb["hard_core_moves"] > 20
+    gap = bead_pairs(b.state()[0], 16, 1.0, 0.0, *b.lattice())[3]
+    assert len(gap) == 0 or gap.min() > -1e-6

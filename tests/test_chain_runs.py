@@ -110,6 +110,7 @@ def test_lone_rigid_fibre_fluid_forces_and_stresslet_from_its_known_motion():
     ("", "n = 1", "n=1 is invalid; n must be an integer in 2"),
     ("", "shape = \"arc\"\ncurvature_deg = -3.0", "curvature_deg must be a finite number >= 0"),
     ("G = 1e9", "", "[method] G"),
+    ("hard_core_solve = \"nearest\"", "", "[method] hard_core_solve: must be one of 'contacts', 'push'"),
 ])
 def test_bad_chain_keys_give_one_line_and_exit_2(tmp_path, extra, suspension, message):
     # A [suspension] key replaces the scenario's own value (n = 16) rather than repeating it.

@@ -81,6 +81,7 @@ class CompiledChainEngine(LatticeViews):
             g.setLubrication(float(inter.cutoff), float(inter.contact_gap), float(m.lubrication_coefficient),
                              inter.form == "shifted", m.lubrication_solve == "implicit", bool(m.contact_rule),
                              bool(m.hard_core))
+            g.setHardCoreSolve(0 if m.hard_core_solve == "contacts" else 1)
         if inter is not None and inter.wake:
             if np.isfinite(inter.wake_window):
                 window = [float(inter.wake_window)] * 3

@@ -35,6 +35,7 @@ from openmm_fibre.capabilities import flow_kind
 from openmm_fibre.chain.geometry import ChainFibre, frames_on_axes
 from openmm_fibre.chain.kinematics import (DEVIATION_SOLVES, cross, deviational_angular_velocity,
                                            jeffery_angular_velocity, rotation_matrices)
+from openmm_fibre.chain.resistance import HARD_CORE_SOLVES
 from openmm_fibre.errors import CellError, ParameterError
 from openmm_fibre.flows.cell import MAX_REACH_FRACTION
 from openmm_fibre.particles.layout import stokes_drag
@@ -82,6 +83,12 @@ class ChainMethod:
         ~0.03 a and lets fibres interpenetrate.
     hard_core : bool
         Move overlapping fibres apart after each step (A18's safety net), counted.
+    hard_core_solve : {"contacts", "push"}
+        "contacts" (default): every overlap at once, each fibre translated and turned whole, the
+        displacements of least drag leaving no pair within reach overlapping
+        (:func:`~openmm_fibre.chain.resistance.contact_displacements`). "push": each fibre
+        translated by half its deepest overlap, up to three passes; it holds fibres apart up to
+        NF 46 in the thesis's cell and not from NF 64 (docs/validation/chain_hard_core.md).
     wake_sources : {"drag", "drag+lubrication"}
         The Stokeslets of the wake (single reflection, A4). "drag" (default): the drag of each
         bead's undisturbed motion, -zeta (V - V_inf - V_dev). "drag+lubrication": plus the
@@ -109,6 +116,7 @@ class ChainMethod:
     contact_rule: bool = True
     lubrication_solve: str = "implicit"
     hard_core: bool = True
+    hard_core_solve: str = "contacts"
     wake_sources: str = "drag"
     aspect_ratio: float = 16.9
     E: float | None = None
@@ -117,7 +125,7 @@ class ChainMethod:
     def __post_init__(self):
         for key, allowed in (("mode", MODES), ("rotation", ROTATIONS), ("deviation", DEVIATIONS),
                              ("deviation_solve", DEVIATION_SOLVES), ("lubrication_solve", LUBRICATION_SOLVES),
-                             ("wake_sources", WAKE_SOURCES)):
+                             ("wake_sources", WAKE_SOURCES), ("hard_core_solve", HARD_CORE_SOLVES)):
             if getattr(self, key) not in allowed:
                 raise ParameterError(f"method {key} must be one of {allowed}, got {getattr(self, key)!r}")
         if not (np.isfinite(self.lubrication_coefficient) and self.lubrication_coefficient > 0):
@@ -481,8 +489,14 @@ class ChainEngine(LatticeViews):
         if self.method.hard_core and self.interactions is not None and self.interactions.lubrication:
             from openmm_fibre.chain.resistance import hard_core
 
-            x_new, self.com, moves = hard_core(x_new, self.com, self.radius, *self.lattice())
+            x_new, self.com, moves, turn = hard_core(x_new, self.com, self.radius, *self.lattice(),
+                                                     solve=self.method.hard_core_solve,
+                                                     reach=self.interactions.cutoff)
             self.hard_core_moves += moves
+            if moves:
+                # the fibres turned whole: their frames and (lab-frame) joint rotations with them
+                self.frame = turn @ self.frame
+                self.rho = np.einsum("fij,fkj->fki", turn, self.rho)
         # 4. velocities (3.32), and the flow where the beads were over the step.
         v = (x_new - x_old) / dt
         at = x_new if self.method.rotation == "euler" else 0.5 * (x_old + x_new)

@@ -18,7 +18,10 @@ lubrication taken at the end of the step's velocities instead of the start. Belo
 resistance is held at its eps_gap value (the thesis has none there and only the contact rule).
 
 :func:`hard_core` separates beads of different fibres that still overlap after a step by moving
-the two fibres apart, whole, along the pair's normal (A18's safety net), and counts the moves.
+the fibres whole (A18's safety net), and counts the overlaps: by default every contact at once,
+translations and rotations together (the displacements of least drag that leave no pair
+overlapping, a contact problem solved by an active set), or the earlier push of each fibre along
+its deepest overlap.
 """
 
 from __future__ import annotations
@@ -26,11 +29,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.optimize import nnls
 
 from openmm_fibre.chain.hydro import bead_pairs, image_velocity
-from openmm_fibre.chain.kinematics import GYRATION_FLOOR, cross, gyration_tensors
+from openmm_fibre.chain.kinematics import GYRATION_FLOOR, cross, gyration_tensors, rotation_matrices
+from openmm_fibre.errors import ParameterError
 
-__all__ = ["implicit_deviation", "hard_core"]
+__all__ = ["implicit_deviation", "hard_core", "contact_displacements"]
 
 
 def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutoff, eps_gap, coefficient,
@@ -109,33 +114,122 @@ def implicit_deviation(x, com, v0, wake_force, drag, *, radius, viscosity, cutof
 # Overlaps shallower than this (in bead radii) are round-off: a pair moved apart leaves gap 0 to
 # within it, and counting it again would make the count (and the next sweep) a coin toss.
 HARD_CORE_TOLERANCE = 1e-10
+# The contact solve leaves its constraints at this gap (in bead radii), not at 0: what its
+# linearisation leaves (second order in the turns) then falls either side of a gap well clear of
+# HARD_CORE_TOLERANCE, and whether a pass is needed again is not decided by round-off.
+HARD_CORE_MARGIN = 1e-6
+HARD_CORE_SOLVES = ("contacts", "push")
 
 
-def hard_core(x, com, radius, cell=None, shear=0.0, sweeps=3):
-    """Move fibres apart, whole, where beads of different fibres overlap (gap < 0, beyond
-    HARD_CORE_TOLERANCE a): each of the pair's fibres by half the overlap along the pair's
-    normal, over up to ``sweeps`` passes. Returns (x, com, moves)."""
+def hard_core(x, com, radius, cell=None, shear=0.0, sweeps=3, solve="contacts", reach=0.2):
+    """Separate beads of different fibres that overlap after a step (gap < 0, beyond
+    HARD_CORE_TOLERANCE a), moving the fibres whole, over up to ``sweeps`` passes.
+
+    solve = "contacts": every contact at once, translations and rotations together
+    (:func:`contact_displacements`), the rigid-body moves of least drag that leave no gap of the
+    pass's pairs negative to first order; its constraints are the pairs with gap <= ``reach`` (the
+    lubrication cutoff, so that a fibre pushed off one neighbour is not pushed into another within
+    the pass, and the deforming cell's strain limit holds for it too). "push": each fibre translated by half its deepest
+    overlap along that pair's normal (the earlier rule; it does not separate packings above
+    phi ~ 0.1, docs/validation/chain_hard_core.md).
+
+    Returns (x, com, moves, turn): the positions and centres after the passes, the overlapping
+    pairs met (summed over passes) and each fibre's rotation about its centre (NF, 3, 3), for the
+    caller's frames and joint rotations."""
+    if solve not in HARD_CORE_SOLVES:
+        raise ValueError(f"hard-core solve must be one of {HARD_CORE_SOLVES}, got {solve!r}")
     nf, ne, _ = x.shape
     x, com = x.copy(), com.copy()
+    turn = np.broadcast_to(np.eye(3), (nf, 3, 3)).copy()
     moves = 0
+    reach = reach if solve == "contacts" else 0.0
     for _ in range(sweeps):
         xf = x.reshape(-1, 3)
-        i, j, d, gap = bead_pairs(xf, ne, radius, 0.0, cell, shear)
+        i, j, d, gap = bead_pairs(xf, ne, radius, reach, cell, shear)
         over = gap < -HARD_CORE_TOLERANCE * radius
         if not np.any(over):
             break
-        i, j, d, gap = i[over], j[over], d[over], gap[over]
-        fi, fj = i // ne, j // ne
-        nh = d / np.linalg.norm(d, axis=1)[:, None]
-        shift = np.zeros((nf, 3))
-        # The deepest overlap of each pair of fibres sets its push.
-        push = -0.5 * gap[:, None] * nh
-        for a_, b_, p in zip(fi, fj, push):
-            if np.dot(p, p) > np.dot(shift[a_], shift[a_]):
-                shift[a_] = p
-            if a_ != b_ and np.dot(p, p) > np.dot(shift[b_], shift[b_]):
-                shift[b_] = -p
-        x += shift[:, None, :]
-        com += shift
-        moves += len(i)
-    return x, com, moves
+        moves += int(np.count_nonzero(over))
+        if solve == "push":
+            x, com = _push(x, com, i[over], j[over], d[over], gap[over])
+            continue
+        t, theta = contact_displacements(x, com, i, j, d, gap, radius)
+        q = rotation_matrices(theta)
+        com = com + t
+        x = com[:, None, :] + np.einsum("fij,fnj->fni", q, x - (com - t)[:, None, :])
+        turn = q @ turn
+    return x, com, moves, turn
+
+
+def _push(x, com, i, j, d, gap):
+    """One pass of the push rule: the deepest overlap of each fibre sets its translation."""
+    nf, ne, _ = x.shape
+    fi, fj = i // ne, j // ne
+    nh = d / np.linalg.norm(d, axis=1)[:, None]
+    shift = np.zeros((nf, 3))
+    push = -0.5 * gap[:, None] * nh
+    for a_, b_, p in zip(fi, fj, push):
+        if np.dot(p, p) > np.dot(shift[a_], shift[a_]):
+            shift[a_] = p
+        if a_ != b_ and np.dot(p, p) > np.dot(shift[b_], shift[b_]):
+            shift[b_] = -p
+    return x + shift[:, None, :], com + shift
+
+
+def contact_displacements(x, com, i, j, d, gap, radius):
+    """Rigid-body displacements (t (NF, 3), theta (NF, 3)) that separate overlapping fibres.
+
+    The constraints are the pairs (i, j) within reach on fibres with an overlap:
+    gap_c + n_c . (dr_i - dr_j) >= margin (HARD_CORE_MARGIN a), with dr = t + theta x R the bead's
+    displacement to first order and n_c = d_c / |d_c|, i.e. J q >= b = margin - gap over the
+    displacements q = (t, theta) of the fibres they touch. Among those meeting them, the one of
+    least q.M.q, M = diag(NE, I_g) per fibre (the drag of moving a fibre so over a step, zeta
+    cancelling; I_g floored along a straight fibre's axis as in eq. 3.31). That q is unique
+    however redundant the constraints (many bead pairs between two fibres, more than their twelve
+    degrees of freedom), though its contact forces are not. Here it is found exactly as a
+    least-distance problem, u = M^1/2 q, solved through non-negative least squares (Lawson and
+    Hanson, ch. 23; scipy's nnls); the compiled step reaches the same q by their active set on
+    the contact forces. The caller applies the rotations exactly and passes again for what the
+    linearisation leaves."""
+    nf, ne, _ = x.shape
+    fibre_i, fibre_j = i // ne, j // ne
+    over = gap < -HARD_CORE_TOLERANCE * radius
+    moving = np.zeros(nf, bool)
+    moving[fibre_i[over]] = True
+    moving[fibre_j[over]] = True
+    keep = moving[fibre_i] | moving[fibre_j]
+    i, j, d, gap, fibre_i, fibre_j = i[keep], j[keep], d[keep], gap[keep], fibre_i[keep], fibre_j[keep]
+    # the fibres the constraints touch, numbered 0..n-1
+    involved = np.unique(np.concatenate([fibre_i, fibre_j]))
+    slot = np.full(nf, -1)
+    slot[involved] = np.arange(len(involved))
+    n, m = len(involved), len(i)
+    R = x[involved] - com[involved][:, None, :]
+    Rf = (x - com[:, None, :]).reshape(-1, 3)
+    nh = d / np.linalg.norm(d, axis=1)[:, None]
+    J = np.zeros((m, n, 6))
+    rows = np.arange(m)
+    np.add.at(J, (rows, slot[fibre_i]), np.concatenate([nh, cross(Rf[i], nh)], axis=1))
+    np.add.at(J, (rows, slot[fibre_j]), -np.concatenate([nh, cross(Rf[j], nh)], axis=1))
+    ev, vec = np.linalg.eigh(gyration_tensors(R))
+    floor = GYRATION_FLOOR * np.einsum("fni,fni->f", R, R)
+    # M^-1/2 per fibre, so that G = J M^-1/2 and q = M^-1/2 u
+    half = np.zeros((n, 6, 6))
+    half[:, :3, :3] = np.eye(3) / np.sqrt(ne)
+    half[:, 3:, 3:] = np.einsum("fij,fj,fkj->fik", vec, 1.0 / np.sqrt(np.maximum(ev, floor[:, None])), vec)
+    G = np.einsum("cfk,fkl->cfl", J, half).reshape(m, 6 * n)
+    b = HARD_CORE_MARGIN * radius - gap
+    # least |u| with G u >= b: y >= 0 least |E y - e|, E = [G^T; b^T], e = (0, .., 0, 1); then
+    # r = E y - e and u = -r[:-1] / r[-1] (Lawson and Hanson's LDP)
+    E = np.vstack([G.T, b[None, :]])
+    e = np.zeros(6 * n + 1)
+    e[-1] = 1.0
+    y = nnls(E, e, maxiter=50 * m + 100)[0]
+    r = E @ y - e
+    if not r[-1] < -1e-12:
+        raise ParameterError(f"the hard core's contact problem ({m} pairs) has no solution; "
+                             "a smaller time step leaves shallower overlaps to separate")
+    u = (-r[:-1] / r[-1]).reshape(n, 6)
+    out = np.zeros((nf, 6))
+    out[involved] = np.einsum("fkl,fl->fk", half, u)
+    return out[:, :3], out[:, 3:]

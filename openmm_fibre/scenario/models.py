@@ -571,6 +571,9 @@ class MethodTable(Table):
     lubrication_solve: Literal["implicit", "lagged"] = Field("implicit", description=(
         "Lubrication solved with the step's deviational motion, or lagged a step (the thesis)."))
     hard_core: Boolean = Field(True, description="Move overlapping fibres apart after each step (counted).")
+    hard_core_solve: Literal["contacts", "push"] = Field("contacts", description=(
+        "contacts: every overlap at once, fibres translated and turned; push: each fibre along its deepest overlap "
+        "(holds fibres apart up to phi ~ 0.08 only)."))
     wake_sources: Literal["drag", "drag+lubrication"] = Field("drag", description=(
         "The wake's Stokeslets: the drag of the undisturbed motion, or drag plus lubrication (spec A4 as written, "
         "unstable where fibres touch)."))

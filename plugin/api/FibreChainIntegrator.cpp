@@ -37,7 +37,7 @@ const std::vector<Vec3>* beadVectors(const FibreChainIntegrator& integrator, int
 FibreChainIntegrator::FibreChainIntegrator(double strainStep, double rate, double viscosity, double radius, int beadsPerFibre)
     : haveContacts(false), strainStep(strainStep), rate(rate), viscosity(viscosity), radius(radius), strain(0), shear(0),
       lubricationCutoff(0), contactGap(0), coefficient(0), wakeSign(0), beads(beadsPerFibre), rotation(Midpoint),
-      wakeLayers(0), jointMode(Consistent), deviationTotal(false), tensorDeviation(false), translate(true), shifted(false), implicit(true),
+      wakeLayers(0), jointMode(Consistent), hardCoreSolve(Contacts), deviationTotal(false), tensorDeviation(false), translate(true), shifted(false), implicit(true),
       contactRule(true), hardCore(true), wakeLubrication(false), deforming(false), windowFollowsCell(false) {
     if (!(strainStep > 0) || !std::isfinite(strainStep))
         refuse("the strain step must be finite and > 0");
@@ -128,6 +128,12 @@ void FibreChainIntegrator::setRotation(int value) {
     if (value != Midpoint && value != Euler)
         refuse("rotation is 0 (midpoint) or 1 (Euler)");
     rotation = value;
+}
+
+void FibreChainIntegrator::setHardCoreSolve(int value) {
+    if (value != Contacts && value != Push)
+        refuse("the hard-core solve is 0 (contacts) or 1 (push)");
+    hardCoreSolve = value;
 }
 
 void FibreChainIntegrator::setLubrication(double cutoff, double gap, double c, bool shift, bool solve, bool rule, bool core) {

@@ -40,6 +40,7 @@ class FibreChainIntegrator : public OpenMM::Integrator {
 public:
     enum Rotation { Midpoint = 0, Euler = 1 };
     enum JointMode { Consistent = 0, Thesis = 1 };
+    enum HardCoreSolve { Contacts = 0, Push = 1 };
     // strainStep > 0, rate != 0 (the step in time is strainStep / |rate|), viscosity eta > 0,
     // bead radius a > 0 (drag zeta = 6 pi eta a), beadsPerFibre NE >= 2.
     FibreChainIntegrator(double strainStep, double rate, double viscosity, double radius, int beadsPerFibre);
@@ -87,6 +88,10 @@ public:
     void setLubrication(double cutoff, double contactGap, double coefficient, bool shifted, bool implicit,
                         bool contactRule, bool hardCore);
     bool usesLubrication() const { return lubricationCutoff > 0; }
+    // The hard core's rule: Contacts (every overlap at once, fibres translated and turned whole,
+    // the displacements of least drag) or Push (each fibre translated along its deepest overlap).
+    void setHardCoreSolve(int value);
+    int getHardCoreSolve() const { return hardCoreSolve; }
     // The Oseen wake: sign +1 physical (a bead pushes the fluid with -F), -1 the thesis's printed
     // sign; image layers 0..10 each way; the half-widths of the cubic window (inf: none).
     void setWake(double sign, int layers, double windowX, double windowY, double windowZ);
@@ -135,7 +140,7 @@ public:
     double statistics[4];
     double strainStep, rate, viscosity, radius, strain, shear;
     double lubricationCutoff, contactGap, coefficient, wakeSign, window[3], cell[3];
-    int beads, rotation, wakeLayers, jointMode;
+    int beads, rotation, wakeLayers, jointMode, hardCoreSolve;
     bool deviationTotal, tensorDeviation, translate, shifted, implicit, contactRule, hardCore, wakeLubrication;
     bool deforming, windowFollowsCell;
 protected:

@@ -203,6 +203,8 @@ public:
     void setLubrication(double cutoff, double contactGap, double coefficient, bool shifted, bool implicit,
                         bool contactRule, bool hardCore);
     bool usesLubrication() const;
+    void setHardCoreSolve(int value);
+    int getHardCoreSolve() const;
     void setWake(double sign, int layers, double windowX, double windowY, double windowZ);
     bool usesWake() const;
     void setWakeSourcesIncludeLubrication(bool value);

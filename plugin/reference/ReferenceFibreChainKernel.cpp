@@ -33,6 +33,11 @@ const double WINDOW_SLACK = 1e-10;
 const double FROZEN = 1e30;
 // Overlaps shallower than this (in radii) are round-off (chain.resistance.HARD_CORE_TOLERANCE).
 const double HARD_CORE_TOLERANCE = 1e-10;
+// The contact solve's margin (chain.resistance.HARD_CORE_MARGIN), and the ridge on its contact
+// matrix's diagonal (relative), which keeps it positive definite where the contacts are redundant
+// (q moves by about this fraction).
+const double HARD_CORE_RIDGE = 1e-10;
+const double HARD_CORE_MARGIN = 1e-6;
 
 // exp(A) by scaling and squaring of its Taylor series (a 3 x 3 velocity gradient times dt).
 Mat3 exponential(const Mat3& a) {
@@ -789,40 +794,293 @@ private:
                 rhs[6 * order[p] + a] = y[6 * p + a];
     }
 
-    // Move overlapping fibres apart, whole (chain.resistance.hard_core); returns the moves.
-    int hardCore(const FibreChainIntegrator& g, std::vector<Vec3>& x, std::vector<Vec3>& com) const {
+    // Move overlapping fibres apart, whole (chain.resistance.hard_core): every contact at once,
+    // translated and turned (contacts), or each fibre pushed along its deepest overlap (push). The
+    // turns carry the frames and the elastic fibres' joint rotations. Returns the overlaps met.
+    int hardCore(FibreChainIntegrator& g, std::vector<Vec3>& x, std::vector<Vec3>& com) const {
         int moves = 0;
+        bool contacts = g.hardCoreSolve == FibreChainIntegrator::Contacts;
+        double reach = contacts ? g.lubricationCutoff : 0.0;   // the contact solve's constraints
         std::vector<Pair> pairs;
         for (int sweep = 0; sweep < 3; sweep++) {
-            beadPairs(x, 0.0, g, pairs);
-            std::vector<Vec3> shift(nf);
-            std::vector<double> size(nf, 0.0);
+            beadPairs(x, reach, g, pairs);
             int over = 0;
-            for (const Pair& p : pairs) {
-                if (!(p.gap < -HARD_CORE_TOLERANCE * a))
-                    continue;
-                over++;
-                Vec3 push = p.d / std::sqrt(p.d.dot(p.d)) * (-0.5 * p.gap);
-                double s = push.dot(push);
-                int fi = p.i / ne, fj = p.j / ne;
-                if (s > size[fi]) {
-                    shift[fi] = push;
-                    size[fi] = s;
-                }
-                if (fi != fj && s > size[fj]) {
-                    shift[fj] = -push;
-                    size[fj] = s;
-                }
-            }
+            for (const Pair& p : pairs)
+                if (p.gap < -HARD_CORE_TOLERANCE * a)
+                    over++;
             if (over == 0)
                 break;
-            for (size_t i = 0; i < x.size(); i++)
-                x[i] += shift[i / ne];
-            for (int f = 0; f < nf; f++)
-                com[f] += shift[f];
             moves += over;
+            if (contacts)
+                contactStep(g, x, com, pairs);
+            else
+                push(x, com, pairs);
         }
         return moves;
+    }
+
+    // One pass of the push rule (chain.resistance._push).
+    void push(std::vector<Vec3>& x, std::vector<Vec3>& com, const std::vector<Pair>& pairs) const {
+        std::vector<Vec3> shift(nf);
+        std::vector<double> size(nf, 0.0);
+        for (const Pair& p : pairs) {
+            if (!(p.gap < -HARD_CORE_TOLERANCE * a))
+                continue;
+            Vec3 push = p.d / std::sqrt(p.d.dot(p.d)) * (-0.5 * p.gap);
+            double s = push.dot(push);
+            int fi = p.i / ne, fj = p.j / ne;
+            if (s > size[fi]) {
+                shift[fi] = push;
+                size[fi] = s;
+            }
+            if (fi != fj && s > size[fj]) {
+                shift[fj] = -push;
+                size[fj] = s;
+            }
+        }
+        for (size_t i = 0; i < x.size(); i++)
+            x[i] += shift[i / ne];
+        for (int f = 0; f < nf; f++)
+            com[f] += shift[f];
+    }
+
+    // One pass of the contact solve (chain.resistance.contact_displacements): the constraints are
+    // the pairs on fibres that overlap, gap + n . (dr_i - dr_j) >= 0 with dr = t + theta x R; the
+    // displacements q = M^-1 J^T lambda of least drag, lambda from the active set; each fibre then
+    // moved by t and turned by exp(theta) about its centre.
+    void contactStep(FibreChainIntegrator& g, std::vector<Vec3>& x, std::vector<Vec3>& com,
+                     const std::vector<Pair>& all) const {
+        std::vector<char> moving(nf, 0);
+        for (const Pair& p : all)
+            if (p.gap < -HARD_CORE_TOLERANCE * a)
+                moving[p.i / ne] = moving[p.j / ne] = 1;
+        // The constraints, and the fibres they touch (the overlapping ones and their neighbours).
+        std::vector<Pair> pairs;
+        std::vector<char> involved(nf, 0);
+        for (const Pair& p : all)
+            if (moving[p.i / ne] || moving[p.j / ne]) {
+                pairs.push_back(p);
+                involved[p.i / ne] = involved[p.j / ne] = 1;
+            }
+        int m = (int) pairs.size();
+        // M^-1 per fibre: 1 / NE for translation, I_g^-1 (floored) for rotation.
+        std::vector<Mat3> inv(nf);
+        for (int f = 0; f < nf; f++) {
+            if (!involved[f])
+                continue;
+            std::vector<Vec3> R(ne);
+            for (int b = 0; b < ne; b++)
+                R[b] = x[f * ne + b] - com[f];
+            double floor, ev[3];
+            Mat3 vec, ig = gyration(R.data(), floor);
+            symmetricEigen(ig, ev, vec);
+            for (int i = 0; i < 3; i++)
+                for (int j = 0; j < 3; j++) {
+                    double s = 0;
+                    for (int k = 0; k < 3; k++)
+                        s += vec[3 * i + k] * vec[3 * j + k] / std::max(ev[k], floor);
+                    inv[f][3 * i + j] = s;
+                }
+        }
+        // Each pair's rows over its two fibres (summed where they are one fibre), and M^-1 J^T.
+        struct Row {
+            int fibre[2];
+            Vec3 t[2], w[2], mt[2], mw[2];   // J's translation / rotation parts, and M^-1 applied
+        };
+        std::vector<Row> rows(m);
+        std::vector<std::vector<std::pair<int, int>>> touching(nf);   // (pair, side) on each fibre
+        for (int c = 0; c < m; c++) {
+            const Pair& p = pairs[c];
+            Vec3 nh = p.d / std::sqrt(p.d.dot(p.d));
+            int fi = p.i / ne, fj = p.j / ne;
+            Row& r = rows[c];
+            r.fibre[0] = fi;
+            r.t[0] = nh;
+            r.w[0] = (x[p.i] - com[fi]).cross(nh);
+            r.fibre[1] = fj;
+            r.t[1] = -nh;
+            r.w[1] = -((x[p.j] - com[fj]).cross(nh));
+            if (fi == fj) {   // a fibre and its own image: one block
+                r.t[0] += r.t[1];
+                r.w[0] += r.w[1];
+                r.fibre[1] = -1;
+            }
+            for (int s = 0; s < 2; s++)
+                if (r.fibre[s] >= 0) {
+                    r.mt[s] = r.t[s] / ne;
+                    r.mw[s] = times(inv[r.fibre[s]], r.w[s]);
+                    touching[r.fibre[s]].push_back(std::make_pair(c, s));
+                }
+        }
+        std::vector<double> A((size_t) m * m, 0.0), gap(m);
+        for (int c = 0; c < m; c++) {
+            gap[c] = pairs[c].gap - HARD_CORE_MARGIN * a;
+            for (int s = 0; s < 2; s++) {
+                int f = rows[c].fibre[s];
+                if (f < 0)
+                    continue;
+                for (const std::pair<int, int>& e : touching[f]) {
+                    const Row& o = rows[e.first];
+                    A[(size_t) c * m + e.first] += rows[c].mt[s].dot(o.t[e.second]) + rows[c].mw[s].dot(o.w[e.second]);
+                }
+            }
+        }
+        for (int c = 0; c < m; c++)
+            A[(size_t) c * m + c] *= 1.0 + HARD_CORE_RIDGE;
+        std::vector<double> lambda = contactMultipliers(A, gap, m, HARD_CORE_TOLERANCE * a);
+        std::vector<Vec3> t(nf), theta(nf);
+        for (int c = 0; c < m; c++)
+            for (int s = 0; s < 2; s++)
+                if (rows[c].fibre[s] >= 0) {
+                    t[rows[c].fibre[s]] += rows[c].mt[s] * lambda[c];
+                    theta[rows[c].fibre[s]] += rows[c].mw[s] * lambda[c];
+                }
+        int nj = ne - 2;
+        for (int f = 0; f < nf; f++) {
+            if (!involved[f])
+                continue;
+            Mat3 q = rotation(theta[f]);
+            Vec3 centre = com[f];
+            com[f] = centre + t[f];
+            for (int b = f * ne; b < (f + 1) * ne; b++)
+                x[b] = com[f] + times(q, x[b] - centre);
+            Mat3 frame;
+            std::copy(g.frame.begin() + 9 * f, g.frame.begin() + 9 * f + 9, frame.begin());
+            frame = multiply(q, frame);
+            std::copy(frame.begin(), frame.end(), g.frame.begin() + 9 * f);
+            if (g.elastic[f])
+                for (int j = 0; j < nj; j++) {
+                    double* r = &g.joints[3 * nj * f + 3 * j];
+                    Vec3 turned = times(q, Vec3(r[0], r[1], r[2]));
+                    for (int k = 0; k < 3; k++)
+                        r[k] = turned[k];
+                }
+        }
+    }
+
+    // lambda >= 0 with w = gap + A lambda >= -tolerance and lambda w = 0 (A positive definite): the
+    // least of 1/2 lambda.A.lambda + gap.lambda over lambda >= 0 by Lawson and Hanson's active set
+    // (NNLS, ch. 23), the Cholesky factor of the free block grown a row at a time. Each round frees
+    // the most violated pair; the inner loop solves the free set and, where a multiplier would turn
+    // negative, steps back to where the first reaches zero and fixes it there. The q it gives is
+    // the least-distance one chain.resistance.contact_displacements finds by nnls.
+    static std::vector<double> contactMultipliers(const std::vector<double>& A, const std::vector<double>& gap, int m,
+                                                  double tolerance) {
+        std::vector<int> set;                 // the free pairs, in the order freed
+        std::vector<double> L;                // packed lower Cholesky factor of A over set
+        std::vector<char> isFree(m, 0), skip(m, 0);
+        std::vector<double> lambda(m, 0.0);
+        // append pair c to the factor; false where it is dependent on the set to round-off
+        auto grow = [&](int c) {
+            int k = (int) set.size();
+            std::vector<double> row(k + 1);
+            double d = A[(size_t) c * m + c];
+            for (int r = 0; r < k; r++) {
+                double v = A[(size_t) set[r] * m + c];
+                const double* Lr = &L[(size_t) r * (r + 1) / 2];
+                for (int q = 0; q < r; q++)
+                    v -= Lr[q] * row[q];
+                row[r] = v / Lr[r];
+                d -= row[r] * row[r];
+            }
+            if (!(d > 1e-3 * HARD_CORE_RIDGE * A[(size_t) c * m + c]))
+                return false;
+            row[k] = std::sqrt(d);
+            L.insert(L.end(), row.begin(), row.end());
+            set.push_back(c);
+            isFree[c] = 1;
+            return true;
+        };
+        auto solve = [&]() {
+            int k = (int) set.size();
+            std::vector<double> z(k);
+            for (int r = 0; r < k; r++) {
+                double v = -gap[set[r]];
+                const double* Lr = &L[(size_t) r * (r + 1) / 2];
+                for (int q = 0; q < r; q++)
+                    v -= Lr[q] * z[q];
+                z[r] = v / Lr[r];
+            }
+            for (int r = k - 1; r >= 0; r--) {
+                double v = z[r];
+                for (int q = r + 1; q < k; q++)
+                    v -= L[(size_t) q * (q + 1) / 2 + r] * z[q];
+                z[r] = v / L[(size_t) r * (r + 1) / 2 + r];
+            }
+            return z;
+        };
+        int rounds = 3 * m + 50;
+        for (int round = 0;; round++) {
+            if (round == rounds)
+                throw OpenMMException("the hard core's contact problem (" + std::to_string(m) + " pairs) did not settle in " +
+                                      std::to_string(rounds) + " rounds; a smaller time step leaves shallower overlaps to separate");
+            int worst = -1;
+            double most = -tolerance;
+            for (int c = 0; c < m; c++) {
+                if (isFree[c] || skip[c])
+                    continue;
+                double w = gap[c];
+                for (int q : set)
+                    w += A[(size_t) c * m + q] * lambda[q];
+                if (w < most) {
+                    most = w;
+                    worst = c;
+                }
+            }
+            if (worst < 0)
+                break;
+            if (!grow(worst)) {
+                skip[worst] = 1;
+                continue;
+            }
+            for (int inner = 0; inner <= m; inner++) {
+                std::vector<double> z = solve();
+                int k = (int) set.size(), block = -1;
+                double alpha = 1.0;
+                for (int r = 0; r < k; r++)
+                    if (z[r] <= 0.0) {
+                        double room = lambda[set[r]] - z[r];
+                        double ratio = room > 0.0 ? lambda[set[r]] / room : 0.0;
+                        if (block < 0 || ratio < alpha) {
+                            alpha = ratio;
+                            block = r;
+                        }
+                    }
+                if (block < 0) {
+                    for (int r = 0; r < k; r++)
+                        lambda[set[r]] = z[r];
+                    break;
+                }
+                for (int r = 0; r < k; r++)
+                    lambda[set[r]] += alpha * (z[r] - lambda[set[r]]);
+                lambda[set[block]] = 0.0;
+                // drop every pair at zero and refactor the rest
+                std::vector<int> kept;
+                for (int c : set) {
+                    if (lambda[c] > 0.0)
+                        kept.push_back(c);
+                    else {
+                        lambda[c] = 0.0;
+                        isFree[c] = 0;
+                    }
+                }
+                set.clear();
+                L.clear();
+                for (int c : kept)
+                    if (!grow(c)) {
+                        lambda[c] = 0.0;
+                        isFree[c] = 0;
+                    }
+            }
+            // a pair freed and at once fixed at zero again made no progress: passed over until one does
+            if (isFree[worst])
+                std::fill(skip.begin(), skip.end(), 0);
+            else
+                skip[worst] = 1;
+        }
+        for (double& l : lambda)
+            l = std::max(l, 0.0);
+        return lambda;
     }
 
     // The Oseen wake V' at every bead from the bare forces q of the other fibres and every image
