@@ -129,6 +129,8 @@ def main(argv=None):
     ap.add_argument("--resume", action="store_true",
                     help="keep the runs already in docs/validation/NAME.json that match a planned run (same label, NF, "
                          "strain, dt, mode, wake), and save the JSON after each new run, so an interrupted sweep goes on")
+    ap.add_argument("--hard-core-solve", choices=("contacts", "push"), default="contacts",
+                    help="the hard core's rule (push: as the runs before the contact solve were made)")
     ap.add_argument("--jobs", type=int, default=1, help="runs at once, one process each (each keeps its own order)")
     ap.add_argument("--out", default=str(ROOT / "docs"))
     args = ap.parse_args(argv)
@@ -142,7 +144,8 @@ def main(argv=None):
         write(res, out, res.get("command", "(see the JSON)"), args)
         return
     if args.curved:
-        res = [run(46, args.strain, wake=False, curvature=t, label=f"{t:g} deg", engine=args.engine)
+        res = [run(46, args.strain, wake=False, curvature=t, label=f"{t:g} deg", engine=args.engine,
+                   hard_core_solve=args.hard_core_solve)
                for t in args.curvatures]
         write_curved(res, out, "python3 scripts/validate_chain_suspension.py " + " ".join(argv or sys.argv[1:]),
                      args.curved_name)
@@ -158,13 +161,14 @@ def main(argv=None):
         kw.setdefault("dt", 0.01)
         kw.setdefault("mode", "consistent")
         for r in done.get(group, []):
-            if (r["label"], r["nf"], r["strain"], r["dt"], r["mode"], r["wake"]) == (
-                    kw["label"], nf, strain, kw["dt"], kw["mode"], kw["wake"]):
+            if (r["label"], r["nf"], r["strain"], r["dt"], r["mode"], r["wake"], r.get("hard_core_solve", "push")) == (
+                    kw["label"], nf, strain, kw["dt"], kw["mode"], kw["wake"], args.hard_core_solve):
                 print(f"  {kw['label']} NF {nf} dt {kw['dt']:g}: kept from {path.name}", file=sys.stderr)
                 res[group].append(r)
                 return
         res[group].append(None)
-        pending.append((group, len(res[group]) - 1, nf, strain, dict(kw, engine=args.engine)))
+        pending.append((group, len(res[group]) - 1, nf, strain,
+                        dict(kw, engine=args.engine, hard_core_solve=args.hard_core_solve)))
 
     if not args.no_wake_run:
         planned("rigid", 16, args.wake_strain, wake=True, label="rigid, lubrication + wake")
@@ -189,6 +193,15 @@ def main(argv=None):
             if args.resume:
                 save_json({k: [x for x in v if x is not None] for k, v in res.items()}, path, cmd + " (partial)")
     write(res, out, cmd, args)
+
+
+def hard_core_text(runs):
+    """The hard-core rule of the runs (those made before the contact solve, with no record of it,
+    used the push)."""
+    solves = sorted({r.get("hard_core_solve", "push") for r in runs})
+    names = {"contacts": "the contact solve, every overlap at once", "push": "the push of each fibre along its "
+             "deepest overlap, which leaves NF 64-90 interpenetrating: chain_hard_core.md"}
+    return "; ".join(names[s] for s in solves)
 
 
 def _run_spec(spec):
@@ -323,7 +336,8 @@ def write(res, out, cmd, args):
             "Monte Carlo (placement relaxation)" if relaxed else "") + ")"
          + engines_used(runs)
          + ", simple shear in the Lees-Edwards cell of side 33.8, lubrication (3.10, 3 pi, cutoff 0.2a, eps_gap "
-         "1e-3a) solved implicitly with the deviational motion, and the hard core (its moves counted)"
+         "1e-3a) solved implicitly with the deviational motion, and the hard core (its moves counted; "
+         + hard_core_text(runs) + ")"
          + ("; the wake (single reflection from the drag of the undisturbed motion, physical sign, window l) only "
             "at NF 16, for cost" if any(r["wake"] for r in runs) else "; no wake")
          + ". Means over the second half of each run with 5 block errors. Cut from the "
