@@ -329,3 +329,26 @@ def test_engines_agree_through_the_contact_hard_core(E):
     assert sa["hard_core_moves"] == sb["hard_core_moves"] > 20
     gap = bead_pairs(b.state()[0], 16, 1.0, 0.0, *b.lattice())[3]
     assert len(gap) == 0 or gap.min() > -1e-6
+
+
+def test_engines_agree_where_the_contact_solve_falls_back_to_the_push():
+    """Two fibres crossed through each other at their middles (overlaps with opposed normals, which
+    no rigid move meets to first order): both engines push instead, alike, every pass."""
+    import openmm_fibre.chain.resistance as resistance
+
+    args = ([ChainFibre()] * 2, np.array([[20.0, 20, 20], [20, 20, 20]]), np.array([[1.0, 0, 0], [0, 1, 0]]),
+            SimpleShear(), 1.0, 0.01, ChainMethod())
+    inter, cell = Interactions(lubrication=True), PeriodicCell((40.0,) * 3)
+    a = ChainEngine(*args, interactions=inter, cell=cell)
+    b = CompiledChainEngine(*args, interactions=inter, cell=cell)
+    solved = []
+    original = resistance.contact_displacements
+    try:
+        resistance.contact_displacements = lambda *p: solved.append(original(*p)) or solved[-1]
+        a.step(2)
+    finally:
+        resistance.contact_displacements = original
+    b.step(2)
+    assert len(solved) == 6 and all(s is None for s in solved)
+    _agree(a, b, 1e-12)
+    assert a.lubrication_statistics()["hard_core_moves"] == b.lubrication_statistics()["hard_core_moves"] == 20

@@ -128,3 +128,19 @@ def test_the_engine_keeps_frames_with_the_turned_beads_and_refuses_an_unknown_so
     assert _deepest(e.x, 16, *e.lattice()) < 1e-6
     with pytest.raises(ParameterError, match="hard_core_solve"):
         ChainMethod(hard_core_solve="nearest")
+
+
+def test_fibres_crossed_through_each_other_fall_back_to_the_push():
+    """One fibre threaded between two beads of another (overlaps of 1 a with opposed normals): no
+    rigid move meets both to first order, so the solve returns None and the pass pushes; the hard
+    core still runs its passes (and the push's first pass is what it did)."""
+    a = straight((0, 0, 0), (1, 0, 0))
+    b = straight((0, 0, 0), (0, 1, 0))   # beads at y = +-1, +-3, ...: a's middle passes between two
+    x = np.stack([a, b])
+    com = x.mean(axis=1)
+    i, j, d, gap = bead_pairs(x.reshape(-1, 3), 16, 1.0, 0.2, None, 0.0)
+    assert contact_displacements(x, com, i, j, d, gap, 1.0) is None
+    once = hard_core(x, com, 1.0, sweeps=1)
+    pushed = hard_core(x, com, 1.0, sweeps=1, solve="push")
+    assert np.array_equal(once[0], pushed[0]) and once[2] == pushed[2] > 0
+    hard_core(x, com, 1.0)

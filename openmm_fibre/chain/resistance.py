@@ -33,7 +33,6 @@ from scipy.optimize import nnls
 
 from openmm_fibre.chain.hydro import bead_pairs, image_velocity
 from openmm_fibre.chain.kinematics import GYRATION_FLOOR, cross, gyration_tensors, rotation_matrices
-from openmm_fibre.errors import ParameterError
 
 __all__ = ["implicit_deviation", "hard_core", "contact_displacements"]
 
@@ -118,6 +117,10 @@ HARD_CORE_TOLERANCE = 1e-10
 # linearisation leaves (second order in the turns) then falls either side of a gap well clear of
 # HARD_CORE_TOLERANCE, and whether a pass is needed again is not decided by round-off.
 HARD_CORE_MARGIN = 1e-6
+# A contact solve that leaves a linearised constraint short by more than this (in bead radii) had
+# none to find (the compiled step's ridge turns an impossible problem into a short one), and the
+# pass pushes instead.
+HARD_CORE_INFEASIBLE = 0.5 * HARD_CORE_MARGIN
 HARD_CORE_SOLVES = ("contacts", "push")
 
 
@@ -150,10 +153,11 @@ def hard_core(x, com, radius, cell=None, shear=0.0, sweeps=3, solve="contacts", 
         if not np.any(over):
             break
         moves += int(np.count_nonzero(over))
-        if solve == "push":
+        solved = None if solve == "push" else contact_displacements(x, com, i, j, d, gap, radius)
+        if solved is None:   # the push, asked for or where the linearised contacts cannot all be met
             x, com = _push(x, com, i[over], j[over], d[over], gap[over])
             continue
-        t, theta = contact_displacements(x, com, i, j, d, gap, radius)
+        t, theta = solved
         q = rotation_matrices(theta)
         com = com + t
         x = com[:, None, :] + np.einsum("fij,fnj->fni", q, x - (com - t)[:, None, :])
@@ -190,7 +194,8 @@ def contact_displacements(x, com, i, j, d, gap, radius):
     least-distance problem, u = M^1/2 q, solved through non-negative least squares (Lawson and
     Hanson, ch. 23; scipy's nnls); the compiled step reaches the same q by their active set on
     the contact forces. The caller applies the rotations exactly and passes again for what the
-    linearisation leaves."""
+    linearisation leaves. None where the constraints cannot all be met to first order (fibres
+    crossed through each other)."""
     nf, ne, _ = x.shape
     fibre_i, fibre_j = i // ne, j // ne
     over = gap < -HARD_CORE_TOLERANCE * radius
@@ -226,10 +231,11 @@ def contact_displacements(x, com, i, j, d, gap, radius):
     e[-1] = 1.0
     y = nnls(E, e, maxiter=50 * m + 100)[0]
     r = E @ y - e
-    if not r[-1] < -1e-12:
-        raise ParameterError(f"the hard core's contact problem ({m} pairs) has no solution; "
-                             "a smaller time step leaves shallower overlaps to separate")
-    u = (-r[:-1] / r[-1]).reshape(n, 6)
+    u = (-r[:-1] / r[-1]) if r[-1] < -1e-12 else np.zeros(6 * n)
+    # Fibres crossed through each other (a start that overlaps, a step far too long) give pairs
+    # with opposed normals that no rigid move meets to first order: None, and the caller pushes.
+    if np.max(b - G @ u) > HARD_CORE_INFEASIBLE * radius:
+        return None
     out = np.zeros((nf, 6))
-    out[involved] = np.einsum("fkl,fl->fk", half, u)
+    out[involved] = np.einsum("fkl,fl->fk", half, u.reshape(n, 6))
     return out[:, :3], out[:, 3:]

@@ -38,6 +38,7 @@ const double HARD_CORE_TOLERANCE = 1e-10;
 // (q moves by about this fraction).
 const double HARD_CORE_RIDGE = 1e-10;
 const double HARD_CORE_MARGIN = 1e-6;
+const double HARD_CORE_INFEASIBLE = 0.5 * HARD_CORE_MARGIN;
 
 // exp(A) by scaling and squaring of its Taylor series (a 3 x 3 velocity gradient times dt).
 Mat3 exponential(const Mat3& a) {
@@ -811,9 +812,7 @@ private:
             if (over == 0)
                 break;
             moves += over;
-            if (contacts)
-                contactStep(g, x, com, pairs);
-            else
+            if (!contacts || !contactStep(g, x, com, pairs))   // the push, asked for or where the contacts cannot all be met
                 push(x, com, pairs);
         }
         return moves;
@@ -847,8 +846,9 @@ private:
     // One pass of the contact solve (chain.resistance.contact_displacements): the constraints are
     // the pairs on fibres that overlap, gap + n . (dr_i - dr_j) >= 0 with dr = t + theta x R; the
     // displacements q = M^-1 J^T lambda of least drag, lambda from the active set; each fibre then
-    // moved by t and turned by exp(theta) about its centre.
-    void contactStep(FibreChainIntegrator& g, std::vector<Vec3>& x, std::vector<Vec3>& com,
+    // moved by t and turned by exp(theta) about its centre. False (nothing moved) where the
+    // constraints cannot all be met to first order.
+    bool contactStep(FibreChainIntegrator& g, std::vector<Vec3>& x, std::vector<Vec3>& com,
                      const std::vector<Pair>& all) const {
         std::vector<char> moving(nf, 0);
         for (const Pair& p : all)
@@ -935,6 +935,16 @@ private:
                     t[rows[c].fibre[s]] += rows[c].mt[s] * lambda[c];
                     theta[rows[c].fibre[s]] += rows[c].mw[s] * lambda[c];
                 }
+        // fibres crossed through each other: constraints no rigid move meets to first order (the
+        // ridge left them short), and the pass pushes instead (chain.resistance.HARD_CORE_INFEASIBLE)
+        for (int c = 0; c < m; c++) {
+            double reached = pairs[c].gap;
+            for (int s = 0; s < 2; s++)
+                if (rows[c].fibre[s] >= 0)
+                    reached += rows[c].t[s].dot(t[rows[c].fibre[s]]) + rows[c].w[s].dot(theta[rows[c].fibre[s]]);
+            if (reached < HARD_CORE_MARGIN * a - HARD_CORE_INFEASIBLE * a)
+                return false;
+        }
         int nj = ne - 2;
         for (int f = 0; f < nf; f++) {
             if (!involved[f])
@@ -956,6 +966,7 @@ private:
                         r[k] = turned[k];
                 }
         }
+        return true;
     }
 
     // lambda >= 0 with w = gap + A lambda >= -tolerance and lambda w = 0 (A positive definite): the
