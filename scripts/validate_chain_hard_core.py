@@ -79,7 +79,7 @@ def main(argv=None):
     pairs = [(p, c) for p in by["push"] for c in by["contacts"] if p["nf"] == c["nf"]]
     L += ["", "Reading. The contact solve " + held_text(by["contacts"]) + "; the push " + held_text(by["push"])
           + ". Moving each fibre by its deepest overlap, whole and without turning it, pushes it into its other "
-          "neighbours once the fibres touch several at a time (above phi ~ 0.1), and its passes do not converge; "
+          "neighbours once the fibres touch several at a time (above phi ~ 0.1); "
           "the contact solve takes every contact of the pass together. What the interpenetration did to the "
           "viscosity, contacts against push at the same NF: "
           + "; ".join(f"NF {p['nf']}: eta_r {c['eta_r']:.3f} against {p['eta_r']:.3f}, stresslet eta "

@@ -35,7 +35,7 @@ from openmm_fibre.capabilities import flow_kind
 from openmm_fibre.chain.geometry import ChainFibre, frames_on_axes
 from openmm_fibre.chain.kinematics import (DEVIATION_SOLVES, cross, deviational_angular_velocity,
                                            jeffery_angular_velocity, rotation_matrices)
-from openmm_fibre.chain.resistance import HARD_CORE_SOLVES
+from openmm_fibre.chain.resistance import HARD_CORE_SOLVES, hard_core, implicit_deviation
 from openmm_fibre.errors import CellError, ParameterError
 from openmm_fibre.flows.cell import MAX_REACH_FRACTION
 from openmm_fibre.particles.layout import stokes_drag
@@ -487,8 +487,6 @@ class ChainEngine(LatticeViews):
         # lubrication range, so pairs across it were missed or met phantom overlaps).
         self.shear += self.rate * dt
         if self.method.hard_core and self.interactions is not None and self.interactions.lubrication:
-            from openmm_fibre.chain.resistance import hard_core
-
             x_new, self.com, moves, turn = hard_core(x_new, self.com, self.radius, *self.lattice(),
                                                      solve=self.method.hard_core_solve,
                                                      reach=self.interactions.cutoff)
@@ -525,8 +523,6 @@ class ChainEngine(LatticeViews):
 
     def _solve_deviation(self, x, R, K):
         """(drift, w_dev) solved with this step's lubrication (chain.resistance)."""
-        from openmm_fibre.chain.resistance import implicit_deviation
-
         P = self.orientations
         wJ = jeffery_angular_velocity(P, K, self.aspect[:, None])
         v0 = (self.com @ K.T)[:, None, :] + cross(np.broadcast_to(wJ[:, None, :], R.shape), R)
